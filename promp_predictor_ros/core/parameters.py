@@ -1,0 +1,97 @@
+"""Named, range-checked parameters of the two predictors."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+#: Forgetting factors are given per this much phase (1 % of the movement) so
+#: that a predictor behaves the same at 100 Hz and at 1 kHz: over a phase step
+#: dz the forgetting applied is ``factor ** (dz / PHASE_UNIT)``.
+PHASE_UNIT = 0.01
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One predictor parameter: its default, closed range and meaning."""
+
+    name: str
+    default: float
+    low: float
+    high: float
+    description: str
+    integer: bool = False
+    low_open: bool = False
+
+    def validate(self, value):
+        """Return ``value`` converted, or raise ValueError naming the parameter and its range."""
+        kind = "an integer" if self.integer else "a number"
+        if isinstance(value, bool):
+            raise ValueError(f"parameter '{self.name}' must be {kind} in {self.range_text()}, got {value!r}")
+        try:
+            converted = int(value) if self.integer else float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"parameter '{self.name}' must be {kind} in {self.range_text()}, "
+                             f"got {value!r}") from None
+        if self.integer and converted != value:
+            raise ValueError(f"parameter '{self.name}' must be {kind} in {self.range_text()}, got {value!r}")
+        too_low = converted <= self.low if self.low_open else converted < self.low
+        if not (converted == converted) or too_low or converted > self.high:
+            raise ValueError(f"parameter '{self.name}' must be in {self.range_text()}, got {value!r}")
+        return converted
+
+    def range_text(self) -> str:
+        return f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}]"
+
+
+_COMMON = (
+    ParameterSpec("observation_noise", 0.01, 0.0, 10.0,
+                  "standard deviation of the sensor noise, as a fraction of each DoF's range in the "
+                  "library (Sigma_y of Eq. 2, Sigma_o of Eq. 16)", low_open=True),
+    ParameterSpec("horizon", 100, 2, 100000,
+                  "number of phases in [0, 1] at which the prediction is returned", integer=True),
+)
+
+_LIBRARY = (
+    ParameterSpec("forgetting_factor", 0.95, 0.0, 1.0,
+                  "RLS forgetting factor lambda of the target weights (Eq. 5), per 1 % of phase",
+                  low_open=True),
+    ParameterSpec("fit_forgetting_factor", 0.9, 0.0, 1.0,
+                  "RLS forgetting factor of the scale/shift fit (Eqs. 4, 8), per 1 % of phase",
+                  low_open=True),
+    ParameterSpec("approach_decay", 10.0, 0.0, 1000.0,
+                  "decay rate r of the approach coefficients away from the current phase (Eq. 7)"),
+    ParameterSpec("continuity_weight", 10.0, 0.0, 1e6,
+                  "weight h1 of the continuity row of the fit (Eq. 8)"),
+    ParameterSpec("scale_penalty", 0.1, 0.0, 1e6,
+                  "weight h2 of the soft constraint on the scale u_n (Eq. 8)", low_open=True),
+    ParameterSpec("noise_base", 0.02, 0.0, 10.0,
+                  "standard deviation of the most recent via-point, as a fraction of each DoF's range "
+                  "(sqrt of r1 in Eq. 15)", low_open=True),
+    ParameterSpec("noise_growth", 20.0, 0.0, 1000.0,
+                  "growth rate r2 of the via-point variance with age in phase (Eq. 15)"),
+    ParameterSpec("target_noise", 0.05, 0.0, 10.0,
+                  "standard deviation of the target-weight estimate, as a fraction of each DoF's range "
+                  "(sigma_w-hat of Eq. 11)", low_open=True),
+)
+
+PARAMETERS: Mapping[str, tuple] = {
+    "library": _LIBRARY + _COMMON,
+    "baseline": _COMMON,
+}
+
+
+def validate_parameters(method: str, values: Mapping, current: Mapping | None = None) -> dict:
+    """Merge ``values`` into ``current`` (default: the defaults) after checking every one.
+
+    Raises ValueError for an unknown parameter or a value out of range; nothing
+    is changed unless every value is valid.
+    """
+    specs = {spec.name: spec for spec in PARAMETERS[method]}
+    merged = dict(current) if current is not None else {s.name: s.default for s in specs.values()}
+    for name, value in values.items():
+        if name not in specs:
+            raise ValueError(f"unknown parameter '{name}' for method '{method}' "
+                             f"(known: {', '.join(sorted(specs))})")
+        merged[name] = specs[name].validate(value)
+    return merged
