@@ -19,12 +19,20 @@ N_DEMOS = 15
 N_BASIS = 25
 #: Standard deviation of the white sensor noise added to every demonstration sample.
 DEMO_NOISE = 0.02
+#: Every demonstration also deviates from its bell by smooth local noise: white noise
+#: smoothed by a Gaussian kernel of this width in phase, scaled to this standard deviation.
+DEMO_WANDER_STD = 0.1
+DEMO_WANDER_LENGTH = 0.03
 
 #: Each primitive's demonstrations are ``base + amplitude * exp(-(z - center)^2 / (2 width^2))``
-#: with every shape parameter drawn from N(mean, std) per demonstration.
+#: with every shape parameter drawn from N(mean, std) per demonstration. The global
+#: variation is kept small next to the local one on purpose: a primitive whose
+#: demonstrations differ mainly by an offset (or a gain) learns that offset as a
+#: principal direction of Sigma_w, and conditioning (Eq. 2) then extrapolates any
+#: shift (or scaling), which would make Tr2 (Tr3) in-library for the baseline.
 PRIMITIVE_SHAPES = {
-    "primitive_1": {"base": (0.5, 0.1), "amplitude": (1.5, 0.12), "center": (0.4, 0.01), "width": (0.12, 0.005)},
-    "primitive_2": {"base": (0.0, 0.1), "amplitude": (3.0, 0.15), "center": (0.65, 0.01), "width": (0.18, 0.005)},
+    "primitive_1": {"base": (0.5, 0.02), "amplitude": (1.5, 0.05), "center": (0.4, 0.01), "width": (0.12, 0.005)},
+    "primitive_2": {"base": (0.0, 0.02), "amplitude": (3.0, 0.05), "center": (0.65, 0.01), "width": (0.18, 0.005)},
 }
 
 #: How each test trajectory relates to the library (the paper's Sec. IV).
@@ -56,8 +64,12 @@ def asymmetric_bump(phase, base, amplitude, center, left_width, right_width):
 
 
 def _demonstration(rng, shape, phase):
+    """One noisy demonstration of a bell ``shape`` (see :data:`PRIMITIVE_SHAPES`)."""
     drawn = {key: rng.normal(mean, std) for key, (mean, std) in shape.items()}
-    return bump(phase, **drawn) + rng.normal(0.0, DEMO_NOISE, phase.size)
+    kernel = np.exp(-0.5 * ((phase[:, None] - phase[None, :]) / DEMO_WANDER_LENGTH) ** 2)
+    kernel /= np.sqrt((kernel ** 2).sum(axis=1, keepdims=True))   # unit variance per sample
+    wander = DEMO_WANDER_STD * (kernel @ rng.normal(0.0, 1.0, phase.size))
+    return bump(phase, **drawn) + wander + rng.normal(0.0, DEMO_NOISE, phase.size)
 
 
 def paper_setup(seed: int = 0):
