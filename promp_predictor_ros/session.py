@@ -54,6 +54,9 @@ SESSION_PARAMETERS = (
                   "a movement ends when its phase passes 1 + overrun"),
     ParameterSpec("publish_rate", 0.0, 0.0, 100000.0,
                   "most predictions published per second of stamp time; 0 publishes after every sample"),
+    ParameterSpec("display_rate", 30.0, 0.0, 100000.0,
+                  "most trajectory, path and marker messages per second of stamp time (they cost far more "
+                  "to build than the arrays); 0 sends them with every published prediction"),
     ParameterSpec("band_sigma", 2.0, 0.0, 100.0,
                   "half-width of the lower/upper band in standard deviations"),
 )
@@ -149,6 +152,9 @@ class Outcome:
         The drop reason (a key of :data:`DROP_REASONS`) of a dropped sample.
     detail : str
         A readable account of a dropped sample.
+    display : bool
+        Also send the trajectory, path and markers of this prediction
+        (published, and ``display_rate`` allows it).
     started : bool
         This sample started a movement.
     ended : str or None
@@ -161,6 +167,7 @@ class Outcome:
     phase: float | None = None
     reason: str | None = None
     detail: str = ""
+    display: bool = False
     started: bool = False
     ended: str | None = None
 
@@ -216,9 +223,9 @@ class PredictionSession:
     ``rest_time`` at rest); that sample is not part of it. Speed is the norm of
     the difference of consecutive samples over their stamp difference.
 
-    The publish-rate limit counts stamp time, not wall time, so that a replay
-    at any speed publishes the same predictions; the first prediction of a
-    movement is always published. Every processed sample updates the
+    The publish- and display-rate limits count stamp time, not wall time, so
+    that a replay at any speed publishes the same predictions; the first
+    prediction of a movement is always published and displayed. Every processed sample updates the
     predictor, published or not.
     """
 
@@ -365,6 +372,7 @@ class PredictionSession:
         self._history.clear()
         self.movement_start = stamp
         self._last_publish = None
+        self._last_display = None
         self._last_moving = stamp
         self.counts["movements"] += 1
 
@@ -456,14 +464,21 @@ class PredictionSession:
 
         phase, prediction = self._feed(stamp, values)
         self.counts["processed"] += 1
-        rate = self.parameters["publish_rate"]
-        if rate > 0 and self._last_publish is not None and stamp - self._last_publish < 1.0 / rate - _RATE_TOLERANCE:
+        if _too_soon(stamp, self._last_publish, self.parameters["publish_rate"]):
             return Outcome("processed", prediction, phase, started=started, ended=ended)
         self._last_publish = stamp
         self.counts["published"] += 1
-        return Outcome("published", prediction, phase, started=started, ended=ended)
+        display = not _too_soon(stamp, self._last_display, self.parameters["display_rate"])
+        if display:
+            self._last_display = stamp
+        return Outcome("published", prediction, phase, display=display, started=started, ended=ended)
 
     def _feed(self, stamp: float, values: np.ndarray) -> tuple[float, Prediction]:
         phase = (stamp - self.movement_start) / self.duration
         self._history.append(stamp, values)
         return phase, self._predictor.update(phase, values)
+
+
+def _too_soon(stamp: float, last: float | None, rate: float) -> bool:
+    """Whether ``stamp`` comes less than 1 / ``rate`` after ``last`` (never when ``rate`` is 0)."""
+    return rate > 0 and last is not None and stamp - last < 1.0 / rate - _RATE_TOLERANCE

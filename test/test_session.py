@@ -184,6 +184,16 @@ def test_publish_rate_limits_by_stamp_time(library):
     assert session.counts["processed"] == 51 and session.counts["published"] == 11
 
 
+def test_display_rate_thins_the_published_predictions(library):
+    session = PredictionSession(library, display_rate=5.0)
+    stamps, values = movement(n=51, rate=RATE)
+    outcomes = [session.step(stamp, sample) for stamp, sample in zip(stamps, values)]
+    assert all(o.publish for o in outcomes)
+    np.testing.assert_allclose(np.diff([stamp for stamp, o in zip(stamps, outcomes) if o.display]), 0.2)
+    session = PredictionSession(library, display_rate=0.0)
+    assert all(session.step(stamp, sample).display for stamp, sample in zip(stamps, values))
+
+
 def test_live_parameter_change_is_all_or_nothing(library):
     session = PredictionSession(library)
     before = dict(session.parameters)
