@@ -3,14 +3,26 @@
 The paper gives its primitives and trajectories only as figures. :func:`paper_setup`
 rebuilds them: two bell-shaped movements of different height, width and position
 learnt from noisy demonstrations, and eight trajectories of growing novelty whose
-Table I metrics are of the same order as the paper's.
+Table I metrics are of the same order as the paper's. :func:`run_experiments`
+runs both predictors on them and writes figures in the manner of the paper's
+Figs. 2-4, its Table I and the errors (``promp-predictor experiments``).
 """
 
 from __future__ import annotations
 
-import numpy as np
+import json
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
 
-from .core import ProMPLibrary
+import numpy as np
+from tqdm import tqdm
+
+from .core import PARAMETERS, ProMPLibrary, fit_weights, make_predictor, novelty
+from .core.evaluation import observed_index
+from .core.metrics import mahalanobis_error, mean_distance
+from .core.promp import DEFAULT_RIDGE
 
 #: Samples of every test trajectory, uniform over phase [0, 1].
 N_SAMPLES = 100
@@ -36,15 +48,16 @@ PRIMITIVE_SHAPES = {
 }
 
 #: How each test trajectory relates to the library (the paper's Sec. IV).
+#: Short label (figure rows) and definition (Table I) of each trajectory.
 TRAJECTORY_KINDS = {
-    "Tr1": "in-library: a fresh demonstration of primitive 1",
-    "Tr2": "Tr1 shifted by +2",
-    "Tr3": "Tr1 scaled by 1.7",
-    "Tr4": "asymmetric Gaussian (left width 0.08, right width 0.3)",
-    "Tr5": "Tr4 shifted by +1.5",
-    "Tr6": "0.6 x primitive 1 mean + 0.5 x primitive 2 mean",
-    "Tr7": "primitive 1's shape with its right-hand side inverted about the peak",
-    "Tr8": "periodic: 1 + 4 sin(4 pi z)",
+    "Tr1": ("in-library", "a fresh demonstration of primitive 1"),
+    "Tr2": ("shifted", "Tr1 + 2"),
+    "Tr3": ("scaled", "1.7 x Tr1"),
+    "Tr4": ("asymmetric", "asymmetric Gaussian, left width 0.08, right width 0.3"),
+    "Tr5": ("shifted asymmetric", "Tr4 + 1.5"),
+    "Tr6": ("combination", "0.6 x primitive 1 mean + 0.5 x primitive 2 mean"),
+    "Tr7": ("inverted right side", "primitive 1's bell, its right-hand side mirrored about the peak"),
+    "Tr8": ("periodic", "1 + 4 sin(4 pi z)"),
 }
 TR2_SHIFT = 2.0
 TR3_SCALE = 1.7
@@ -114,3 +127,446 @@ def paper_setup(seed: int = 0):
         "Tr8": 1.0 + 4.0 * np.sin(4.0 * np.pi * phase),
     }
     return library, trajectories
+
+
+# --------------------------------------------------------------------------- running
+METHODS = ("library", "baseline")
+#: Observed fractions of the error table (errors.json) and of each figure's columns.
+ERROR_FRACTIONS = (0.25, 0.5, 0.75)
+FIGURE_2_FRACTIONS = (0.25, 0.4, 0.5, 0.6, 0.75)
+FIGURE_3_FRACTIONS = (0.3, 0.5, 0.7)
+FIGURE_4_FRACTIONS = (0.25, 0.4, 0.5, 0.6, 0.75)
+FIGURE_2_TRAJECTORIES = ("Tr1", "Tr2", "Tr3", "Tr4")
+FIGURE_3_TRAJECTORIES = ("Tr5", "Tr6", "Tr7", "Tr8")
+FIGURE_4_TRAJECTORIES = ("Tr2", "Tr4")
+
+
+def method_parameters(params: Mapping) -> dict:
+    """Split one mapping of predictor parameters into each method's own.
+
+    A name is passed to every method that has it (``observation_noise`` and
+    ``horizon`` to both); a name no method has raises ValueError.
+    """
+    known = {method: {spec.name for spec in PARAMETERS[method]} for method in METHODS}
+    everything = set().union(*known.values())
+    unknown = sorted(set(params) - everything)
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {', '.join(unknown)} (known: {', '.join(sorted(everything))})")
+    return {method: {name: value for name, value in params.items() if name in known[method]}
+            for method in METHODS}
+
+
+@dataclass
+class Run:
+    """One predictor fed one whole trajectory.
+
+    Attributes
+    ----------
+    predictions : list of Prediction
+        The prediction after each sample.
+    observed : ndarray, shape (T - 1,)
+        Observed fraction of the movement of ``predictions[:-1]``.
+    mean_distance, mahalanobis : ndarray, shape (T - 1,)
+        Errors of those predictions over the unobserved remainder.
+    target_weights : dict of int to ndarray (D, M)
+        The library predictor's online target weights after the samples asked for.
+    """
+
+    predictions: list
+    observed: np.ndarray
+    mean_distance: np.ndarray
+    mahalanobis: np.ndarray
+    target_weights: dict
+
+
+def run_trajectory(predictor, values, keep_target_weights=()) -> Run:
+    """Feed ``values`` (T,) sample by sample to a reset predictor and score every prediction.
+
+    Parameters
+    ----------
+    predictor : LibraryPredictor or BaselinePredictor
+    values : array_like, shape (T,) or (T, D)
+        Sample k lies at phase k / (T - 1).
+    keep_target_weights : iterable of int
+        Sample indices after which to copy ``predictor.target_weights``
+        (library predictor only).
+    """
+    x = np.asarray(values, dtype=float)
+    x = x[:, None] if x.ndim == 1 else x
+    phase = np.linspace(0.0, 1.0, x.shape[0])
+    keep = set(keep_target_weights)
+    predictor.reset()
+    predictions, target_weights = [], {}
+    for k in range(x.shape[0]):
+        predictions.append(predictor.update(phase[k], x[k]))
+        if k in keep:
+            target_weights[k] = predictor.target_weights
+    scored = predictions[:-1]
+    return Run(predictions=predictions, observed=phase[:-1],
+               mean_distance=np.array([mean_distance(p, phase, x) for p in scored]),
+               mahalanobis=np.array([mahalanobis_error(p, phase, x) for p in scored]),
+               target_weights=target_weights)
+
+
+def novelty_table(library: ProMPLibrary, trajectories: Mapping, observation_noise: float) -> dict:
+    """Table I: ``{primitive: {trajectory: {"n_d": [mean, std], "n_m": [mean, std]}}}``.
+
+    ``observation_noise`` is the predictors' parameter (a fraction of each DoF's
+    range in the library), the Sigma_o of Eq. 16.
+    """
+    variance = (observation_noise * library.data_scale()) ** 2
+    table = {}
+    for primitive in library.primitives:
+        table[primitive.name] = {}
+        for key, values in trajectories.items():
+            phase = np.linspace(0.0, 1.0, len(values))
+            metrics = novelty(primitive, library.basis, phase, values, variance)
+            table[primitive.name][key] = {name: list(pair) for name, pair in metrics.items()}
+    return table
+
+
+def novelty_markdown(table: Mapping) -> str:
+    """Table I as a Markdown table (mean ± std)."""
+    keys = list(next(iter(table.values())))
+    lines = ["| ProMP | metric | " + " | ".join(keys) + " |", "|---|---|" + "---|" * len(keys)]
+    for name, row in table.items():
+        for metric in ("n_d", "n_m"):
+            cells = [f"{row[key][metric][0]:.2f} ± {row[key][metric][1]:.2f}" for key in keys]
+            lines.append(f"| {name} | {metric} | " + " | ".join(cells) + " |")
+    lines.append("")
+    lines += [f"- {key}: {TRAJECTORY_KINDS[key][1]}" for key in keys if key in TRAJECTORY_KINDS]
+    return "\n".join(lines) + "\n"
+
+
+def error_table_text(errors: Mapping, fractions) -> str:
+    """Both methods' errors side by side, one trajectory a line."""
+    columns = [f"{metric}@{f:g}" for metric in ("dist", "mahal") for f in fractions]
+    header = f"{'trajectory':<12}{'method':<10}" + "".join(f"{c:>12}" for c in columns)
+    lines = [header]
+    for key in errors[METHODS[0]]:
+        for method in METHODS:
+            scores = errors[method][key]
+            lines.append(f"{key:<12}{method:<10}"
+                         + "".join(f"{v:>12.3f}" for v in scores["mean_distance"] + scores["mahalanobis"]))
+    return "\n".join(lines)
+
+
+def run_experiments(out_dir, seed: int = 0, params: Mapping | None = None, progress: bool = True) -> dict:
+    """Run both methods on Tr1-Tr8 and write the figures, Table I and the errors to ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+        Created if missing. Receives ``figure2.png``, ``figure3.png``,
+        ``figure4.png``, ``table1.md``, ``table1.json`` and ``errors.json``.
+    seed : int
+        Seed of :func:`paper_setup`.
+    params : mapping, optional
+        Predictor parameters (see :func:`method_parameters`); the core's
+        defaults otherwise.
+    progress : bool
+        Show a progress bar on stderr.
+
+    Returns
+    -------
+    dict
+        The content of ``errors.json``.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    library, trajectories = paper_setup(seed)
+    per_method = method_parameters(params or {})
+    predictors = {method: make_predictor(method, library, **per_method[method]) for method in METHODS}
+    n_samples = len(next(iter(trajectories.values())))
+    weight_snapshots = [observed_index(n_samples, f) for f in FIGURE_4_FRACTIONS]
+
+    steps = len(METHODS) * len(trajectories) + 3
+    with tqdm(total=steps, desc="experiments", unit="step", file=sys.stderr, disable=not progress) as bar:
+        runs = {method: {} for method in METHODS}
+        for method, predictor in predictors.items():
+            for key, values in trajectories.items():
+                bar.set_postfix_str(f"{method} {key}")
+                keep = weight_snapshots if method == "library" and key in FIGURE_4_TRAJECTORIES else ()
+                runs[method][key] = run_trajectory(predictor, values, keep)
+                bar.update()
+        bar.set_postfix_str("figures")
+        figure_2(out / "figure2.png", library, trajectories, runs)
+        bar.update()
+        figure_3(out / "figure3.png", library, trajectories, runs)
+        bar.update()
+        figure_4(out / "figure4.png", library, trajectories, runs)
+        bar.update()
+
+    observation_noise = predictors["library"].params["observation_noise"]
+    table = novelty_table(library, trajectories, observation_noise)
+    (out / "table1.json").write_text(json.dumps(
+        {"observation_noise": observation_noise, "trajectories": {k: v[1] for k, v in TRAJECTORY_KINDS.items()},
+         "novelty": table}, indent=2))
+    (out / "table1.md").write_text(novelty_markdown(table))
+
+    stops = [observed_index(n_samples, f) for f in ERROR_FRACTIONS]
+    errors = {method: {key: {"mean_distance": run.mean_distance[stops].tolist(),
+                             "mahalanobis": run.mahalanobis[stops].tolist()}
+                       for key, run in runs[method].items()}
+              for method in METHODS}
+    report = {"seed": seed, "fractions": list(ERROR_FRACTIONS),
+              "parameters": {method: dict(p.params) for method, p in predictors.items()},
+              "errors": errors}
+    (out / "errors.json").write_text(json.dumps(report, indent=2))
+    return report
+
+
+# --------------------------------------------------------------------------- figures
+COLORS = {"library": "tab:blue", "baseline": "tab:red", "truth": "0.45", "ridge": "tab:orange",
+          "now": "black"}
+#: Primitive colors: green in Figs. 2 and 4 (as the paper), purple and yellow in Fig. 3.
+PRIMITIVE_GREEN = ("tab:green", "tab:green")
+PRIMITIVE_PURPLE_YELLOW = ("tab:purple", "goldenrod")
+METHOD_LABELS = {"library": "library method (ours)", "baseline": "baseline (Dermy et al.)"}
+#: Half-width of the plotted bands, in standard deviations.
+BAND_SIGMAS = 2.0
+
+
+def _figure(n_rows, n_cols, width_per_col=3.0, height_per_row=2.4):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(width_per_col * n_cols, height_per_row * n_rows + 0.8), layout="constrained")
+    FigureCanvasAgg(figure)
+    axes = figure.subplots(n_rows, n_cols, squeeze=False)
+    return figure, axes
+
+
+def _band(ax, phase, mean, variance, color, label=None, alpha=0.22):
+    std = np.sqrt(variance)
+    ax.fill_between(phase, mean - BAND_SIGMAS * std, mean + BAND_SIGMAS * std, color=color, alpha=alpha,
+                    linewidth=0)
+    ax.plot(phase, mean, color=color, linewidth=1.4, label=label)
+
+
+def _primitives(ax, library, colors):
+    phase = np.linspace(0.0, 1.0, 200)
+    for primitive, color in zip(library.primitives, colors):
+        mean, variance = primitive.trajectory(library.basis, phase)
+        _band(ax, phase, mean[:, 0], variance[:, 0], color, alpha=0.15)
+
+
+def _truth(ax, values, observed_phase):
+    phase = np.linspace(0.0, 1.0, len(values))
+    seen = phase <= observed_phase
+    ax.plot(phase, values, color=COLORS["truth"], linewidth=1.2, linestyle=(0, (3, 2)))
+    ax.plot(phase[seen], values[seen], color=COLORS["truth"], linewidth=2.2)
+    ax.axvline(observed_phase, color=COLORS["now"], linewidth=0.9)
+
+
+def _prediction_panel(ax, library, values, runs, methods, fraction, primitive_colors):
+    index = observed_index(len(values), fraction)
+    _primitives(ax, library, primitive_colors)
+    for method in methods:
+        prediction = runs[method].predictions[index]
+        _band(ax, prediction.phase, prediction.mean[:, 0], prediction.variance[:, 0], COLORS[method])
+    _truth(ax, values, runs[methods[0]].predictions[index].observed_phase)
+    ax.set_xlim(0.0, 1.0)
+
+
+def _limits(axes_row, values, library):
+    """Same value range in every panel of a row: the truth and the primitives, with a margin."""
+    phase = np.linspace(0.0, 1.0, 200)
+    means = [p.trajectory(library.basis, phase)[0][:, 0] for p in library.primitives]
+    low = min(np.min(values), *(np.min(m) for m in means))
+    high = max(np.max(values), *(np.max(m) for m in means))
+    margin = 0.25 * (high - low)
+    for ax in axes_row:
+        ax.set_ylim(low - margin, high + margin)
+
+
+def _error_panel(ax, runs, methods, key, colors=None):
+    colors = colors or {method: COLORS[method] for method in methods}
+    for method in methods:
+        run = runs[method][key]
+        ax.plot(run.observed[1:], run.mean_distance[1:], color=colors[method], linewidth=2.4)
+        ax.plot(run.observed[1:], run.mahalanobis[1:], color=colors[method], linewidth=0.9)
+    ax.set_yscale("log")
+    ax.set_xlim(0.0, 1.0)
+    ax.set_xlabel("observed fraction")
+    ax.grid(True, which="major", alpha=0.3)
+
+
+def _legend(figure, handles_labels, n_cols=None):
+    handles, labels = zip(*handles_labels)
+    figure.legend(handles, labels, loc="outside lower center", ncols=n_cols or len(labels), frameon=False)
+
+
+def _line(color, **style):
+    from matplotlib.lines import Line2D
+
+    return Line2D([], [], color=color, **style)
+
+
+def _patch(color):
+    from matplotlib.patches import Patch
+
+    return Patch(facecolor=color, alpha=0.35, edgecolor=color)
+
+
+def _row_label(ax, key):
+    ax.set_ylabel(f"{key}: {TRAJECTORY_KINDS[key][0]}\nvalue")
+
+
+def figure_2(path, library, trajectories, runs):
+    """Fig. 2: Tr1-Tr4, both methods' bands at 25-75 % observed and their errors."""
+    keys = FIGURE_2_TRAJECTORIES
+    figure, axes = _figure(len(keys), len(FIGURE_2_FRACTIONS) + 1)
+    for row, key in enumerate(keys):
+        values = trajectories[key]
+        for col, fraction in enumerate(FIGURE_2_FRACTIONS):
+            ax = axes[row, col]
+            _prediction_panel(ax, library, values, {m: runs[m][key] for m in METHODS}, METHODS, fraction,
+                              PRIMITIVE_GREEN)
+            if row == 0:
+                ax.set_title(f"{fraction:.0%} observed")
+            if row == len(keys) - 1:
+                ax.set_xlabel("phase z")
+        _limits(axes[row, :-1], values, library)
+        _row_label(axes[row, 0], key)
+        _error_panel(axes[row, -1], runs, METHODS, key)
+        if row == 0:
+            axes[row, -1].set_title("prediction error")
+    _legend(figure, [
+        (_patch(COLORS["library"]), METHOD_LABELS["library"]),
+        (_patch(COLORS["baseline"]), METHOD_LABELS["baseline"]),
+        (_patch("tab:green"), "library primitives"),
+        (_line(COLORS["truth"], linewidth=2.2), "trajectory (observed solid)"),
+        (_line(COLORS["now"], linewidth=0.9), "current phase t_k"),
+        (_line("0.2", linewidth=2.4), "error: mean distance"),
+        (_line("0.2", linewidth=0.9), "error: Mahalanobis (Eq. 16)"),
+    ])
+    figure.suptitle(f"Fig. 2 reconstruction: predictions (mean ± {BAND_SIGMAS:g} sd) on Tr1-Tr4")
+    figure.savefig(path, dpi=100)
+
+
+def figure_3(path, library, trajectories, runs):
+    """Fig. 3: Tr5-Tr8, bands at 30/50/70 %, scale/shift and contributions over time, errors."""
+    keys = FIGURE_3_TRAJECTORIES
+    n_fractions = len(FIGURE_3_FRACTIONS)
+    figure, axes = _figure(len(keys), n_fractions + 3)
+    colors = PRIMITIVE_PURPLE_YELLOW
+    for row, key in enumerate(keys):
+        values = trajectories[key]
+        for col, fraction in enumerate(FIGURE_3_FRACTIONS):
+            ax = axes[row, col]
+            _prediction_panel(ax, library, values, {m: runs[m][key] for m in METHODS}, METHODS, fraction, colors)
+            if row == 0:
+                ax.set_title(f"{fraction:.0%} observed")
+            if row == len(keys) - 1:
+                ax.set_xlabel("phase z")
+        _limits(axes[row, :n_fractions], values, library)
+        _row_label(axes[row, 0], key)
+
+        run = runs["library"][key]
+        phase = np.array([p.observed_phase for p in run.predictions])
+        scale = np.array([p.scale[:, 0] for p in run.predictions])            # (T, N)
+        shift = np.array([p.shift[:, 0] for p in run.predictions])
+        contributions = np.array([p.contributions for p in run.predictions])
+        coefficients, shares = axes[row, n_fractions], axes[row, n_fractions + 1]
+        for n, color in enumerate(colors):
+            coefficients.plot(phase, scale[:, n], color=color, linewidth=1.6)
+            coefficients.plot(phase, shift[:, n], color=color, linewidth=1.6, linestyle="--")
+            shares.plot(phase, contributions[:, n], color=color, linewidth=1.6)
+        coefficients.axhline(1.0, color="0.7", linewidth=0.6)
+        coefficients.axhline(0.0, color="0.7", linewidth=0.6)
+        shares.set_ylim(-0.05, 1.05)
+        for ax in (coefficients, shares):
+            ax.set_xlim(0.0, 1.0)
+            ax.grid(True, alpha=0.3)
+        _error_panel(axes[row, -1], runs, METHODS, key)
+        if row == 0:
+            coefficients.set_title("scale u_n (solid), shift v_n (dashed)")
+            shares.set_title("contribution d_n")
+            axes[row, -1].set_title("prediction error")
+        if row == len(keys) - 1:
+            coefficients.set_xlabel("phase z")
+            shares.set_xlabel("phase z")
+    _legend(figure, [
+        (_patch(COLORS["library"]), METHOD_LABELS["library"]),
+        (_patch(COLORS["baseline"]), METHOD_LABELS["baseline"]),
+        (_patch(colors[0]), library.names[0]),
+        (_patch(colors[1]), library.names[1]),
+        (_line(COLORS["truth"], linewidth=2.2), "trajectory (observed solid)"),
+        (_line(COLORS["now"], linewidth=0.9), "current phase t_k"),
+        (_line("0.2", linewidth=2.4), "error: mean distance"),
+        (_line("0.2", linewidth=0.9), "error: Mahalanobis"),
+    ])
+    figure.suptitle("Fig. 3 reconstruction: Tr5-Tr8, the library method's coefficients over time")
+    figure.savefig(path, dpi=100)
+
+
+def figure_4(path, library, trajectories, runs):
+    """Fig. 4: online RLS target weights (Eq. 5) against ridge regression (Eq. 1) on the data so far.
+
+    The prediction shown is the library method's with its online weights; the
+    ridge weights are fitted to the samples observed up to each column's t_k.
+    """
+    keys = FIGURE_4_TRAJECTORIES
+    figure, axes = _figure(len(keys), len(FIGURE_4_FRACTIONS) + 1, height_per_row=2.8)
+    basis = library.basis
+    for row, key in enumerate(keys):
+        values = trajectories[key]
+        run = runs["library"][key]
+        phase = np.linspace(0.0, 1.0, len(values))
+        for col, fraction in enumerate(FIGURE_4_FRACTIONS):
+            ax = axes[row, col]
+            index = observed_index(len(values), fraction)
+            _prediction_panel(ax, library, values, {"library": run}, ("library",), fraction, PRIMITIVE_GREEN)
+            seen = basis.centers <= phase[index]
+            online = run.target_weights[index][0]
+            ridge = fit_weights(basis, phase[:index + 1], values[:index + 1, None])[0]
+            ax.plot(basis.centers[seen], online[seen], linestyle="none", marker="*", markersize=7,
+                    color=COLORS["library"])
+            ax.plot(basis.centers[seen], ridge[seen], linestyle="none", marker="*", markersize=7,
+                    color=COLORS["ridge"], markerfacecolor="none")
+            if row == 0:
+                ax.set_title(f"{fraction:.0%} observed")
+            if row == len(keys) - 1:
+                ax.set_xlabel("phase z")
+        _limits(axes[row, :-1], values, library)
+        _row_label(axes[row, 0], key)
+        _error_panel(axes[row, -1], runs, ("library",), key)
+        if row == 0:
+            axes[row, -1].set_title("library method's error")
+    _legend(figure, [
+        (_patch(COLORS["library"]), "library method, online target weights"),
+        (_line(COLORS["library"], linestyle="none", marker="*", markersize=8), "online RLS weights (Eq. 5)"),
+        (_line(COLORS["ridge"], linestyle="none", marker="*", markersize=8, markerfacecolor="none"),
+         f"ridge-regression weights (Eq. 1, gamma = {DEFAULT_RIDGE:g}) on data so far"),
+        (_patch("tab:green"), "library primitives"),
+        (_line(COLORS["truth"], linewidth=2.2), "trajectory (observed solid)"),
+        (_line("0.2", linewidth=2.4), "error: mean distance"),
+        (_line("0.2", linewidth=0.9), "error: Mahalanobis"),
+    ], n_cols=4)
+    figure.suptitle("Fig. 4 reconstruction: target weights at the centers c_m <= t_k, online vs ridge regression")
+    figure.savefig(path, dpi=100)
+
+
+# --------------------------------------------------------------------------- CLI
+def cmd_experiments(args) -> int:
+    """``promp-predictor experiments``: see :func:`run_experiments`."""
+    from .cli import load_params_file
+
+    params = load_params_file(args.params) if args.params else {}
+    report = run_experiments(args.out, seed=args.seed, params=params)
+    print(error_table_text(report["errors"], report["fractions"]))
+    print(f"wrote figure2.png, figure3.png, figure4.png, table1.md, table1.json, errors.json to {args.out}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add the ``experiments`` subcommand."""
+    parser = subparsers.add_parser(
+        "experiments", help="the paper's Sec. IV on rebuilt Tr1-Tr8: figures, Table I, errors",
+        description="Run the library method and the baseline on a reconstruction of the paper's two 1-D "
+                    "primitives and Tr1-Tr8; write Figs. 2-4 (PNG), Table I (Markdown, JSON) and errors.json.")
+    parser.add_argument("--out", required=True, help="folder for the figures and tables (created if missing)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the demonstrations and Tr1 (default 0)")
+    parser.add_argument("--params", help="YAML mapping of predictor parameters (each method takes the ones it has)")
+    parser.set_defaults(func=cmd_experiments)
