@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from . import bench, experiments, lasa
+from . import bagtools, bench, experiments, lasa
 from .core import LibraryFormatError, ProMPLibrary, make_predictor
 from .core.datasets import DataError, load_demos, load_trajectories
 from .core.evaluation import evaluate_trajectory
@@ -113,7 +113,7 @@ def cmd_evaluate(args) -> int:
 
 
 #: Modules that add their own subcommands with ``register(subparsers)``.
-SUBCOMMAND_MODULES = (experiments, lasa, bench)
+SUBCOMMAND_MODULES = (experiments, lasa, bench, bagtools)
 
 
 def build_parser() -> argparse.ArgumentParser:

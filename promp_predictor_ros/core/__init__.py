@@ -7,12 +7,20 @@ from .basis import RBFBasis
 from .library import LibraryFormatError, ProMPLibrary
 from .metrics import mahalanobis_error, mean_distance, novelty
 from .parameters import PARAMETERS, ParameterSpec, validate_parameters
-from .predictors import BaselinePredictor, LibraryPredictor, Prediction, condition, make_predictor, parameter_defaults
+from .predictors import (
+    BaselinePredictor,
+    LibraryPredictor,
+    Prediction,
+    blend,
+    condition,
+    make_predictor,
+    parameter_defaults,
+)
 from .promp import ProMP, fit_weights, train_promp
 
 __all__ = [
     "RBFBasis", "ProMP", "ProMPLibrary", "LibraryFormatError", "train_promp", "fit_weights",
-    "LibraryPredictor", "BaselinePredictor", "Prediction", "make_predictor", "condition",
+    "LibraryPredictor", "BaselinePredictor", "Prediction", "make_predictor", "blend", "condition",
     "PARAMETERS", "ParameterSpec", "validate_parameters", "parameter_defaults",
     "mean_distance", "mahalanobis_error", "novelty",
 ]

@@ -15,6 +15,9 @@ from .basis import RBFBasis
 from .library import ProMPLibrary
 from .parameters import PARAMETERS, PHASE_UNIT, validate_parameters
 
+#: Bound on the mean diagonal of the RLS matrix P of Eq. 5 (P_0 = I) past which forgetting pauses.
+RLS_MAX_TRACE = 1e6
+
 
 @dataclass
 class Prediction:
@@ -188,10 +191,18 @@ class LibraryPredictor(_OnlinePredictor):
         self._rls_covariance = np.eye(n_basis)                      # P, Eq. 5 (P_0 = I)
         self._target_weights = np.zeros((n_dofs, n_basis))         # w-hat, Eq. 5 (w_0 = 0)
         self._confidence_sum = np.zeros(n_basis)                    # numerator of Eq. 6
-        # Information form of the (u, v) RLS: R theta = q, prior theta_0 = (1, 0), R_0 = I.
-        self._fit_information = np.broadcast_to(np.eye(2), (n_prims, n_dofs, 2, 2)).copy()
+        # Information form of the (u, v) RLS: R theta = q, prior theta_0 = (1, 0) with information
+        # diag(range^2, 1), so that the prior weighs a unit of scale like a range of shift.
+        self._fit_information = np.zeros((n_prims, n_dofs, 2, 2))
+        self._fit_information[..., 0, 0] = self._scale ** 2
+        self._fit_information[..., 1, 1] = 1.0
         self._fit_vector = np.zeros((n_prims, n_dofs, 2))
-        self._fit_vector[..., 0] = 1.0
+        self._fit_vector[..., 0] = self._scale ** 2
+
+    @property
+    def target_weights(self) -> np.ndarray:
+        """The online estimate w-hat of the observed trajectory's weights (Eq. 5), shape (D, M)."""
+        return self._target_weights.copy()
 
     def update(self, phase, y) -> Prediction:
         """Feed one observation ``y`` (D,) at ``phase`` and return the new prediction."""
@@ -202,8 +213,12 @@ class LibraryPredictor(_OnlinePredictor):
         self.n_observations += 1
         psi = self.basis(phase)[0]                                  # (M,)
 
-        # Eq. 5: RLS with forgetting for the target weights (one P for all DoFs).
+        # Eq. 5: RLS with forgetting for the target weights (one P for all DoFs). Forgetting
+        # pauses while trace(P) exceeds RLS_MAX_TRACE, so P cannot wind up in the directions
+        # of basis functions the movement has not reached yet.
         forgetting = p["forgetting_factor"] ** (step / PHASE_UNIT)
+        if np.trace(self._rls_covariance) > RLS_MAX_TRACE * len(psi):
+            forgetting = 1.0
         p_psi = self._rls_covariance @ psi
         gain = p_psi / (forgetting + psi @ p_psi)
         self._rls_covariance = (self._rls_covariance - np.outer(gain, p_psi)) / forgetting
@@ -217,18 +232,20 @@ class LibraryPredictor(_OnlinePredictor):
         confidence = self._confidence_sum / self._confidence_sum.sum()
         approach = confidence * np.exp(-p["approach_decay"] * np.abs(phase - self._centers))
 
-        # Eq. 8: rows b_m (u mu_m + v - w-hat_m), h1 (u E[X_n(t_k)] + v - o), h2 u,
+        # Eq. 8: rows b_m (u mu_m + v - w-hat_m), h1 (u E[X_n(t_k)] + v - o), h2 (u - scale_penalty_target),
         # accumulated with forgetting into the normal equations of every (n, d).
         means = self._means                                         # (N, D, M)
         expected_now = means @ psi                                  # E[X_n(t_k)], (N, D)
         b2 = approach ** 2
-        h1, h2 = p["continuity_weight"] ** 2, p["scale_penalty"] ** 2
+        # h2 is made unit-free by the DoF's range: a unit of scale costs as much as a range of value.
+        h1, h2 = p["continuity_weight"] ** 2, (p["scale_penalty"] * self._scale) ** 2
         gram = np.empty_like(self._fit_information)
         gram[..., 0, 0] = (means ** 2) @ b2 + h1 * expected_now ** 2 + h2
         gram[..., 0, 1] = gram[..., 1, 0] = means @ b2 + h1 * expected_now
         gram[..., 1, 1] = b2.sum() + h1
         rhs = np.empty_like(self._fit_vector)
-        rhs[..., 0] = np.einsum("ndm,m,dm->nd", means, b2, target_weights) + h1 * expected_now * y
+        rhs[..., 0] = (np.einsum("ndm,m,dm->nd", means, b2, target_weights) + h1 * expected_now * y
+                       + h2 * p["scale_penalty_target"])
         rhs[..., 1] = target_weights @ b2 + h1 * y
         fit_forgetting = p["fit_forgetting_factor"] ** (step / PHASE_UNIT)
         weight = step / PHASE_UNIT
@@ -242,18 +259,19 @@ class LibraryPredictor(_OnlinePredictor):
         fitted_variance = scale[..., None] ** 2 * self._center_variances + self._target_variance[:, None]
         log_likelihood = -0.5 * (np.log(2 * np.pi * fitted_variance)
                                  + (target_values - fitted_mean) ** 2 / fitted_variance).sum(axis=1)
-        log_likelihood -= log_likelihood.max(axis=0, keepdims=True)
-        posterior = np.exp(log_likelihood)
-        posterior /= posterior.sum(axis=0, keepdims=True)          # Eq. 10, uniform prior, (N, M)
+        # Eq. 10 with the prior p(X'_n): Gaussian in (u_n - 1) and v_n over the DoFs.
+        log_prior = -0.5 * (((scale - 1.0) / p["scale_prior_std"]) ** 2
+                            + (shift / (p["shift_prior_std"] * self._scale)) ** 2).sum(axis=1)
+        log_posterior = log_likelihood + log_prior[:, None]
+        log_posterior -= log_posterior.max(axis=0, keepdims=True)
+        posterior = np.exp(log_posterior)
+        posterior /= posterior.sum(axis=0, keepdims=True)          # (N, M)
 
         # Eq. 12: contributions.
         contributions = posterior @ approach
         contributions /= contributions.sum()
 
-        # Eqs. 13-14: the blend, per DoF.
-        blend_mean = np.einsum("n,ndm->dm", contributions, scale[..., None] * means + shift[..., None])
-        blend_factor = (contributions[:, None] * scale) ** 2        # (N, D)
-        blend_cov = np.einsum("nd,ndmk->dmk", blend_factor, self._blocks)
+        blend_mean, blend_cov = blend(contributions, scale, shift, means, self._blocks)
 
         # Eq. 15: condition on the past target values at c_m <= t_k (noise r1 e^{r2 (t_k - c_m)})
         # and on the last observation; rows of future centers are zeroed out.
@@ -335,6 +353,32 @@ class BaselinePredictor(_OnlinePredictor):
         contributions[chosen] = 1.0
         return self._prediction(weight_mean, blocks, contributions, np.ones((n_prims, n_dofs)),
                                 np.zeros((n_prims, n_dofs)), chosen)
+
+
+def blend(contributions, scale, shift, means, blocks):
+    """Eqs. 13-14: the weighted sum of the scaled and shifted primitives, per DoF.
+
+    Parameters
+    ----------
+    contributions : ndarray, shape (N,)
+        d_n.
+    scale, shift : ndarray, shape (N, D)
+        u_n and v_n per DoF.
+    means : ndarray, shape (N, D, M)
+        Primitive weight means.
+    blocks : ndarray, shape (N, D, M, M)
+        Per-DoF blocks of the primitive weight covariances.
+
+    Returns
+    -------
+    mean : ndarray, shape (D, M)
+        mu_f = sum_n d_n (u_n mu_n + v_n) (a shift v in weights is a shift v in value).
+    covariance : ndarray, shape (D, M, M)
+        Sigma_f = sum_n (d_n u_n)^2 Sigma_n.
+    """
+    mean = np.einsum("n,ndm->dm", contributions, scale[..., None] * means + shift[..., None])
+    covariance = np.einsum("nd,ndmk->dmk", (contributions[:, None] * scale) ** 2, blocks)
+    return mean, covariance
 
 
 def condition(mean, covariance, rows, values, noise):

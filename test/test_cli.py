@@ -1,0 +1,141 @@
+"""The promp-predictor CLI: train and evaluate, and every error path by exit code and message."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from promp_predictor_ros.cli import main
+from promp_predictor_ros.core import ProMPLibrary
+
+PHASE = np.linspace(0, 1, 50)
+
+
+@pytest.fixture
+def demos_npz(tmp_path):
+    rng = np.random.default_rng(0)
+    arrays = {f"up/{i}": np.stack([PHASE + rng.normal(0, .02), PHASE ** 2], 1) for i in range(4)}
+    arrays.update({f"down/{i}": np.stack([1 - PHASE + rng.normal(0, .02), np.sin(PHASE)], 1) for i in range(3)})
+    path = tmp_path / "demos.npz"
+    np.savez(path, **arrays)
+    return path
+
+
+@pytest.fixture
+def library_path(tmp_path, demos_npz):
+    path = tmp_path / "lib.yaml"
+    assert main(["train", str(demos_npz), "--out", str(path), "--n-basis", "8"]) == 0
+    return path
+
+
+def run_cli(args, capsys):
+    code = main([str(a) for a in args])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_train_from_npz_writes_a_library(library_path, capsys):
+    library = ProMPLibrary.load(library_path)
+    assert library.names == ("up", "down") and library.n_dofs == 2 and library.basis.n_basis == 8
+    assert library["up"].n_demos == 4 and library["down"].n_demos == 3
+
+
+def test_train_from_csv_folder_with_time_column(tmp_path, capsys):
+    for primitive, duration in (("reach", 2.0), ("retract", 1.0)):
+        (tmp_path / "demos" / primitive).mkdir(parents=True)
+        for i in range(3):
+            t = np.linspace(0, duration * (1 + 0.1 * i), 40)
+            rows = "\n".join(f"{a},{np.sin(a)},{np.cos(a)}" for a in t)
+            (tmp_path / "demos" / primitive / f"{i}.csv").write_text("t,shoulder,elbow\n" + rows + "\n")
+    code, out, err = run_cli(["train", tmp_path / "demos", "--out", tmp_path / "lib.npz"], capsys)
+    assert code == 0, err
+    library = ProMPLibrary.load(tmp_path / "lib.npz")
+    assert library.dof_names == ("shoulder", "elbow")
+    assert library["reach"].duration == pytest.approx(2.2) and library["retract"].duration == pytest.approx(1.1)
+    assert "2 primitives x 2 DoFs" in out
+
+
+def test_evaluate_writes_json_and_table(tmp_path, library_path, capsys):
+    np.savez(tmp_path / "test.npz", near=np.stack([PHASE, PHASE ** 2], 1), far=np.stack([PHASE + 1, PHASE], 1))
+    for method in ("library", "baseline"):
+        out_json = tmp_path / f"{method}.json"
+        code, out, err = run_cli(["evaluate", "--library", library_path, tmp_path / "test.npz", "--method", method,
+                                  "--fractions", "0.3,0.6", "--json", out_json], capsys)
+        assert code == 0, err
+        report = json.loads(out_json.read_text())
+        assert report["method"] == method and report["fractions"] == [0.3, 0.6]
+        assert set(report["trajectories"]) == {"near", "far"}
+        for scores in report["trajectories"].values():
+            assert len(scores["mean_distance"]) == len(scores["mahalanobis"]) == 2
+            assert all(np.isfinite(scores["mean_distance"]))
+        assert "near" in out and "dist@0.3" in out
+
+
+def test_evaluate_reads_params_file_including_ros_params_form(tmp_path, library_path, capsys):
+    np.savez(tmp_path / "test.npz", a=np.stack([PHASE, PHASE ** 2], 1))
+    (tmp_path / "p.yaml").write_text("promp_predictor:\n  ros__parameters:\n    horizon: 30\n    approach_decay: 3.0\n")
+    code, _, err = run_cli(["evaluate", "--library", library_path, tmp_path / "test.npz", "--method", "library",
+                            "--params", tmp_path / "p.yaml", "--json", tmp_path / "o.json"], capsys)
+    assert code == 0, err
+
+
+@pytest.mark.parametrize("setup, args, message", [
+    (None, ["evaluate", "--library", "{lib}", "{tmp}/missing.npz", "--method", "library", "--json", "{tmp}/o.json"],
+     "missing.npz: no such file"),
+    (None, ["evaluate", "--library", "{tmp}/nolib.npz", "{tmp}/t.npz", "--method", "library", "--json", "{tmp}/o"],
+     "nolib.npz: no such file"),
+    ("corrupt", ["evaluate", "--library", "{tmp}/bad.npz", "{tmp}/t.npz", "--method", "library", "--json", "{tmp}/o"],
+     "bad.npz: not a readable .npz file"),
+    ("nan", ["evaluate", "--library", "{lib}", "{tmp}/nan.npz", "--method", "library", "--json", "{tmp}/o"],
+     "trajectory 'a': NaN or Inf at sample 7"),
+    ("dofs", ["evaluate", "--library", "{lib}", "{tmp}/dofs.npz", "--method", "baseline", "--json", "{tmp}/o"],
+     "trajectory 'a' has 3 DoFs, the library has 2"),
+    (None, ["evaluate", "--library", "{lib}", "{tmp}/t.npz", "--method", "kalman", "--json", "{tmp}/o"],
+     "argument --method: invalid choice: 'kalman'"),
+    ("params", ["evaluate", "--library", "{lib}", "{tmp}/t.npz", "--method", "baseline", "--params", "{tmp}/p.yaml",
+                "--json", "{tmp}/o"], "unknown parameter 'approach_decay' for method 'baseline'"),
+    ("range", ["evaluate", "--library", "{lib}", "{tmp}/t.npz", "--method", "library", "--params", "{tmp}/r.yaml",
+               "--json", "{tmp}/o"], "parameter 'forgetting_factor' must be in [0.5, 1], got 1.5"),
+    (None, ["evaluate", "--library", "{lib}", "{tmp}/t.npz", "--method", "library", "--fractions", "0.5,1.2",
+            "--json", "{tmp}/o"], "--fractions: every fraction must be in (0, 1)"),
+    ("keys", ["train", "{tmp}/flat.npz", "--out", "{tmp}/l.npz"], "key 'demo1' is not of the form <primitive>/<demo>"),
+    (None, ["train", "{tmp}/t.npz", "--out", "{tmp}/l.txt"], "key 'a' is not of the form"),
+    ("demos", ["train", "{tmp}/demos.npz", "--out", "{tmp}/l.txt"], "unknown library format '.txt'"),
+    (None, ["train", "--out", "{tmp}/l.npz"], "train: give either DEMOS or --bag BAG --topic TOPIC"),
+    (None, ["frobnicate"], "invalid choice: 'frobnicate'"),
+])
+def test_cli_errors_exit_2_with_one_line(tmp_path, library_path, capsys, setup, args, message):
+    np.savez(tmp_path / "t.npz", a=np.stack([PHASE, PHASE], 1))
+    if setup == "corrupt":
+        (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04 broken")
+    elif setup == "nan":
+        values = np.stack([PHASE, PHASE], 1)
+        values[7, 1] = np.nan
+        np.savez(tmp_path / "nan.npz", a=values)
+    elif setup == "dofs":
+        np.savez(tmp_path / "dofs.npz", a=np.stack([PHASE] * 3, 1))
+    elif setup == "params":
+        (tmp_path / "p.yaml").write_text("approach_decay: 2.0\n")
+    elif setup == "range":
+        (tmp_path / "r.yaml").write_text("forgetting_factor: 1.5\n")
+    elif setup == "keys":
+        np.savez(tmp_path / "flat.npz", demo1=PHASE)
+    elif setup == "demos":
+        np.savez(tmp_path / "demos.npz", **{"a/0": PHASE, "a/1": PHASE})
+    filled = [a.format(tmp=tmp_path, lib=library_path) for a in args]
+    code, out, err = run_cli(filled, capsys)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("promp-predictor: error: ")
+    assert message in lines[0]
+    assert "Traceback" not in err
+
+
+def test_console_script_exits_2_without_traceback(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "promp_predictor_ros.cli", "evaluate", "--library",
+                             str(tmp_path / "x.npz"), str(tmp_path / "y.npz"), "--method", "library",
+                             "--json", str(tmp_path / "o.json")], capture_output=True, text=True)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [f"promp-predictor: error: {tmp_path / 'x.npz'}: no such file"]

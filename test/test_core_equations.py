@@ -1,0 +1,232 @@
+"""The core's equations against independent computations."""
+
+import numpy as np
+import pytest
+
+from promp_predictor_ros.core import ProMPLibrary, RBFBasis, blend, condition, fit_weights, make_predictor, train_promp
+from promp_predictor_ros.core.metrics import mahalanobis_error, mean_distance, novelty
+
+PHASE = np.linspace(0.0, 1.0, 100)
+
+
+def bump(center, width, height):
+    return height * np.exp(-0.5 * ((PHASE - center) / width) ** 2)
+
+
+def two_primitive_library(n_basis=20, n_dofs=1, seed=0):
+    rng = np.random.default_rng(seed)
+    demos = {
+        "bump": [np.stack([bump(0.5 + rng.normal(0, 0.02), 0.15, 1 + rng.normal(0, 0.05)) * (1 + d)
+                           for d in range(n_dofs)], axis=1) for _ in range(12)],
+        "ramp": [np.stack([PHASE * (1 + rng.normal(0, 0.05)) + 0.3 * np.sin(3 * PHASE) - d
+                           for d in range(n_dofs)], axis=1) for _ in range(12)],
+    }
+    return ProMPLibrary.train(demos, n_basis=n_basis)
+
+
+def test_basis_is_normalized_with_centers_spanning_the_phase():
+    basis = RBFBasis(12)
+    psi = basis(np.linspace(-0.2, 1.2, 57))
+    np.testing.assert_allclose(psi.sum(axis=1), 1.0)
+    assert psi.shape == (57, 12) and np.all(psi > 0)
+    np.testing.assert_allclose(basis.centers, np.arange(12) / 11)
+    # Each function peaks at its own center (Gaussian of variance 1/M^2 before normalization).
+    assert np.all(np.argmax(basis(basis.centers), axis=1) == np.arange(12))
+    raw = np.exp(-0.5 * (0.3 - basis.centers) ** 2 * 144)
+    np.testing.assert_allclose(basis(0.3)[0], raw / raw.sum())
+
+
+def test_eq1_ridge_regression_matches_lstsq_of_augmented_system():
+    basis = RBFBasis(10)
+    z = np.linspace(0, 1, 40)
+    x = np.stack([np.sin(3 * z), z ** 2], axis=1)
+    ridge = 0.3
+    psi = basis(z)
+    augmented = np.vstack([psi, np.sqrt(ridge) * np.eye(10)])
+    expected = np.linalg.lstsq(augmented, np.vstack([x, np.zeros((10, 2))]), rcond=None)[0].T
+    np.testing.assert_allclose(fit_weights(basis, z, x, ridge), expected, atol=1e-10)
+
+
+def test_promp_mean_and_covariance_are_the_sample_statistics_of_demo_weights():
+    basis = RBFBasis(8)
+    rng = np.random.default_rng(1)
+    demos = [np.stack([np.sin(3 * PHASE + rng.normal(0, .2)), np.cos(PHASE) + rng.normal(0, .1)], 1)
+             for _ in range(6)]
+    promp = train_promp("p", demos, basis, covariance_regularization=0.0)
+    weights = np.array([fit_weights(basis, PHASE, d).reshape(-1) for d in demos])
+    np.testing.assert_allclose(promp.mean.reshape(-1), weights.mean(axis=0))
+    np.testing.assert_allclose(promp.covariance, np.cov(weights.T), atol=1e-12)
+    # Demos of different lengths are normalized to phase: same shape, different sampling.
+    short = [np.sin(3 * np.linspace(0, 1, 30)), np.sin(3 * np.linspace(0, 1, 300))]
+    assert np.allclose(*[fit_weights(basis, np.linspace(0, 1, len(s)), s[:, None]) for s in short], atol=0.05)
+
+
+def test_promp_duration_comes_from_time_stamps_else_one_second():
+    basis = RBFBasis(8)
+    demos = [np.sin(PHASE), np.sin(PHASE)]
+    stamps = [np.linspace(10, 12, 100), np.linspace(0, 3, 100)]
+    assert train_promp("p", demos, basis, timestamps=stamps).duration == pytest.approx(2.5)
+    assert train_promp("p", demos, basis).duration == 1.0
+    single = train_promp("p", demos[:1], basis)
+    np.linalg.cholesky(single.covariance)  # positive definite with one demo
+
+
+def test_eq5_rls_without_forgetting_equals_batch_ridge_regression():
+    library = two_primitive_library(n_basis=15, n_dofs=2)
+    predictor = make_predictor("library", library, forgetting_factor=1.0)
+    z = np.sort(np.random.default_rng(2).uniform(0, 1, 60))
+    x = np.stack([np.sin(4 * z), z ** 3], axis=1)
+    for phase, y in zip(z, x):
+        predictor.update(phase, y)
+    # P_0 = I and w_0 = 0 make RLS the ridge regression with gamma = 1.
+    np.testing.assert_allclose(predictor.target_weights, fit_weights(library.basis, z, x, ridge=1.0), atol=1e-9)
+
+
+def test_eq5_forgetting_weights_old_samples_less():
+    library = two_primitive_library(n_basis=15)
+    z = np.linspace(0, 0.5, 51)
+    x = np.where(z < 0.25, 0.0, 1.0)
+    forgetting = 0.8
+    predictor = make_predictor("library", library, forgetting_factor=forgetting)
+    for phase, y in zip(z, x):
+        predictor.update(phase, [y])
+    # Exponentially weighted ridge: sample i weighs lambda^((z_k - z_i)/0.01); the prior weighs lambda^(z_k/0.01).
+    weights = forgetting ** ((z[-1] - z) / 0.01)
+    psi = library.basis(z)
+    gram = psi.T @ (weights[:, None] * psi) + forgetting ** ((z[-1] - z[0]) / 0.01) * np.eye(15)
+    expected = np.linalg.solve(gram, psi.T @ (weights * x))
+    np.testing.assert_allclose(predictor.target_weights[0], expected, rtol=1e-6, atol=1e-8)
+
+
+def test_eq2_conditioning_equals_the_closed_form_gaussian_posterior():
+    rng = np.random.default_rng(3)
+    n_dofs, n_basis, n_rows = 3, 9, 5
+    root = rng.normal(size=(n_dofs, n_basis, n_basis))
+    covariance = root @ np.swapaxes(root, 1, 2) + 0.1 * np.eye(n_basis)
+    mean = rng.normal(size=(n_dofs, n_basis))
+    rows = RBFBasis(n_basis)(rng.uniform(0, 1, n_rows))
+    values = rng.normal(size=(n_dofs, n_rows))
+    noise = rng.uniform(0.01, 0.5, size=(n_dofs, n_rows))
+    post_mean, post_cov = condition(mean, covariance, rows, values, noise)
+    for d in range(n_dofs):
+        # Information form: Sigma'^-1 = Sigma^-1 + H^T R^-1 H; mu' = Sigma' (Sigma^-1 mu + H^T R^-1 y).
+        precision = np.linalg.inv(covariance[d]) + rows.T @ np.diag(1 / noise[d]) @ rows
+        expected_cov = np.linalg.inv(precision)
+        expected_mean = expected_cov @ (np.linalg.solve(covariance[d], mean[d]) + rows.T @ (values[d] / noise[d]))
+        np.testing.assert_allclose(post_cov[d], expected_cov, atol=1e-9)
+        np.testing.assert_allclose(post_mean[d], expected_mean, atol=1e-8)
+
+
+def test_eq2_zero_rows_are_no_observation():
+    rng = np.random.default_rng(4)
+    root = rng.normal(size=(1, 6, 6))
+    covariance = root @ np.swapaxes(root, 1, 2) + np.eye(6)
+    mean = rng.normal(size=(1, 6))
+    rows = RBFBasis(6)([0.2, 0.7])
+    padded = np.vstack([rows, np.zeros((3, 6))])
+    a = condition(mean, covariance, rows, np.array([[1.0, 2.0]]), np.array([[0.1, 0.2]]))
+    b = condition(mean, covariance, padded, np.array([[1.0, 2.0, 5, 6, 7]]), np.array([[0.1, 0.2, 1, 1, 1]]))
+    np.testing.assert_allclose(a[0], b[0])
+    np.testing.assert_allclose(a[1], b[1])
+
+
+def test_eq13_14_blend_of_one_primitive_unscaled_is_that_primitive():
+    library = two_primitive_library(n_dofs=2)
+    means = library.stacked_means()
+    blocks = np.stack([p.block_covariances() for p in library.primitives])
+    mean, cov = blend(np.array([1.0, 0.0]), np.ones((2, 2)), np.zeros((2, 2)), means, blocks)
+    np.testing.assert_array_equal(mean, means[0])
+    np.testing.assert_array_equal(cov, blocks[0])
+
+
+def test_eq13_14_blend_is_the_law_of_the_weighted_sum():
+    library = two_primitive_library(n_dofs=1)
+    means = library.stacked_means()
+    blocks = np.stack([p.block_covariances() for p in library.primitives])
+    d, u, v = np.array([0.3, 0.7]), np.array([[2.0], [-0.5]]), np.array([[1.0], [3.0]])
+    mean, cov = blend(d, u, v, means, blocks)
+    np.testing.assert_allclose(mean[0], 0.3 * (2 * means[0, 0] + 1) + 0.7 * (-0.5 * means[1, 0] + 3))
+    np.testing.assert_allclose(cov[0], (0.3 * 2) ** 2 * blocks[0, 0] + (0.7 * 0.5) ** 2 * blocks[1, 0])
+
+
+def test_scale_and_shift_fit_recovers_an_affine_copy_of_the_only_primitive():
+    rng = np.random.default_rng(5)
+    library = ProMPLibrary.train({"bump": [bump(0.4 + rng.normal(0, .01), 0.2, 1) for _ in range(8)]}, n_basis=20)
+    truth = 1.8 * library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0] - 0.7
+    predictor = make_predictor("library", library)
+    for k in range(70):
+        prediction = predictor.update(PHASE[k], [truth[k]])
+    assert prediction.contributions == pytest.approx([1.0])
+    assert prediction.scale[0, 0] == pytest.approx(1.8, abs=0.1)
+    assert prediction.shift[0, 0] == pytest.approx(-0.7, abs=0.1)
+    assert mean_distance(prediction, PHASE, truth) < 0.05
+
+
+def test_baseline_conditions_the_most_likely_primitive_on_all_observations():
+    library = two_primitive_library(n_basis=10, n_dofs=2)
+    truth = library.primitives[1].trajectory(library.basis, PHASE)[0] + 0.01
+    predictor = make_predictor("baseline", library, observation_noise=0.05)
+    for k in range(30):
+        prediction = predictor.update(PHASE[k], truth[k])
+    assert prediction.chosen == 1 and prediction.contributions.tolist() == [0.0, 1.0]
+    # Gain form of Eq. 2 over the full D*M covariance with every observation stacked as a via-point.
+    promp = library.primitives[1]
+    psi = library.basis(PHASE[:30])
+    rows = np.kron(np.eye(2), psi)                                   # DoF-major stacking
+    noise = np.repeat((0.05 * library.data_scale()) ** 2, 30)
+    innovation = rows @ promp.covariance @ rows.T + np.diag(noise)
+    gain = promp.covariance @ rows.T @ np.linalg.inv(innovation)
+    expected_mean = promp.mean.reshape(-1) + gain @ (truth[:30].T.reshape(-1) - rows @ promp.mean.reshape(-1))
+    expected_cov = promp.covariance - gain @ rows @ promp.covariance
+    np.testing.assert_allclose(prediction.weight_mean.reshape(-1), expected_mean, atol=1e-6)
+    for d in range(2):
+        block = slice(10 * d, 10 * d + 10)
+        np.testing.assert_allclose(prediction.weight_covariance[d], expected_cov[block, block], atol=1e-8)
+
+
+def test_library_method_beats_baseline_on_shifted_primitive_and_matches_in_library():
+    library = two_primitive_library()
+    in_library = library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0]
+    errors = {}
+    for name, truth in {"in_library": in_library, "shifted": in_library + 1.5}.items():
+        for method in ("library", "baseline"):
+            predictor = make_predictor(method, library)
+            for k in range(50):
+                prediction = predictor.update(PHASE[k], [truth[k]])
+            errors[name, method] = mean_distance(prediction, PHASE, truth)
+    assert errors["shifted", "library"] < 0.5 * errors["shifted", "baseline"]
+    assert errors["in_library", "library"] < 0.1
+    assert errors["in_library", "baseline"] < 0.1
+
+
+def test_metrics_against_direct_computation():
+    library = two_primitive_library()
+    predictor = make_predictor("library", library)
+    truth = np.sin(3 * PHASE)
+    for k in range(40):
+        prediction = predictor.update(PHASE[k], [truth[k]])
+    mean, variance = prediction.evaluate(PHASE[40:])
+    assert mean_distance(prediction, PHASE, truth) == pytest.approx(np.mean(np.abs(mean[:, 0] - truth[40:])))
+    assert mahalanobis_error(prediction, PHASE, truth) == pytest.approx(
+        np.mean(np.abs(mean[:, 0] - truth[40:]) / np.sqrt(variance[:, 0])))
+    promp = library.primitives[0]
+    result = novelty(promp, library.basis, PHASE, truth, observation_variance=[0.01])
+    prim_mean, prim_var = promp.trajectory(library.basis, PHASE)
+    distance = np.abs(truth - prim_mean[:, 0])
+    assert result["n_d"] == pytest.approx((distance.mean(), distance.std()))
+    maha = distance / np.sqrt(prim_var[:, 0] + 0.01)
+    assert result["n_m"] == pytest.approx((maha.mean(), maha.std()))
+    assert novelty(promp, library.basis, PHASE, prim_mean, [0.01])["n_d"] == (0.0, 0.0)
+
+
+def test_prediction_grid_and_shapes():
+    library = two_primitive_library(n_dofs=3)
+    for method in ("library", "baseline"):
+        prediction = make_predictor(method, library, horizon=37).update(0.1, [0.0, 0.5, -1.0])
+        assert prediction.phase.shape == (37,) and prediction.phase[0] == 0 and prediction.phase[-1] == 1
+        assert prediction.mean.shape == prediction.variance.shape == (37, 3)
+        assert prediction.contributions.shape == (2,) and prediction.scale.shape == (2, 3)
+        assert prediction.contributions.sum() == pytest.approx(1.0)
+        mean, variance = prediction.evaluate(prediction.phase)
+        np.testing.assert_allclose(mean, prediction.mean)
+        np.testing.assert_allclose(variance, prediction.variance)

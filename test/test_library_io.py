@@ -1,0 +1,114 @@
+"""Library files: exact npz <-> yaml round trip and clear errors for bad files."""
+
+import numpy as np
+import pytest
+import yaml
+
+from promp_predictor_ros.core import LibraryFormatError, ProMPLibrary
+
+PHASE = np.linspace(0, 1, 80)
+
+
+@pytest.fixture
+def library():
+    rng = np.random.default_rng(7)
+    demos = {"reach": [np.stack([np.sin(2 * PHASE) + rng.normal(0, .05), PHASE ** 2 * rng.uniform(.9, 1.1)], 1)
+                       for _ in range(5)],
+             "wave": [np.stack([np.cos(5 * PHASE) * rng.uniform(.9, 1.1), -PHASE + rng.normal(0, .05)], 1)
+                      for _ in range(4)]}
+    stamps = {"reach": [np.linspace(0, 2.0, 80)] * 5, "wave": [np.linspace(0, 1.5, 80)] * 4}
+    return ProMPLibrary.train(demos, n_basis=9, timestamps=stamps, dof_names=["x", "y"])
+
+
+def assert_same(a, b):
+    assert a.names == b.names and a.dof_names == b.dof_names and a.basis == b.basis
+    for p, q in zip(a.primitives, b.primitives):
+        np.testing.assert_array_equal(p.mean, q.mean)
+        np.testing.assert_array_equal(p.covariance, q.covariance)
+        assert p.duration == q.duration and p.n_demos == q.n_demos
+
+
+def test_npz_yaml_round_trip_is_exact(library, tmp_path):
+    library.save(tmp_path / "lib.npz")
+    from_npz = ProMPLibrary.load(tmp_path / "lib.npz")
+    from_npz.save(tmp_path / "lib.yaml")
+    from_yaml = ProMPLibrary.load(tmp_path / "lib.yaml")
+    assert_same(library, from_npz)
+    assert_same(library, from_yaml)
+    from_yaml.save(tmp_path / "again.npz")
+    assert_same(library, ProMPLibrary.load(tmp_path / "again.npz"))
+    assert library["reach"].duration == pytest.approx(2.0) and library.duration == pytest.approx(1.75)
+
+
+def test_yaml_is_human_readable(library, tmp_path):
+    library.save(tmp_path / "lib.yaml")
+    document = yaml.safe_load((tmp_path / "lib.yaml").read_text())
+    assert document["format_version"] == 1 and document["basis"]["n_basis"] == 9
+    assert [p["name"] for p in document["primitives"]] == ["reach", "wave"]
+    assert len(document["primitives"][0]["mean"]) == 2 and len(document["primitives"][0]["mean"][0]) == 9
+
+
+def _edit_yaml(library, tmp_path, edit):
+    path = tmp_path / "lib.yaml"
+    library.save(path)
+    document = yaml.safe_load(path.read_text())
+    edit(document)
+    path.write_text(yaml.safe_dump(document))
+    return path
+
+
+def _edit_npz(library, tmp_path, **changes):
+    content = {k: np.asarray(v) for k, v in library.to_dict().items()}
+    content.update(changes)
+    path = tmp_path / "lib.npz"
+    np.savez(path, **content)
+    return path
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: d["primitives"][1].__setitem__("covariance", (-np.eye(18)).tolist()),
+     "field 'covariances[1]' (wave): not positive definite"),
+    (lambda d: d["primitives"][0]["mean"][0].__setitem__(3, float("nan")), "field 'means': contains NaN or Inf"),
+    (lambda d: d["primitives"][1].__setitem__("n_basis", 12), "field 'primitives[1].n_basis'"),
+    (lambda d: d.__setitem__("format_version", 7), "field 'format_version': version 7 is not supported"),
+    (lambda d: d["primitives"][0].pop("covariance"), "field 'primitives[0].covariance': missing"),
+    (lambda d: d["primitives"][0].__setitem__("mean", [[1.0, 2.0]]), "field 'primitives[*].mean'"),
+    (lambda d: d["primitives"][0].__setitem__("duration", -1.0), "field 'durations'"),
+])
+def test_bad_yaml_names_file_and_field(library, tmp_path, edit, message):
+    path = _edit_yaml(library, tmp_path, edit)
+    with pytest.raises(LibraryFormatError) as error:
+        ProMPLibrary.load(path)
+    assert str(path) in str(error.value) and message in str(error.value)
+
+
+def test_bad_npz_names_file_and_field(library, tmp_path):
+    covariances = library.stacked_covariances().copy()
+    covariances[0, 0, 1] += 1.0
+    path = _edit_npz(library, tmp_path, covariances=covariances)
+    with pytest.raises(LibraryFormatError, match=r"lib\.npz: field 'covariances\[0\]' \(reach\): not symmetric"):
+        ProMPLibrary.load(path)
+    path = _edit_npz(library, tmp_path, means=library.stacked_means()[:, :, :5])
+    with pytest.raises(LibraryFormatError, match=r"field 'means': shape \(2, 2, 5\), expected \(2, 2, 9\)"):
+        ProMPLibrary.load(path)
+
+
+def test_unreadable_files(tmp_path):
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(LibraryFormatError, match="junk.npz: not a readable .npz file"):
+        ProMPLibrary.load(tmp_path / "junk.npz")
+    (tmp_path / "junk.yaml").write_text("a: [unclosed")
+    with pytest.raises(LibraryFormatError, match="junk.yaml: not a readable YAML file"):
+        ProMPLibrary.load(tmp_path / "junk.yaml")
+    with pytest.raises(LibraryFormatError, match="missing.npz: no such file"):
+        ProMPLibrary.load(tmp_path / "missing.npz")
+    with pytest.raises(LibraryFormatError, match="unknown library format '.txt'"):
+        ProMPLibrary.load(tmp_path / "lib.txt")
+
+
+def test_pickled_npz_is_refused(library, tmp_path):
+    content = {k: np.asarray(v) for k, v in library.to_dict().items()}
+    content["names"] = np.array(["reach", "wave"], dtype=object)
+    np.savez(tmp_path / "lib.npz", **content)
+    with pytest.raises(LibraryFormatError, match="not a readable .npz file"):
+        ProMPLibrary.load(tmp_path / "lib.npz")
