@@ -48,7 +48,7 @@ SESSION_PARAMETERS = (
     ParameterSpec("start_speed", 0.05, 0.0, 1e6,
                   "speed (Euclidean norm over the DoFs, input units per second) above which a movement "
                   "starts, and below which the body rests, in start_mode 'motion'", low_open=True),
-    ParameterSpec("rest_time", 0.3, 0.0, 3600.0,
+    ParameterSpec("rest_time", 0.5, 0.0, 3600.0,
                   "seconds below start_speed that end a movement in start_mode 'motion'", low_open=True),
     ParameterSpec("overrun", 0.2, 0.0, 10.0,
                   "a movement ends when its phase passes 1 + overrun"),

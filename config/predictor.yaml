@@ -1,0 +1,56 @@
+# Defaults of the promp_predictor node, written by `predictor_node --write-params FILE`.
+#   ros2 run promp_predictor_ros predictor_node --ros-args --params-file config/predictor.yaml
+promp_predictor:
+  ros__parameters:
+    # read-only: library file (.npz or .yaml); a relative path is looked up in the working directory, then in the package's share directory
+    library_path: "config/arm_library.npz"
+    # read-only: message type of 'observations': joint_state or point
+    input_type: "joint_state"
+    # read-only: joint_state input: joints to predict, in this order; unset or empty takes every joint of the message, in message order
+    # joint_names: []
+    # read-only: point input: the coordinates to predict, e.g. 'xy'
+    point_axes: "xy"
+    # frame of ~/path and ~/markers when the input header has no frame_id
+    frame_id: "world"
+    # 'library': the paper's library method (Oikonomou et al. 2024); 'baseline': classify and condition (Dermy et al. 2017)
+    method: "library"
+    # 'service': a movement starts at the first sample after start-up or after ~/reset; once it ends, samples are ignored until the next ~/reset; 'first_sample': as 'service', but after a movement ends the next sample starts a new one; 'motion': a movement starts when the speed exceeds start_speed after a rest (the last rest sample is its phase 0) and ends after rest_time below start_speed
+    start_mode: "service"
+    # movement duration in seconds that maps time to phase; 0 uses the library's mean duration; range [0, 86400]
+    duration: 0.0
+    # speed (Euclidean norm over the DoFs, input units per second) above which a movement starts, and below which the body rests, in start_mode 'motion'; range (0, 1e+06]
+    start_speed: 0.05
+    # seconds below start_speed that end a movement in start_mode 'motion'; range (0, 3600]
+    rest_time: 0.5
+    # a movement ends when its phase passes 1 + overrun; range [0, 10]
+    overrun: 0.2
+    # most predictions published per second of stamp time; 0 publishes after every sample; range [0, 100000]
+    publish_rate: 0.0
+    # most trajectory, path and marker messages per second of stamp time (they cost far more to build than the arrays); 0 sends them with every published prediction; range [0, 100000]
+    display_rate: 30.0
+    # half-width of the lower/upper band in standard deviations; range [0, 100]
+    band_sigma: 2.0
+    # RLS forgetting factor lambda of the target weights (Eq. 5), per 1 % of phase; range [0.5, 1]
+    forgetting_factor: 0.95
+    # RLS forgetting factor of the scale/shift fit (Eqs. 4, 8), per 1 % of phase; range [0.5, 1]
+    fit_forgetting_factor: 0.9
+    # decay rate r of the approach coefficients away from the current phase (Eq. 7); range [0, 1000]
+    approach_decay: 10.0
+    # weight h1 of the continuity row of the fit (Eq. 8); range [0, 1e+06]
+    continuity_weight: 10.0
+    # weight h2 of the soft constraint on the scale u_n (Eq. 8); range (0, 1e+06]
+    scale_penalty: 0.1
+    # standard deviation of the most recent via-point, as a fraction of each DoF's range (sqrt of r1 in Eq. 15); range [0.0001, 10]
+    noise_base: 0.02
+    # growth rate r2 of the via-point variance with age in phase (Eq. 15); range [0, 1000]
+    noise_growth: 20.0
+    # standard deviation of the prior p(X'_n) on the scale u_n around 1 (Eq. 10; the paper's uniform prior is the upper end); range [0.001, 1000]
+    scale_prior_std: 1000.0
+    # standard deviation of the prior p(X'_n) on the shift v_n around 0, as a fraction of each DoF's range (Eq. 10; the paper's uniform prior is the upper end); range [0.001, 1000]
+    shift_prior_std: 1000.0
+    # standard deviation of the target-weight estimate, as a fraction of each DoF's range (sigma_w-hat of Eq. 11); range [0.0001, 10]
+    target_noise: 0.05
+    # standard deviation of the sensor noise, as a fraction of each DoF's range in the library (Sigma_y of Eq. 2, Sigma_o of Eq. 16); range [0.0001, 10]
+    observation_noise: 0.01
+    # number of phases in [0, 1] at which the prediction is returned; range [2, 100000]
+    horizon: 100

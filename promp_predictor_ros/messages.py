@@ -1,0 +1,219 @@
+"""ROS messages of a prediction: what the node publishes and the offline replay records.
+
+Every builder is a pure function of a core :class:`~promp_predictor_ros.core.Prediction`
+and a header; :func:`prediction_messages` assembles all topics of one
+published sample from a :class:`~promp_predictor_ros.session.PredictionSession`
+and its :class:`~promp_predictor_ros.session.Outcome`.
+
+Array layouts (``std_msgs/Float64MultiArray``, data row-major, ``data_offset`` 0,
+strides as ``std_msgs/MultiArrayLayout`` defines them: ``dim[i].stride`` is the
+product of the sizes of dimensions i and after):
+
+=================  ==========================================  =====================================
+topic              dim[0]                                      dim[1]
+=================  ==========================================  =====================================
+``mean``           ``time`` T, stride T*D                      ``dof`` D, stride D
+``lower/upper``    as ``mean``: mean -/+ band_sigma * std
+``variance``       as ``mean``
+``phase``          ``time`` T, stride T: the horizon's phases
+``coefficients``   ``primitive`` N, stride N*(1+2D)            ``coefficient`` 1+2D, stride 1+2D
+=================  ==========================================  =====================================
+
+A row of ``coefficients`` is ``[contribution, scale_1 .. scale_D, shift_1 .. shift_D]``
+of one primitive (d_n, u_n, v_n of Eqs. 8 and 12), primitives in library
+order. ``Float64MultiArray`` has no header: the arrays of one sample are
+published together, right before the stamped trajectory/path and markers.
+"""
+
+from __future__ import annotations
+
+import array
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import Point, PoseStamped
+from nav_msgs.msg import Path
+from std_msgs.msg import ColorRGBA, Float64MultiArray, Header, MultiArrayDimension, MultiArrayLayout
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
+
+MEAN_COLOR = ColorRGBA(r=0.12, g=0.47, b=0.71, a=1.0)
+BAND_COLOR = ColorRGBA(r=0.12, g=0.47, b=0.71, a=0.35)
+TEXT_COLOR = ColorRGBA(r=0.9, g=0.9, b=0.9, a=1.0)
+
+
+def time_message(seconds: float) -> Time:
+    """Float seconds as ``builtin_interfaces/Time`` (nanoseconds rounded)."""
+    nanoseconds = round(seconds * 1e9)
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def duration_message(seconds: float) -> Duration:
+    """Non-negative float seconds as ``builtin_interfaces/Duration``."""
+    nanoseconds = round(seconds * 1e9)
+    return Duration(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def multi_array(values: np.ndarray, labels) -> Float64MultiArray:
+    """``values`` as a Float64MultiArray, one labelled dimension per axis, row-major."""
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    if values.ndim != len(labels):
+        raise ValueError(f"{values.ndim}-D values need {values.ndim} labels, got {list(labels)}")
+    strides = np.cumprod(values.shape[::-1])[::-1]
+    dims = [MultiArrayDimension(label=label, size=int(size), stride=int(stride))
+            for label, size, stride in zip(labels, values.shape, strides)]
+    data = array.array("d")
+    data.frombytes(values.tobytes())
+    return Float64MultiArray(layout=MultiArrayLayout(dim=dims, data_offset=0), data=data)
+
+
+def coefficients_array(prediction) -> Float64MultiArray:
+    """Per primitive ``[contribution, scale (D), shift (D)]``, layout ``primitive`` x ``coefficient``."""
+    table = np.hstack([prediction.contributions[:, None], prediction.scale, prediction.shift])
+    return multi_array(table, ("primitive", "coefficient"))
+
+
+def joint_trajectory(prediction, header: Header, joint_names, duration: float) -> JointTrajectory:
+    """The predicted mean from the last observation on, as a JointTrajectory.
+
+    Its points are the horizon phases after the observed one;
+    ``time_from_start`` counts from ``header.stamp`` (the observation),
+    ``(phase - observed_phase) * duration``, with ``duration`` the seconds from
+    phase 0 to 1. Once the movement has passed phase 1 the trajectory has no
+    points.
+    """
+    ahead = prediction.phase > prediction.observed_phase
+    offsets = (prediction.phase[ahead] - prediction.observed_phase) * duration
+    points = [JointTrajectoryPoint(positions=array.array("d", row.tobytes()), time_from_start=duration_message(t))
+              for row, t in zip(prediction.mean[ahead], offsets.tolist())]
+    return JointTrajectory(header=header, joint_names=list(joint_names), points=points)
+
+
+def points_3d(values: np.ndarray, axes: str, fill) -> np.ndarray:
+    """(T, 3) points with the coordinates ``axes`` from ``values`` (T, len(axes)), the others from ``fill``."""
+    points = np.tile(np.asarray(fill, dtype=float), (len(values), 1))
+    points[:, ["xyz".index(axis) for axis in axes]] = values
+    return points
+
+
+def path(prediction, header: Header, axes: str, fill, movement_start: float, duration: float) -> Path:
+    """The predicted mean of a point as a nav_msgs/Path over the whole movement.
+
+    Each pose is stamped ``movement_start + phase * duration``; coordinates not
+    in ``axes`` are taken from ``fill`` (the observed point); orientations are
+    the identity.
+    """
+    poses = []
+    for (x, y, z), phase in zip(points_3d(prediction.mean, axes, fill).tolist(), prediction.phase.tolist()):
+        pose = PoseStamped(header=Header(stamp=time_message(movement_start + phase * duration),
+                                         frame_id=header.frame_id))
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
+        pose.pose.orientation.w = 1.0
+        poses.append(pose)
+    return Path(header=header, poses=poses)
+
+
+def _points(xyz: np.ndarray) -> list:
+    return [Point(x=x, y=y, z=z) for x, y, z in xyz.tolist()]
+
+
+def _marker(header: Header, namespace: str, index: int, kind: int, width: float, color: ColorRGBA) -> Marker:
+    marker = Marker(header=header, ns=namespace, id=index, type=kind, action=Marker.ADD, color=color)
+    marker.pose.orientation.w = 1.0
+    marker.scale.x = marker.scale.y = marker.scale.z = width
+    return marker
+
+
+def point_markers(prediction, lower, upper, header: Header, axes: str, fill, width: float) -> MarkerArray:
+    """Mean (LINE_STRIP, ns ``mean``) and band (LINE_LIST error bars along each axis, ns ``band``) in space."""
+    mean = points_3d(prediction.mean, axes, fill)
+    bars = []
+    for column, axis in enumerate(axes):
+        low, high = mean.copy(), mean.copy()
+        low[:, "xyz".index(axis)], high[:, "xyz".index(axis)] = lower[:, column], upper[:, column]
+        bars.append(np.stack([low, high], axis=1).reshape(-1, 3))
+    mean_marker = _marker(header, "mean", 0, Marker.LINE_STRIP, width, MEAN_COLOR)
+    mean_marker.points = _points(mean)
+    band_marker = _marker(header, "band", 0, Marker.LINE_LIST, 0.5 * width, BAND_COLOR)
+    band_marker.points = _points(np.concatenate(bars))
+    return MarkerArray(markers=[mean_marker, band_marker])
+
+
+def joint_markers(prediction, lower, upper, header: Header, joint_names, duration: float,
+                  lane_spacing: float, width: float) -> MarkerArray:
+    """A strip chart in the x-y plane: x is time since the movement start (s), y the joint value.
+
+    Joint j is drawn in lane ``y + j * lane_spacing``: its mean as a LINE_STRIP
+    (ns ``mean``, id j), its band as a filled TRIANGLE_LIST (ns ``band``, id j)
+    and its name as text (ns ``label``, id j) at the lane's start.
+    """
+    time = prediction.phase * duration
+    markers = []
+    for j, name in enumerate(joint_names):
+        offset = j * lane_spacing
+        mean_marker = _marker(header, "mean", j, Marker.LINE_STRIP, width, MEAN_COLOR)
+        mean_marker.points = _points(np.c_[time, prediction.mean[:, j] + offset, np.zeros_like(time)])
+        low = np.c_[time, lower[:, j] + offset, np.zeros_like(time)]
+        high = np.c_[time, upper[:, j] + offset, np.zeros_like(time)]
+        # Two triangles per segment: (low_t, high_t, low_t+1) and (high_t, high_t+1, low_t+1).
+        triangles = np.stack([low[:-1], high[:-1], low[1:], high[:-1], high[1:], low[1:]], axis=1)
+        band_marker = _marker(header, "band", j, Marker.TRIANGLE_LIST, 1.0, BAND_COLOR)
+        band_marker.points = _points(triangles.reshape(-1, 3))
+        label = _marker(header, "label", j, Marker.TEXT_VIEW_FACING, 2.0 * width + 0.3 * lane_spacing, TEXT_COLOR)
+        label.text = name
+        label.pose.position.x, label.pose.position.y = -0.05 * duration, offset
+        markers += [mean_marker, band_marker, label]
+    return MarkerArray(markers=markers)
+
+
+def prediction_messages(session, outcome, header, frame_id: str = "world", point=None) -> dict:
+    """All messages of one published sample, keyed by topic name relative to the node.
+
+    Parameters
+    ----------
+    session : PredictionSession
+    outcome : Outcome
+        A published outcome of ``session``.
+    header : std_msgs/Header-like
+        The input's header (``stamp.sec``, ``stamp.nanosec``, ``frame_id``);
+        every stamped message carries its stamp.
+    frame_id : str
+        Frame of the path and markers when the input header has none.
+    point : geometry_msgs/Point-like, optional
+        The observed point (point input): coordinates not in ``point_axes``
+        are drawn at its values.
+
+    Returns
+    -------
+    dict
+        ``mean``, ``lower``, ``upper``, ``variance``, ``phase`` and
+        ``coefficients`` always; with ``outcome.display`` also ``trajectory``
+        (joint input) or ``path`` (point input), and ``markers``.
+    """
+    prediction = outcome.prediction
+    lower, upper = session.band(prediction)
+    messages = {
+        "mean": multi_array(prediction.mean, ("time", "dof")),
+        "lower": multi_array(lower, ("time", "dof")),
+        "upper": multi_array(upper, ("time", "dof")),
+        "variance": multi_array(prediction.variance, ("time", "dof")),
+        "phase": multi_array(prediction.phase, ("time",)),
+        "coefficients": coefficients_array(prediction),
+    }
+    if not outcome.display:
+        return messages
+    stamped = Header(stamp=Time(sec=header.stamp.sec, nanosec=header.stamp.nanosec),
+                     frame_id=header.frame_id or frame_id)
+    scale = float(session.library.data_scale().max())
+    width = 0.01 * scale
+    duration = session.duration
+    if session.input_type == "joint_state":
+        names = session.joint_names or session.library.dof_names
+        messages["trajectory"] = joint_trajectory(prediction, stamped, names, duration)
+        messages["markers"] = joint_markers(prediction, lower, upper, stamped, names, duration,
+                                            lane_spacing=1.5 * scale, width=width)
+    else:
+        fill = (0.0, 0.0, 0.0) if point is None else (point.x, point.y, point.z)
+        messages["path"] = path(prediction, stamped, session.point_axes, fill, session.movement_start, duration)
+        messages["markers"] = point_markers(prediction, lower, upper, stamped, session.point_axes, fill, width)
+    return messages

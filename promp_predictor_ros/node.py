@@ -1,0 +1,353 @@
+"""The ``promp_predictor`` ROS 2 node: a thin shell around :class:`~promp_predictor_ros.session.PredictionSession`.
+
+It subscribes to ``observations`` (``sensor_msgs/JointState`` or
+``geometry_msgs/PointStamped``), feeds every message to the session and
+publishes what :func:`~promp_predictor_ros.messages.prediction_messages`
+builds. Run ``predictor_node --help`` for the topics, services and parameters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Path as PathMessage
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from .core import LibraryFormatError, ProMPLibrary
+from .messages import prediction_messages
+from .session import CHOICES, DROP_REASONS, INPUT_TYPES, NUMERIC_PARAMETERS, PredictionSession, check_point_axes
+
+NODE_NAME = "promp_predictor"
+PACKAGE = "promp_predictor_ros"
+DEFAULT_LIBRARY = "config/arm_library.npz"
+DIAGNOSTICS_PERIOD = 1.0
+#: Least seconds between two warnings about dropped samples of one reason.
+WARNING_PERIOD = 2.0
+
+ARRAY_TOPICS = ("mean", "lower", "upper", "variance", "phase", "coefficients")
+RCLError = rclpy_implementation.RCLError
+
+
+def _choices_text(name: str) -> str:
+    return "; ".join(f"'{value}': {meaning}" for value, meaning in CHOICES[name].items())
+
+
+@dataclass(frozen=True)
+class TextParameter:
+    """A parameter that is not a number: default (None: unset), description, whether fixed at start-up."""
+
+    default: object
+    description: str
+    read_only: bool = False
+
+
+#: The node's non-numeric parameters (the numeric ones are ``session.NUMERIC_PARAMETERS``).
+#: ``library_path`` is read-only but re-read by ``~/reload_library``.
+TEXT_PARAMETERS = {
+    "library_path": TextParameter(DEFAULT_LIBRARY, "library file (.npz or .yaml); a relative path is looked up in "
+                                                   "the working directory, then in the package's share directory",
+                                  read_only=True),
+    "input_type": TextParameter("joint_state", f"message type of 'observations': {' or '.join(INPUT_TYPES)}",
+                                read_only=True),
+    "joint_names": TextParameter(None, "joint_state input: joints to predict, in this order; unset or empty takes "
+                                       "every joint of the message, in message order", read_only=True),
+    "point_axes": TextParameter("xy", "point input: the coordinates to predict, e.g. 'xy'", read_only=True),
+    "frame_id": TextParameter("world", "frame of ~/path and ~/markers when the input header has no frame_id"),
+    "method": TextParameter("library", _choices_text("method")),
+    "start_mode": TextParameter("service", _choices_text("start_mode")),
+}
+
+
+def resolve_library_path(path: str) -> Path:
+    """``path`` as given when it exists or is absolute, else inside the installed package's share directory."""
+    candidate = Path(path).expanduser()
+    if candidate.is_absolute() or candidate.exists():
+        return candidate
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+        share = Path(get_package_share_directory(PACKAGE))
+    except (ImportError, PackageNotFoundError, ValueError):
+        return candidate
+    return share / candidate if (share / candidate).exists() else candidate
+
+
+def _descriptor(spec) -> ParameterDescriptor:
+    """A ParameterDescriptor with the range of a core ParameterSpec."""
+    descriptor = ParameterDescriptor(description=f"{spec.description}; range {spec.range_text()}")
+    if spec.integer:
+        descriptor.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
+    else:
+        descriptor.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high),
+                                                              step=0.0)]
+    return descriptor
+
+
+class PredictorNode(Node):
+    """Predicts, after every observation, how the movement under way continues.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
+
+    Raises
+    ------
+    LibraryFormatError, ValueError
+        When the library cannot be loaded or the parameters do not fit it.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        values = self._declare_parameters()
+        self._library_path = values.pop("library_path")
+        self._frame_id = values.pop("frame_id")
+        library = ProMPLibrary.load(resolve_library_path(self._library_path))
+        self.session = PredictionSession(library, input_type=values.pop("input_type"),
+                                         joint_names=values.pop("joint_names"),
+                                         point_axes=values.pop("point_axes"), **values)
+        self._check_joint_names(library)
+
+        point_input = self.session.input_type == "point"
+        self._outputs = {name: self.create_publisher(Float64MultiArray, f"~/{name}", 10) for name in ARRAY_TOPICS}
+        if point_input:
+            self._outputs["path"] = self.create_publisher(PathMessage, "~/path", 10)
+        else:
+            self._outputs["trajectory"] = self.create_publisher(JointTrajectory, "~/trajectory", 10)
+        self._outputs["markers"] = self.create_publisher(MarkerArray, "~/markers", 10)
+        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(PointStamped if point_input else JointState, "observations",
+                                 self._on_observation, qos_profile_sensor_data)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(Trigger, "~/reload_library", self._on_reload_library)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+
+        self._drop_loggers = {reason: self.get_logger().get_child(reason) for reason in DROP_REASONS}
+        self._latencies = []
+        self._window_start = time.monotonic()
+        self._window_counts = dict(self.session.counts)
+        self._window_drops = dict(self.session.drops)
+        self.get_logger().info(
+            f"library {self._library_path}: {len(library)} primitives ({', '.join(library.names)}) x "
+            f"{library.n_dofs} DoFs, {self.session.duration:.3g} s; method {self.session.method}, "
+            f"start_mode {self.session.parameters['start_mode']}, input {self.session.input_type}")
+
+    # --------------------------------------------------------------- parameters
+    def _declare_parameters(self) -> dict:
+        for name, parameter in TEXT_PARAMETERS.items():
+            default = Parameter.Type.STRING_ARRAY if parameter.default is None else parameter.default
+            self.declare_parameter(name, default, ParameterDescriptor(description=parameter.description,
+                                                                      read_only=parameter.read_only))
+        for name, spec in NUMERIC_PARAMETERS.items():
+            self.declare_parameter(name, int(spec.default) if spec.integer else float(spec.default), _descriptor(spec))
+        values = {name: self.get_parameter_or(name).value
+                  for name in (*TEXT_PARAMETERS, *NUMERIC_PARAMETERS)}
+        values["joint_names"] = tuple(values["joint_names"] or ())           # unset: every joint
+        if values["input_type"] == "point":
+            check_point_axes(values["point_axes"])
+        return values
+
+    def _check_joint_names(self, library: ProMPLibrary) -> None:
+        names = self.session.joint_names
+        if self.session.input_type == "joint_state" and names and tuple(names) != tuple(library.dof_names):
+            self.get_logger().warning(f"joint_names {list(names)} differ from the library's DoF names "
+                                      f"{list(library.dof_names)}: joint i is predicted with DoF i")
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        changes = {p.name: p.value for p in parameters if p.name in CHOICES or p.name in NUMERIC_PARAMETERS}
+        try:
+            self.session.configure(**changes)
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        for parameter in parameters:
+            if parameter.name == "frame_id":
+                self._frame_id = parameter.value
+        if changes:
+            self.get_logger().info("parameters changed: " + ", ".join(f"{k}={v}" for k, v in changes.items()))
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ samples
+    def _on_observation(self, message) -> None:
+        begin = time.perf_counter()
+        outcome = self.session.step_message(message)
+        if outcome.status == "dropped":
+            self._drop_loggers[outcome.reason].warning(
+                f"dropped a sample ({DROP_REASONS[outcome.reason]}): {outcome.detail}; "
+                f"{self.session.drops[outcome.reason]} dropped for this reason so far",
+                throttle_duration_sec=WARNING_PERIOD)
+            return
+        if outcome.ended:
+            self.get_logger().info(f"movement {self.session.counts['movements']} ended ({outcome.ended})")
+        if outcome.started:
+            self.get_logger().info(f"movement {self.session.counts['movements']} started")
+        if outcome.publish:
+            point = message.point if self.session.input_type == "point" else None
+            messages = prediction_messages(self.session, outcome, message.header, self._frame_id, point)
+            for name, built in messages.items():
+                self._outputs[name].publish(built)
+        if outcome.prediction is not None:
+            self._latencies.append(time.perf_counter() - begin)
+
+    # ----------------------------------------------------------------- services
+    def _on_reset(self, request, response):
+        self.session.reset()
+        response.success = True
+        response.message = ("movement reset; the next sample starts a new one"
+                            if self.session.parameters["start_mode"] != "motion"
+                            else "movement reset; the next motion after a rest starts a new one")
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_reload_library(self, request, response):
+        path = resolve_library_path(self._library_path)
+        try:
+            library = self.session.reload_library(path)
+        except LibraryFormatError as error:
+            response.success = False
+            response.message = f"kept the old library: {error}"
+            self.get_logger().error(response.message)
+            return response
+        response.success = True
+        response.message = (f"loaded {path}: {len(library)} primitives ({', '.join(library.names)}) x "
+                            f"{library.n_dofs} DoFs, {library.duration:.3g} s")
+        self.get_logger().info(response.message)
+        return response
+
+    # -------------------------------------------------------------- diagnostics
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """Counts since start-up, and input rate and update latency over the last period."""
+        now = time.monotonic()
+        elapsed = max(now - self._window_start, 1e-9)
+        session = self.session
+        received = session.counts["received"] - self._window_counts["received"]
+        dropped = sum(session.drops.values()) - sum(self._window_drops.values())
+        latencies = np.array(self._latencies) * 1e3
+        values = {
+            "method": session.method,
+            "start_mode": session.parameters["start_mode"],
+            "library": self._library_path,
+            "in_movement": str(session.in_movement),
+            **{name: str(count) for name, count in session.counts.items()},
+            **{f"dropped_{reason}": str(count) for reason, count in session.drops.items()},
+            "input_rate_hz": f"{received / elapsed:.1f}",
+            "update_latency_median_ms": f"{np.median(latencies):.3f}" if latencies.size else "n/a",
+            "update_latency_max_ms": f"{latencies.max():.3f}" if latencies.size else "n/a",
+        }
+        if dropped:
+            level, text = DiagnosticStatus.WARN, f"dropped {dropped} of {received} samples in the last {elapsed:.1f} s"
+        elif session.in_movement:
+            level, text = DiagnosticStatus.OK, "predicting"
+        else:
+            level, text = DiagnosticStatus.OK, "waiting for a movement"
+        self._window_start, self._latencies = now, []
+        self._window_counts, self._window_drops = dict(session.counts), dict(session.drops)
+        return DiagnosticStatus(level=level, name=f"{self.get_name()}: prediction", message=text,
+                                hardware_id=self.get_fully_qualified_name(),
+                                values=[KeyValue(key=k, value=v) for k, v in values.items()])
+
+    def _publish_diagnostics(self) -> None:
+        array = DiagnosticArray(status=[self.diagnostic_status()])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(array)
+
+
+def usage() -> str:
+    """What ``predictor_node --help`` prints."""
+    lines = [
+        "Topics (relative to the node, ~ = /promp_predictor):",
+        "  in   observations           sensor_msgs/JointState or geometry_msgs/PointStamped (sensor-data QoS)",
+        "  out  ~/mean ~/lower ~/upper ~/variance   std_msgs/Float64MultiArray, dims time x dof",
+        "  out  ~/phase                 std_msgs/Float64MultiArray, the horizon's phases",
+        "  out  ~/coefficients          std_msgs/Float64MultiArray, primitive x [contribution, scale(D), shift(D)]",
+        "  out  ~/trajectory            trajectory_msgs/JointTrajectory (joint_state input)",
+        "  out  ~/path                  nav_msgs/Path (point input)",
+        "  out  ~/markers               visualization_msgs/MarkerArray",
+        "  out  /diagnostics            diagnostic_msgs/DiagnosticArray, 1 Hz",
+        "Services: ~/reset, ~/reload_library (std_srvs/Trigger)",
+        "Parameters (set with --ros-args -p NAME:=VALUE or --params-file FILE):",
+    ]
+    for name, parameter in TEXT_PARAMETERS.items():
+        default = "unset" if parameter.default is None else repr(parameter.default)
+        lines.append(f"  {name}{' (read-only)' if parameter.read_only else ''}: {parameter.description} "
+                     f"(default {default})")
+    lines += [f"  {name}: {spec.description} (default {spec.default:g}, range {spec.range_text()})"
+              for name, spec in NUMERIC_PARAMETERS.items()]
+    return "\n".join(lines)
+
+
+def params_file_text() -> str:
+    """A ``--params-file`` YAML of every parameter at its default, each with its description as a comment."""
+    def entry(name, value, text):
+        return [f"    # {text}", f"    {name}: {json.dumps(value)}"]
+
+    lines = ["# Defaults of the promp_predictor node, written by `predictor_node --write-params FILE`.",
+             "#   ros2 run promp_predictor_ros predictor_node --ros-args --params-file config/predictor.yaml",
+             f"{NODE_NAME}:", "  ros__parameters:"]
+    for name, parameter in TEXT_PARAMETERS.items():
+        text = ("read-only: " if parameter.read_only else "") + parameter.description
+        if parameter.default is None:
+            lines += [f"    # {text}", f"    # {name}: []"]
+        else:
+            lines += entry(name, parameter.default, text)
+    for name, spec in NUMERIC_PARAMETERS.items():
+        value = int(spec.default) if spec.integer else float(spec.default)
+        lines += entry(name, value, f"{spec.description}; range {spec.range_text()}")
+    return "\n".join(lines) + "\n"
+
+
+def main(args=None) -> int:
+    """Run the node until Ctrl-C; ``--help`` prints the usage without touching ROS."""
+    argv = sys.argv if args is None else args
+    parser = argparse.ArgumentParser(
+        prog=Path(argv[0]).name if argv else "predictor_node",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Predict, live, how a started movement continues, with a library of ProMPs "
+                    "(Oikonomou et al., ICDL 2024).",
+        epilog=usage() + "\n\nExample: predictor_node --ros-args --params-file config/predictor.yaml "
+                         "-r observations:=/joint_states")
+    parser.add_argument("--write-params", metavar="FILE",
+                        help="write a --params-file YAML of every parameter at its default to FILE and exit")
+    options = parser.parse_args(remove_ros_args(argv)[1:])
+    if options.write_params:
+        Path(options.write_params).write_text(params_file_text(), encoding="utf-8")
+        return 0
+    node = None
+    try:
+        rclpy.init(args=argv)
+        node = PredictorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (LibraryFormatError, ValueError, ParameterException, RCLError) as error:
+        print(f"{parser.prog}: error: {error}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

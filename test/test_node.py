@@ -1,0 +1,378 @@
+"""The promp_predictor node in-process: real rclpy and DDS in a domain of its own (see conftest.py)."""
+
+import itertools
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ros_domain_id
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter as ParameterMessage
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from promp_predictor_ros.bagtools import open_bag, read_markers
+from promp_predictor_ros.core import PARAMETERS
+from promp_predictor_ros.messages import time_message
+from promp_predictor_ros.node import PredictorNode, main, params_file_text
+from promp_predictor_ros.session import NUMERIC_PARAMETERS, PredictionSession
+
+ROOT = Path(__file__).resolve().parent.parent
+ARM_LIBRARY = ROOT / "config" / "arm_library.npz"
+JOINTS = [f"joint{i}" for i in range(1, 8)]
+HOME = [0.0, -0.6, 0.0, -2.0, 0.0, 1.6, 0.8]
+TIMEOUT = 10.0
+SENSOR_DEPTH = qos_profile_sensor_data.depth
+_namespaces = itertools.count()
+
+
+class Harness:
+    """A PredictorNode and a probe node that feeds it and records what it publishes, on one executor."""
+
+    def __init__(self, context, overrides: dict, message_type=JointState, extra_topics=()):
+        namespace = f"/test_node_{next(_namespaces)}"
+        self.node = PredictorNode(context=context, namespace=namespace,
+                                  parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        self.probe = Node("probe", namespace=namespace, context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.probe)
+        self.publisher = self.probe.create_publisher(message_type, "observations", qos_profile_sensor_data)
+        self.received = {}
+        reliable = QoSProfile(depth=10000)
+        topics = {"mean": Float64MultiArray, "lower": Float64MultiArray, "upper": Float64MultiArray,
+                  "variance": Float64MultiArray, "phase": Float64MultiArray,
+                  "coefficients": Float64MultiArray, **dict(extra_topics)}
+        for topic, kind in topics.items():
+            self.received[topic] = []
+            self.probe.create_subscription(kind, f"promp_predictor/{topic}",
+                                           self.received[topic].append, reliable)
+        self.diagnostics = []
+        self.probe.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        self.spin_until(lambda: self.publisher.get_subscription_count() > 0
+                        and all(self.node.count_subscribers(f"{namespace}/promp_predictor/{t}") > 0 for t in topics))
+
+    def _on_diagnostics(self, array):
+        self.diagnostics += [s for s in array.status if s.hardware_id == self.node.get_fully_qualified_name()]
+
+    def spin_until(self, condition, timeout=TIMEOUT):
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                raise AssertionError("timed out waiting for the node")
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def feed(self, *messages):
+        """Publish observations and spin until the node has handled them all and its means have arrived.
+
+        At most as many as the node's sensor-data subscription keeps (depth 5) are in flight at once, so
+        none is lost.
+        """
+        for start in range(0, len(messages), SENSOR_DEPTH):
+            batch = messages[start:start + SENSOR_DEPTH]
+            target = self.node.session.counts["received"] + len(batch)
+            for message in batch:
+                self.publisher.publish(message)
+            self.spin_until(lambda target=target: self.node.session.counts["received"] == target
+                            and len(self.received["mean"]) == self.node.session.counts["published"])
+
+    def call(self, service_type, name, request):
+        client = self.probe.create_client(service_type, f"promp_predictor/{name}")
+        assert client.wait_for_service(timeout_sec=TIMEOUT)
+        future = client.call_async(request)
+        self.spin_until(future.done)
+        self.probe.destroy_client(client)
+        return future.result()
+
+    def set_parameter(self, name, value):
+        """``ros2 param set``: the node's SetParameters service; returns its SetParametersResult."""
+        message = ParameterMessage(name=name, value=Parameter(name, value=value).get_parameter_value())
+        return self.call(SetParameters, "set_parameters", SetParameters.Request(parameters=[message])).results[0]
+
+    def close(self):
+        self.executor.remove_node(self.node)
+        self.executor.remove_node(self.probe)
+        self.node.destroy_node()
+        self.probe.destroy_node()
+        self.executor.shutdown()
+
+
+@pytest.fixture
+def harness_factory(ros_context):
+    made = []
+
+    def make(overrides=None, **kwargs):
+        harness = Harness(ros_context, {"library_path": str(ARM_LIBRARY), **(overrides or {})}, **kwargs)
+        made.append(harness)
+        return harness
+
+    yield make
+    for harness in made:
+        harness.close()
+
+
+def joint_state(stamp: float, positions=HOME, names=JOINTS) -> JointState:
+    message = JointState(name=list(names), position=[float(p) for p in positions])
+    message.header.stamp = time_message(stamp)
+    return message
+
+
+def unpack(array_message: Float64MultiArray) -> np.ndarray:
+    """A Float64MultiArray as an ndarray, read through its layout."""
+    shape = [dim.size for dim in array_message.layout.dim]
+    return np.asarray(array_message.data)[array_message.layout.data_offset:].reshape(shape)
+
+
+# ------------------------------------------------------------------ parameters
+def test_parameters_are_declared_with_descriptions_and_ranges(harness_factory):
+    node = harness_factory().node
+    horizon, forgetting, library_path = node.describe_parameters(["horizon", "forgetting_factor", "library_path"])
+    assert (horizon.integer_range[0].from_value, horizon.integer_range[0].to_value) == (2, 100000)
+    assert forgetting.floating_point_range[0].to_value == 1.0 and "Eq. 5" in forgetting.description
+    assert library_path.read_only
+    defaults = {spec.name: spec.default for spec in PARAMETERS["library"]}
+    assert node.session.predictor.params == defaults
+    assert node.get_parameter("forgetting_factor").value == defaults["forgetting_factor"]
+
+
+#: A parameter whose range is open at its low end: the low end passes the FloatingPointRange, the core refuses it.
+OPEN_LOW = next(spec for spec in NUMERIC_PARAMETERS.values() if spec.low_open and not spec.integer)
+
+
+@pytest.mark.parametrize("name, value, reason", [
+    ("approach_decay", -1.0, "approach_decay"),     # outside the declared FloatingPointRange
+    (OPEN_LOW.name, OPEN_LOW.low, OPEN_LOW.range_text()),
+    ("horizon", 1, "horizon"),
+    ("method", "magic", "library, baseline"),
+    ("start_mode", "never", "service"),
+    ("library_path", "/elsewhere.npz", "read-only"),
+    ("band_sigma", "wide", "type"),
+])
+def test_bad_parameter_values_are_refused_with_a_reason_and_the_old_value_stays(harness_factory, name, value, reason):
+    harness = harness_factory()
+    before = harness.node.get_parameter(name).value
+    session_before = dict(harness.node.session.parameters)
+    result = harness.set_parameter(name, value)
+    assert not result.successful
+    assert reason in result.reason
+    assert harness.node.get_parameter(name).value == before
+    assert harness.node.session.parameters == session_before
+
+
+def test_good_parameter_values_apply_live(harness_factory):
+    harness = harness_factory()
+    assert harness.set_parameter("approach_decay", 3.5).successful
+    assert harness.set_parameter("horizon", 40).successful
+    assert harness.node.session.predictor.params["approach_decay"] == 3.5
+    harness.feed(joint_state(100.0))
+    assert unpack(harness.received["mean"][-1]).shape == (40, 7)
+    assert harness.set_parameter("method", "baseline").successful
+    assert harness.node.session.predictor.method == "baseline"
+
+
+# -------------------------------------------------------------------- services
+def test_reset_starts_a_new_movement(harness_factory):
+    harness = harness_factory({"overrun": 0.0})
+    duration = harness.node.session.duration
+    harness.feed(joint_state(100.0))
+    harness.feed(joint_state(100.0 + 1.5 * duration))                    # past phase 1: the movement ends
+    harness.feed(joint_state(100.0 + 1.6 * duration))
+    assert harness.node.session.counts == {"received": 3, "processed": 1, "published": 1, "idle": 2, "movements": 1}
+    response = harness.call(Trigger, "reset", Trigger.Request())
+    assert response.success and "new" in response.message
+    harness.feed(joint_state(50.0))                                      # reset also forgets the last stamp
+    assert harness.node.session.counts["movements"] == 2
+    assert harness.node.session.movement_start == 50.0
+    assert len(harness.received["mean"]) == 2
+
+
+def test_reload_with_a_bad_file_keeps_the_old_library(harness_factory, tmp_path):
+    library_path = tmp_path / "library.npz"
+    shutil.copy(ARM_LIBRARY, library_path)
+    harness = harness_factory({"library_path": str(library_path)})
+    old = harness.node.session.library
+    library_path.write_bytes(b"\x00 this is not a library")
+    response = harness.call(Trigger, "reload_library", Trigger.Request())
+    assert not response.success
+    assert "kept the old library" in response.message and "library.npz" in response.message
+    assert harness.node.session.library is old
+    harness.feed(joint_state(100.0))
+    assert len(harness.received["mean"]) == 1                            # still predicting
+    shutil.copy(ARM_LIBRARY, library_path)
+    response = harness.call(Trigger, "reload_library", Trigger.Request())
+    assert response.success and "3 primitives" in response.message
+    assert harness.node.session.library is not old
+
+
+# ------------------------------------------------------------------- bad input
+def test_bad_samples_are_dropped_counted_and_reported(harness_factory):
+    harness = harness_factory({"joint_names": JOINTS})
+    harness.feed(joint_state(100.0))
+    bad = [
+        joint_state(100.01, [np.nan, *HOME[1:]]),                        # NaN
+        joint_state(100.02, [np.inf, *HOME[1:]]),                        # Inf
+        joint_state(100.03, HOME[:6], JOINTS[:6]),                       # joint7 missing
+        joint_state(100.04, HOME[:6], JOINTS),                           # 7 names, 6 positions
+        joint_state(99.0),                                               # stamp goes backwards
+    ]
+    for message in bad:
+        harness.feed(message)                                            # one by one: the stamp check sees order
+    harness.feed(joint_state(100.05))
+    drops = harness.node.session.drops
+    assert drops == {"non_finite": 2, "missing_joint": 1, "length_mismatch": 1, "dof_mismatch": 0,
+                     "stamp_not_increasing": 1}
+    assert harness.node.session.counts["processed"] == 2 and len(harness.received["mean"]) == 2
+    harness.spin_until(lambda: any(s.values for s in harness.diagnostics), timeout=3.0)
+    values = {kv.key: kv.value for kv in harness.diagnostics[-1].values}
+    assert values["dropped_non_finite"] == "2" and values["dropped_missing_joint"] == "1"
+    assert values["dropped_length_mismatch"] == "1" and values["dropped_stamp_not_increasing"] == "1"
+    assert values["received"] == "7" and values["processed"] == "2"
+    assert float(values["update_latency_median_ms"]) > 0.0
+    assert float(values["input_rate_hz"]) > 0.0
+
+
+# ------------------------------------------------------------------ what is sent
+def test_published_arrays_have_labelled_row_major_layouts(harness_factory):
+    harness = harness_factory({"band_sigma": 3.0, "display_rate": 0.0},
+                              extra_topics={"trajectory": JointTrajectory, "markers": MarkerArray})
+    harness.feed(joint_state(100.0))
+    harness.feed(joint_state(100.5, np.add(HOME, 0.05)))
+    harness.spin_until(lambda: len(harness.received["markers"]) == 2 and len(harness.received["trajectory"]) == 2)
+    mean_message = harness.received["mean"][-1]
+    time_dim, dof_dim = mean_message.layout.dim
+    assert (time_dim.label, time_dim.size, time_dim.stride) == ("time", 100, 700)
+    assert (dof_dim.label, dof_dim.size, dof_dim.stride) == ("dof", 7, 7)
+    assert mean_message.layout.data_offset == 0 and len(mean_message.data) == 700
+    mean, variance = unpack(mean_message), unpack(harness.received["variance"][-1])
+    lower, upper = unpack(harness.received["lower"][-1]), unpack(harness.received["upper"][-1])
+    np.testing.assert_allclose(upper - mean, 3.0 * np.sqrt(variance))
+    np.testing.assert_allclose(mean - lower, 3.0 * np.sqrt(variance))
+    phase = unpack(harness.received["phase"][-1])
+    np.testing.assert_allclose(phase, np.linspace(0.0, 1.0, 100))
+    coefficients = harness.received["coefficients"][-1]
+    assert [(d.label, d.size, d.stride) for d in coefficients.layout.dim] == [("primitive", 3, 45),
+                                                                             ("coefficient", 15, 15)]
+    assert unpack(coefficients)[:, 0].sum() == pytest.approx(1.0)        # contributions d_n
+    trajectory = harness.received["trajectory"][-1]
+    assert trajectory.joint_names == JOINTS
+    assert (trajectory.header.stamp.sec, trajectory.header.stamp.nanosec) == (100, 500_000_000)
+    observed = 0.5 / harness.node.session.duration
+    ahead = phase > observed
+    assert len(trajectory.points) == ahead.sum()
+    offsets = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in trajectory.points]
+    np.testing.assert_allclose(offsets, (phase[ahead] - observed) * harness.node.session.duration, atol=1e-9)
+    np.testing.assert_allclose([p.positions for p in trajectory.points], mean[ahead])
+    markers = harness.received["markers"][-1].markers
+    assert {(m.ns, m.id) for m in markers} == {(ns, j) for ns in ("mean", "band", "label") for j in range(7)}
+    assert all(m.header.frame_id == "world" for m in markers)
+
+
+# --------------------------------------------------------------------- replays
+def bag_messages(bag: Path, topic: str, message_type) -> list:
+    """The bag's messages of ``topic`` as the rclpy messages they were recorded as."""
+    with open_bag(bag) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        return [deserialize_message(raw, message_type) for _, _, raw in reader.messages(connections=connections)]
+
+
+BAGS = {
+    "arm": dict(bag="arm_test", topic="/joint_states", type="sensor_msgs/msg/JointState",
+                overrides={"library_path": str(ROOT / "config" / "arm_library.npz"), "input_type": "joint_state"},
+                published="trajectory"),
+    "point": dict(bag="point_test", topic="/tool_tip", type="geometry_msgs/msg/PointStamped",
+                  overrides={"library_path": str(ROOT / "config" / "point_library.yaml"), "input_type": "point",
+                             "point_axes": "xyz"},
+                  published="path"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAGS))
+def test_bag_replay_through_the_node_equals_the_offline_session(harness_factory, name):
+    from geometry_msgs.msg import PointStamped
+    from nav_msgs.msg import Path as PathMessage
+
+    case = BAGS[name]
+    message_type = JointState if case["type"].endswith("JointState") else PointStamped
+    bag = ROOT / "bags" / case["bag"]
+    messages = bag_messages(bag, case["topic"], message_type)
+    overrides = {**case["overrides"], "start_mode": "motion"}
+    stamped_type = JointTrajectory if case["published"] == "trajectory" else PathMessage
+    harness = harness_factory(overrides, message_type=message_type, extra_topics={case["published"]: stamped_type})
+
+    offline = PredictionSession(harness.node.session.library, input_type=overrides["input_type"],
+                                point_axes=overrides.get("point_axes", "xy"), start_mode="motion")
+    outcomes = [offline.step_message(message) for message in messages]
+    harness.feed(*messages)
+    displayed = [(m.header.stamp.sec, m.header.stamp.nanosec) for m, o in zip(messages, outcomes) if o.display]
+    harness.spin_until(lambda: len(harness.received[case["published"]]) == len(displayed))
+
+    session = harness.node.session
+    assert session.counts["received"] == len(messages)
+    assert sum(session.drops.values()) == 0
+    assert session.counts == offline.counts
+    n_movements = sum(m.text.startswith("start:") for m in read_markers(bag, "/movement_markers"))
+    assert session.counts["movements"] == n_movements
+    assert session.counts["published"] == session.counts["processed"] == len(harness.received["mean"])
+    assert [(m.header.stamp.sec, m.header.stamp.nanosec) for m in harness.received[case["published"]]] == displayed
+    expected = [o.prediction.mean for o in outcomes if o.publish]
+    for message, mean in zip(harness.received["mean"], expected, strict=True):
+        np.testing.assert_allclose(unpack(message), mean, rtol=1e-12, atol=1e-12)
+
+
+def test_parameter_overrides_from_the_params_file_are_loaded(ros_context, tmp_path):
+    import rclpy
+
+    params = ROOT / "config" / "predictor.yaml"
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_context.get_domain_id(),
+               args=["predictor_node", "--ros-args", "--params-file", str(params), "-p", "horizon:=33",
+                     "-p", f"library_path:={ARM_LIBRARY}"])
+    try:
+        node = PredictorNode(context=context)
+        assert node.session.predictor.params["horizon"] == 33
+        assert node.session.parameters["start_mode"] == "service"
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_params_file_holds_the_declared_defaults():
+    import yaml
+
+    text = (ROOT / "config" / "predictor.yaml").read_text(encoding="utf-8")
+    assert text == params_file_text(), (
+        "config/predictor.yaml is not the defaults the node declares; regenerate it: "
+        ".venv/bin/python -m promp_predictor_ros.node --write-params config/predictor.yaml")
+    values = yaml.safe_load(text)["promp_predictor"]["ros__parameters"]
+    assert {name: values[name] for name in NUMERIC_PARAMETERS} == {n: s.default for n, s in NUMERIC_PARAMETERS.items()}
+    assert (values["method"], values["start_mode"], values["input_type"]) == ("library", "service", "joint_state")
+
+
+def test_help_prints_usage_without_ros(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["predictor_node", "--help"])
+    assert exit_info.value.code == 0
+    usage = capsys.readouterr().out
+    for word in ("~/mean", "~/reset", "~/reload_library", "/diagnostics", "forgetting_factor", "start_mode"):
+        assert word in usage
+
+
+def test_bad_library_at_start_up_exits_2_with_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(ros_domain_id()))
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("primitives: 3\n")
+    code = main(["predictor_node", "--ros-args", "-p", f"library_path:={bad}"])
+    assert code == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "bad.yaml" in error[0] and error[0].startswith("predictor_node: error:")
