@@ -1,0 +1,923 @@
+"""rosbag2 (mcap) bags: observations and demonstrations in, predictions out.
+
+Bags are rosbag2 folders (``metadata.yaml`` and one ``.mcap`` file, zstd
+chunks) written and read with ``rosbags`` and the ROS 2 Jazzy message
+definitions, so ``ros2 bag play``, Foxglove and PlotJuggler open them. A bare
+``.mcap`` file is read too.
+
+Observations are ``sensor_msgs/msg/JointState`` (DoFs named by the joint
+names) or ``geometry_msgs/msg/PointStamped`` (DoFs ``x``, ``y``, ``z``); their
+time is the header stamp.
+
+Movement markers
+----------------
+A marker topic (``std_msgs/msg/String``, recorded beside the observations)
+says where movements are:
+
+* ``start:<primitive>`` -- a movement of ``<primitive>`` begins with the first
+  observation logged at or after the marker; a movement still open ends with
+  the last observation logged before it;
+* ``end`` -- the open movement ends with the last observation logged at or
+  before the marker. Without ``end`` a movement runs to the next ``start`` or
+  to the end of the bag.
+
+Markers and observations are ordered by their log (receive) times, the one
+clock both topics share; ``String`` has no header.
+"""
+
+from __future__ import annotations
+
+import importlib
+import shutil
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from operator import attrgetter
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Nodetype
+from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, get_typestore
+from std_srvs.srv import Trigger
+
+from .core import ProMPLibrary
+from .messages import prediction_messages
+from .session import PredictionSession
+
+#: Message definitions of ROS 2 Jazzy, used for every bag read or written.
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+STRING = "std_msgs/msg/String"
+OBSERVATION_TYPES = (JOINT_STATE, POINT_STAMPED)
+POINT_AXES = ("x", "y", "z")
+
+MARKER_START = "start:"
+MARKER_END = "end"
+
+#: rosbag2 metadata version written (the one of ROS 2 Jazzy's rosbag2).
+BAG_VERSION = 9
+
+
+class BagError(ValueError):
+    """A bag, topic or message that cannot be used; the message names which."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One observation message as plain data.
+
+    Attributes
+    ----------
+    log_time : int
+        Time the message was logged in the bag, ns.
+    stamp : float
+        Header stamp, s.
+    names : tuple of str
+        Joint names, or ``("x", "y", "z")`` for a point.
+    values : ndarray, shape (len(names),)
+        Joint positions, or the point's coordinates.
+    frame_id : str
+        Header frame.
+    """
+
+    log_time: int
+    stamp: float
+    names: tuple
+    values: np.ndarray
+    frame_id: str
+
+
+@dataclass(frozen=True)
+class MovementMarker:
+    """One ``std_msgs/String`` of a marker topic: its log time (ns) and text."""
+
+    log_time: int
+    text: str
+
+
+@dataclass(frozen=True)
+class Movement:
+    """One movement cut out of a bag: consecutive observations of one primitive.
+
+    Attributes
+    ----------
+    primitive : str
+    log_times : ndarray of int, shape (T,)
+        Log times in ns.
+    stamps : ndarray, shape (T,)
+        Header stamps in s.
+    values : ndarray, shape (T, D)
+    """
+
+    primitive: str
+    log_times: np.ndarray
+    stamps: np.ndarray
+    values: np.ndarray
+
+
+# ------------------------------------------------------------------- reading
+@contextmanager
+def open_bag(bag) -> Iterator[Reader]:
+    """Open a rosbag2 folder or ``.mcap`` file for reading; errors become :class:`BagError`."""
+    path = Path(bag)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag (expected a rosbag2 folder with metadata.yaml, or an .mcap file)")
+    try:
+        reader = Reader(path)
+        reader.open()
+    except (ReaderError, OSError, KeyError, ValueError) as error:
+        raise BagError(f"{path}: not a readable rosbag2 bag ({error})") from None
+    try:
+        yield reader
+    finally:
+        reader.close()
+
+
+def topic_types(bag) -> dict:
+    """Every topic of the bag and its message type."""
+    with open_bag(bag) as reader:
+        return {topic: info.msgtype for topic, info in reader.topics.items()}
+
+
+def _require_topic(bag, types: dict, topic: str, allowed: Sequence[str]) -> str:
+    """The message type of ``topic`` in ``types``; BagError when it is missing or not one of ``allowed``."""
+    if topic not in types:
+        known = ", ".join(f"{t} ({m})" for t, m in types.items()) or "none"
+        raise BagError(f"{bag}: no topic '{topic}' (topics: {known})")
+    if types[topic] not in allowed:
+        raise BagError(f"{bag}: topic '{topic}' is {types[topic]}, expected {' or '.join(allowed)}")
+    return types[topic]
+
+
+def observation_topic(bag) -> str:
+    """The one JointState or PointStamped topic of the bag (BagError when there is none or several)."""
+    topics = [topic for topic, msgtype in topic_types(bag).items() if msgtype in OBSERVATION_TYPES]
+    if len(topics) != 1:
+        raise BagError(f"{bag}: {'no' if not topics else len(topics)} JointState or PointStamped topics"
+                       f"{' (' + ', '.join(topics) + ')' if topics else ''}; name one with --topic")
+    return topics[0]
+
+
+def _deserialize(connection, rawdata: bytes, index: int):
+    try:
+        return TYPESTORE.deserialize_cdr(rawdata, connection.msgtype)
+    except SerdeError as error:
+        raise BagError(f"topic '{connection.topic}' message {index}: cannot be decoded ({error})") from None
+
+
+def to_observation(msgtype: str, message, log_time: int) -> Observation:
+    """A deserialized JointState or PointStamped as an :class:`Observation`."""
+    header = message.header
+    stamp = header.stamp.sec + header.stamp.nanosec * 1e-9
+    if msgtype == JOINT_STATE:
+        return Observation(log_time, stamp, tuple(message.name),
+                           np.asarray(message.position, dtype=float), header.frame_id)
+    point = message.point
+    return Observation(log_time, stamp, POINT_AXES, np.array([point.x, point.y, point.z]), header.frame_id)
+
+
+def _raw_messages(bag, topics: Sequence[str]) -> Iterator:
+    """(connection, log_time, rawdata, message) of ``topics`` in log-time order."""
+    with open_bag(bag) as reader:
+        connections = [c for c in reader.connections if c.topic in topics]
+        for index, (connection, log_time, rawdata) in enumerate(reader.messages(connections=connections)):
+            yield connection, log_time, rawdata, _deserialize(connection, rawdata, index)
+
+
+def read_events(bag, topic: str, marker_topic: str | None = None) -> Iterator:
+    """Observations of ``topic`` and markers of ``marker_topic`` in log-time order.
+
+    Yields
+    ------
+    Observation or MovementMarker
+    """
+    types = topic_types(bag)
+    _require_topic(bag, types, topic, OBSERVATION_TYPES)
+    if marker_topic is not None:
+        _require_topic(bag, types, marker_topic, (STRING,))
+    for connection, log_time, _, message in _raw_messages(bag, [t for t in (topic, marker_topic) if t]):
+        if connection.topic == topic:
+            yield to_observation(connection.msgtype, message, log_time)
+        else:
+            yield MovementMarker(log_time, message.data)
+
+
+def read_observations(bag, topic: str) -> list:
+    """Every message of a JointState or PointStamped topic as an :class:`Observation`."""
+    return list(read_events(bag, topic))
+
+
+def read_markers(bag, topic: str) -> list:
+    """Every message of a ``std_msgs/String`` topic as a :class:`MovementMarker`."""
+    _require_topic(bag, topic_types(bag), topic, (STRING,))
+    return [MovementMarker(log_time, message.data) for _, log_time, _, message in _raw_messages(bag, [topic])]
+
+
+def select_values(observation: Observation, dof_names: Sequence[str]) -> np.ndarray:
+    """The observation's values of ``dof_names``, in that order (ValueError naming a missing one)."""
+    if observation.names == tuple(dof_names):
+        if observation.values.shape != (len(dof_names),):
+            raise ValueError(f"{len(observation.names)} names but {observation.values.size} values")
+        return observation.values
+    if len(observation.names) != observation.values.size:
+        raise ValueError(f"{len(observation.names)} names but {observation.values.size} values")
+    index = {name: i for i, name in enumerate(observation.names)}
+    missing = [name for name in dof_names if name not in index]
+    if missing:
+        raise ValueError(f"no {', '.join(missing)} among {', '.join(observation.names) or 'no names'}")
+    return observation.values[[index[name] for name in dof_names]]
+
+
+def observation_series(observations: Sequence[Observation], dof_names: Sequence[str] | None = None):
+    """Stack observations into arrays.
+
+    Parameters
+    ----------
+    observations : sequence of Observation
+    dof_names : sequence of str, optional
+        DoFs to pick, in order (default: the names of the first observation).
+
+    Returns
+    -------
+    log_times : ndarray of int, shape (N,)
+    stamps : ndarray, shape (N,)
+    values : ndarray, shape (N, D)
+    dof_names : list of str
+    """
+    if not observations:
+        raise BagError("no observations")
+    dof_names = list(observations[0].names if dof_names is None else dof_names)
+    values = np.empty((len(observations), len(dof_names)))
+    for k, observation in enumerate(observations):
+        try:
+            values[k] = select_values(observation, dof_names)
+        except ValueError as error:
+            raise BagError(f"observation {k} (stamp {observation.stamp:.9f} s): {error}") from None
+    log_times = np.array([o.log_time for o in observations], dtype=np.int64)
+    stamps = np.array([o.stamp for o in observations])
+    return log_times, stamps, values, dof_names
+
+
+# ------------------------------------------------------------ movement split
+def rest_segments(stamps: np.ndarray, values: np.ndarray, rest_time: float, rest_speed: float) -> list:
+    """Index ranges of the movements between rests.
+
+    The speed over each step between consecutive samples is the norm of the
+    value change over the stamp change. A rest is a run of steps all slower
+    than ``rest_speed`` that lasts at least ``rest_time`` seconds; the bag's
+    first and last samples also bound movements. A movement runs from the last
+    sample of one rest to the first sample of the next, so it starts and ends
+    at rest; shorter pauses stay inside it.
+
+    Returns
+    -------
+    list of slice
+        One per movement, into the samples.
+    """
+    if rest_time <= 0 or rest_speed <= 0:
+        raise BagError(f"rest_time and rest_speed must be > 0, got {rest_time} and {rest_speed}")
+    dt = np.diff(stamps)
+    if np.any(dt < 0):
+        k = int(np.argmax(dt < 0)) + 1
+        raise BagError(f"stamps go backwards at observation {k} ({stamps[k]:.9f} s after {stamps[k - 1]:.9f} s)")
+    step = np.linalg.norm(np.diff(values, axis=0), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        moving = np.where(dt > 0, step / dt >= rest_speed, step > 0)
+    # Runs of still steps: step j joins samples j and j+1.
+    edges = np.diff(np.concatenate([[0], (~moving).astype(np.int8), [0]]))
+    run_starts, run_ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)   # samples [start, end]
+    long = (stamps[run_ends] - stamps[run_starts]) >= rest_time
+    bounded = (run_starts == 0) | (run_ends == len(stamps) - 1)
+    rests = [(a, b) for a, b, keep in zip(run_starts, run_ends, long | bounded) if keep]
+    boundaries = [(0, 0)] + rests + [(len(stamps) - 1, len(stamps) - 1)]
+    segments = []
+    for (_, previous_end), (next_start, _) in zip(boundaries[:-1], boundaries[1:]):
+        if next_start > previous_end:
+            segments.append(slice(int(previous_end), int(next_start) + 1))
+    return segments
+
+
+def marker_segments(log_times: np.ndarray, markers: Sequence[MovementMarker]) -> list:
+    """Movements named by markers (see the module docstring).
+
+    Returns
+    -------
+    list of (str, slice)
+        Primitive name and index range of each movement with at least two samples.
+    """
+    segments, open_name, open_start = [], None, 0
+
+    def close(stop):
+        if open_name is not None and stop - open_start >= 2:
+            segments.append((open_name, slice(open_start, stop)))
+
+    for k, marker in enumerate(markers):
+        text = marker.text.strip()
+        if text.startswith(MARKER_START) and text[len(MARKER_START):].strip():
+            close(int(np.searchsorted(log_times, marker.log_time, side="left")))
+            open_name = text[len(MARKER_START):].strip()
+            open_start = int(np.searchsorted(log_times, marker.log_time, side="left"))
+        elif text == MARKER_END:
+            close(int(np.searchsorted(log_times, marker.log_time, side="right")))
+            open_name = None
+        else:
+            raise BagError(f"marker {k} is {marker.text!r}, expected '{MARKER_START}<primitive>' or "
+                           f"'{MARKER_END}'")
+    close(len(log_times))
+    return segments
+
+
+def movements_from_bag(bag, topic: str, marker_topic: str | None = None, rest_time: float = 0.3,
+                       rest_speed: float = 1e-3, primitive: str = "movement",
+                       dof_names: Sequence[str] | None = None):
+    """Cut a bag's observations into movements, by markers or at rests.
+
+    Parameters
+    ----------
+    bag : path
+        rosbag2 folder or ``.mcap`` file.
+    topic : str
+        JointState or PointStamped topic.
+    marker_topic : str, optional
+        ``std_msgs/String`` topic of movement markers; without it movements are
+        split at rests (:func:`rest_segments`) and all named ``primitive``.
+    rest_time, rest_speed : float
+        Rest detection: seconds below ``rest_speed`` (units/s of the values).
+    primitive : str
+        Name of the movements split at rests.
+    dof_names : sequence of str, optional
+        DoFs to pick and their order (default: the first message's names).
+
+    Returns
+    -------
+    movements : list of Movement
+        In bag order.
+    dof_names : list of str
+    """
+    events = list(read_events(bag, topic, marker_topic))
+    observations = [e for e in events if isinstance(e, Observation)]
+    if not observations:
+        raise BagError(f"{bag}: topic '{topic}' has no messages")
+    log_times, stamps, values, dof_names = observation_series(observations, dof_names)
+    if marker_topic is None:
+        named = [(primitive, s) for s in rest_segments(stamps, values, rest_time, rest_speed)]
+    else:
+        markers = [e for e in events if isinstance(e, MovementMarker)]
+        try:
+            named = marker_segments(log_times, markers)
+        except BagError as error:
+            raise BagError(f"{bag}: topic '{marker_topic}': {error}") from None
+    movements = [Movement(name, log_times[s], stamps[s], values[s]) for name, s in named]
+    if not movements:
+        how = f"markers on '{marker_topic}'" if marker_topic else f"rests of {rest_time} s below {rest_speed}/s"
+        raise BagError(f"{bag}: no movements found on '{topic}' (split by {how})")
+    return movements, dof_names
+
+
+def demos_from_bag(bag, topic: str, marker_topic: str | None = None, rest_time: float = 0.3,
+                   rest_speed: float = 1e-3, primitive: str = "movement",
+                   dof_names: Sequence[str] | None = None):
+    """Demonstrations for :meth:`ProMPLibrary.train` from a bag (see :func:`movements_from_bag`).
+
+    Returns
+    -------
+    demos : dict of str to list of ndarray (T_j, D)
+        Movements grouped by primitive, in bag order.
+    timestamps : dict of str to list of ndarray (T_j,)
+        Their header stamps in s.
+    dof_names : list of str
+    """
+    movements, dof_names = movements_from_bag(bag, topic, marker_topic, rest_time, rest_speed,
+                                              primitive, dof_names)
+    demos, timestamps = {}, {}
+    for movement in movements:
+        demos.setdefault(movement.primitive, []).append(movement.values)
+        timestamps.setdefault(movement.primitive, []).append(movement.stamps)
+    return demos, timestamps, dof_names
+
+
+# ------------------------------------------------------------------- writing
+def _header(stamp_ns: int, frame_id: str):
+    stamp_ns = int(stamp_ns)
+    stamp = TYPESTORE.types["builtin_interfaces/msg/Time"](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+    return TYPESTORE.types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
+
+
+def joint_state_message(stamp_ns: int, names: Sequence[str], positions, frame_id: str = ""):
+    """A ``sensor_msgs/msg/JointState`` (rosbags type) with positions only, stamped ``stamp_ns``."""
+    empty = np.empty(0, dtype=np.float64)
+    return TYPESTORE.types[JOINT_STATE](header=_header(stamp_ns, frame_id), name=list(names),
+                                        position=np.asarray(positions, dtype=np.float64),
+                                        velocity=empty, effort=empty)
+
+
+def point_stamped_message(stamp_ns: int, xyz, frame_id: str):
+    """A ``geometry_msgs/msg/PointStamped`` (rosbags type), stamped ``stamp_ns``."""
+    x, y, z = (float(v) for v in xyz)
+    point = TYPESTORE.types["geometry_msgs/msg/Point"](x=x, y=y, z=z)
+    return TYPESTORE.types[POINT_STAMPED](header=_header(stamp_ns, frame_id), point=point)
+
+
+def string_message(text: str):
+    """A ``std_msgs/msg/String`` (rosbags type)."""
+    return TYPESTORE.types[STRING](data=text)
+
+
+_NUMPY_TYPES = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "octet": np.uint8,
+                "int8": np.int8, "uint8": np.uint8, "int16": np.int16, "uint16": np.uint16,
+                "int32": np.int32, "uint32": np.uint32, "int64": np.int64, "uint64": np.uint64,
+                "float32": np.float32, "float64": np.float64}
+
+
+def _ros_type_name(message) -> str:
+    cls = type(message)
+    return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+
+
+def _field_converter(node):
+    """A function turning an rclpy field value into the rosbags value of type ``node``, or None to copy it."""
+    kind, detail = node
+    if kind == Nodetype.BASE:
+        return None
+    if kind == Nodetype.NAME:
+        return _message_converter(detail)
+    (element_kind, element_detail), _ = detail
+    if element_kind == Nodetype.BASE and element_detail[0] in _NUMPY_TYPES:
+        dtype = _NUMPY_TYPES[element_detail[0]]
+        return lambda value: (np.frombuffer(value, dtype=np.uint8).copy() if isinstance(value, bytes)
+                              else np.asarray(value, dtype=dtype))
+    if element_kind == Nodetype.BASE:
+        return list
+    element = _field_converter((element_kind, element_detail))
+    return lambda value: [element(item) for item in value]
+
+
+_MESSAGE_CONVERTERS: dict = {}
+
+
+def _message_converter(msgtype: str):
+    if msgtype not in _MESSAGE_CONVERTERS:
+        _, fields = TYPESTORE.fielddefs[msgtype]
+        cls = TYPESTORE.types[msgtype]
+        names = [name for name, _ in fields]
+        converters = [_field_converter(node) for _, node in fields]
+        if not any(converters):
+            fields_of = attrgetter(*names)
+            if len(names) == 1:
+                def convert(message):
+                    return cls(fields_of(message))
+            else:
+                def convert(message):
+                    return cls(*fields_of(message))
+        else:
+            pairs = list(zip(names, converters))
+
+            def convert(message):
+                return cls(*[getattr(message, name) if f is None else f(getattr(message, name))
+                             for name, f in pairs])
+        _MESSAGE_CONVERTERS[msgtype] = convert
+    return _MESSAGE_CONVERTERS[msgtype]
+
+
+def from_rclpy(message):
+    """Convert an rclpy message to the rosbags message of the same type, field by field.
+
+    rclpy's serializer leaves the buffer longer than the message for types with
+    empty sequences (e.g. JointState, JointTrajectory); rosbags refuses such
+    data, so bags are written from rosbags messages. Converters are built once
+    per type from the Jazzy definitions.
+    """
+    return _message_converter(_ros_type_name(message))(message)
+
+
+class BagWriter:
+    """Write a new rosbag2 bag (mcap, zstd chunks) topic by topic; use as a context manager.
+
+    Parameters
+    ----------
+    path : path
+        Folder to create; it must not exist unless ``overwrite`` is set and it
+        already holds a bag (a ``metadata.yaml``).
+    overwrite : bool
+        Replace an existing bag at ``path``.
+    """
+
+    def __init__(self, path, overwrite: bool = False):
+        self.path = Path(path)
+        if self.path.exists():
+            if not (overwrite and (self.path / "metadata.yaml").is_file()):
+                raise BagError(f"{self.path} exists already"
+                               + ("" if overwrite else "; remove it or choose another output")
+                               + (" and is not a rosbag2 folder, not replacing it" if overwrite else ""))
+            shutil.rmtree(self.path)
+        self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        # A map rather than the null rosbags writes by default: rosbag2 reads custom_data as a map.
+        self._writer.set_custom_data("written_by", "promp_predictor_ros.bagtools")
+        self._connections = {}
+        self.counts = {}
+
+    def __enter__(self) -> BagWriter:
+        try:
+            self._writer.open()
+        except (WriterError, OSError) as error:
+            raise BagError(f"{self.path}: cannot create the bag ({error})") from None
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self._writer.close()
+
+    def _connection(self, topic: str, msgtype: str):
+        key = (topic, msgtype)
+        if key not in self._connections:
+            self._connections[key] = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE)
+            self.counts[topic] = 0
+        return self._connections[key]
+
+    def write(self, topic: str, message, log_time: int) -> None:
+        """Write a rosbags message (see :func:`from_rclpy` for rclpy ones) at ``log_time`` ns."""
+        msgtype = message.__msgtype__
+        self.write_raw(topic, msgtype, TYPESTORE.serialize_cdr(message, msgtype), log_time)
+
+    def write_raw(self, topic: str, msgtype: str, data, log_time: int) -> None:
+        """Write CDR bytes of a Jazzy message type as they are (e.g. copied from another bag)."""
+        self._writer.write(self._connection(topic, msgtype), int(log_time), data)
+        self.counts[topic] += 1
+
+
+# -------------------------------------------------------------------- replay
+#: Node name under which replays write the predictions (``<node>/mean`` ...).
+NODE_NAMESPACE = "/promp_predictor"
+
+#: Every topic the node publishes predictions on, relative to its name, and its type.
+PREDICTION_TOPICS = {
+    "mean": "std_msgs/msg/Float64MultiArray",
+    "lower": "std_msgs/msg/Float64MultiArray",
+    "upper": "std_msgs/msg/Float64MultiArray",
+    "variance": "std_msgs/msg/Float64MultiArray",
+    "phase": "std_msgs/msg/Float64MultiArray",
+    "coefficients": "std_msgs/msg/Float64MultiArray",
+    "trajectory": "trajectory_msgs/msg/JointTrajectory",
+    "path": "nav_msgs/msg/Path",
+    "markers": "visualization_msgs/msg/MarkerArray",
+}
+
+INPUT_TYPE_OF = {JOINT_STATE: "joint_state", POINT_STAMPED: "point"}
+
+
+@dataclass
+class ReplayResult:
+    """What a replay did.
+
+    Attributes
+    ----------
+    out : Path
+        The bag written.
+    topic : str
+        The observation topic replayed.
+    samples : int
+        Observation messages fed (offline) or published (live).
+    written : dict of str to int
+        Messages written per topic of ``out``.
+    counts : dict of str to int
+        The session's counts (offline): received, processed, published, idle, movements.
+    drops : dict of str to int
+        Dropped samples per reason (offline).
+    """
+
+    out: Path
+    topic: str
+    samples: int
+    written: dict
+    counts: dict
+    drops: dict
+
+
+def _check_topics(bag, topic: str | None, marker_topic: str | None) -> tuple[str, str]:
+    types = topic_types(bag)
+    topic = topic or observation_topic(bag)
+    msgtype = _require_topic(bag, types, topic, OBSERVATION_TYPES)
+    if marker_topic is not None:
+        _require_topic(bag, types, marker_topic, (STRING,))
+    return topic, msgtype
+
+
+def _first_observation(bag, topic: str) -> Observation:
+    for connection, log_time, _, message in _raw_messages(bag, [topic]):
+        return to_observation(connection.msgtype, message, log_time)
+    raise BagError(f"{bag}: topic '{topic}' has no messages")
+
+
+def _session_for(library: ProMPLibrary, bag, topic: str, msgtype: str, parameters: dict):
+    """A PredictionSession configured like the node from ROS parameters, and the frame_id parameter.
+
+    Without ``joint_names`` the library's DoF names are taken when the bag's
+    joints include them all; without ``point_axes`` the library's DoF names
+    when they are coordinates (``x``, ``y``, ``z``), else the node's ``xy``.
+    """
+    parameters = dict(parameters)
+    parameters.pop("library_path", None)            # the library is given explicitly
+    frame_id = parameters.pop("frame_id", "world")
+    input_type = parameters.pop("input_type", INPUT_TYPE_OF[msgtype])
+    if input_type != INPUT_TYPE_OF[msgtype]:
+        raise BagError(f"parameter input_type is {input_type!r} but topic '{topic}' is {msgtype}")
+    joint_names = tuple(parameters.pop("joint_names", None) or ())
+    point_axes = parameters.pop("point_axes", None)
+    first = _first_observation(bag, topic)
+    dofs = ", ".join(library.dof_names)
+    if input_type == "joint_state":
+        if not joint_names and set(library.dof_names) <= set(first.names):
+            joint_names = tuple(library.dof_names)
+        selected = joint_names or first.names
+        missing = [name for name in selected if name not in first.names]
+        if missing or len(selected) != library.n_dofs:
+            raise BagError(f"{bag}: topic '{topic}' has joints {', '.join(first.names) or 'none'}; the library "
+                           f"has {library.n_dofs} DoFs ({dofs})" + (f", joint_names {list(joint_names)}"
+                                                                    if joint_names else ""))
+    elif library.n_dofs > len(POINT_AXES):
+        raise BagError(f"{bag}: topic '{topic}' is a point (x, y, z); the library has {library.n_dofs} DoFs ({dofs})")
+    elif point_axes is None:
+        point_axes = "".join(library.dof_names) if set(library.dof_names) <= set(POINT_AXES) else "xy"
+    try:
+        session = PredictionSession(library, input_type=input_type, joint_names=joint_names,
+                                    point_axes=point_axes or "xy", **parameters)
+    except ValueError as error:
+        raise BagError(f"{bag}: {error}") from None
+    return session, frame_id
+
+
+def replay_offline(bag, library: ProMPLibrary, out, topic: str | None = None, marker_topic: str | None = None,
+                   parameters: dict | None = None, node: str = NODE_NAMESPACE, overwrite: bool = False,
+                   progress=None) -> ReplayResult:
+    """Run the node's logic over a bag and write every prediction as the node publishes it.
+
+    Each observation goes through a :class:`PredictionSession` configured
+    from ``parameters`` (the node's ROS parameters: ``method``,
+    ``start_mode``, ``joint_names``, ...); every published outcome is written
+    as :func:`prediction_messages` builds it, on ``<node>/mean`` ... at the
+    observation's log time. A ``start:`` marker resets the session as the
+    node's ``~/reset`` service does. The input and marker topics are copied.
+
+    Parameters
+    ----------
+    bag, out : path
+        Bag to read; bag to create (mcap).
+    library : ProMPLibrary
+    topic : str, optional
+        JointState or PointStamped topic (default: the bag's only one).
+    marker_topic : str, optional
+        ``std_msgs/String`` movement markers; ``start:`` ones reset the session.
+    parameters : dict, optional
+        Node parameters; ``library_path`` is ignored.
+    node : str
+        Node name the prediction topics are written under.
+    overwrite : bool
+        Replace ``out`` if it is a bag.
+    progress : callable, optional
+        Called with the number of observations processed so far, every 100.
+
+    Returns
+    -------
+    ReplayResult
+    """
+    topic, msgtype = _check_topics(bag, topic, marker_topic)
+    session, frame_id = _session_for(library, bag, topic, msgtype, parameters or {})
+    point_input = session.input_type == "point"
+    samples = 0
+    with BagWriter(out, overwrite=overwrite) as writer:
+        for connection, log_time, rawdata, message in _raw_messages(bag, [t for t in (topic, marker_topic) if t]):
+            writer.write_raw(connection.topic, connection.msgtype, rawdata, log_time)
+            if connection.topic != topic:
+                if message.data.strip().startswith(MARKER_START):
+                    session.reset()
+                continue
+            samples += 1
+            outcome = session.step_message(message)
+            if outcome.publish:
+                built = prediction_messages(session, outcome, message.header, frame_id,
+                                            message.point if point_input else None)
+                for name, ros_message in built.items():
+                    writer.write(f"{node}/{name}", from_rclpy(ros_message), log_time)
+            if progress is not None and samples % 100 == 0:
+                progress(samples)
+    return ReplayResult(Path(out), topic, samples, dict(writer.counts), dict(session.counts), dict(session.drops))
+
+
+def _ros_message_class(msgtype: str):
+    package, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+class _Recorder:
+    """Subscribes to the node's prediction topics and keeps what arrives, as ``ros2 bag record`` does."""
+
+    def __init__(self, ros_node, node: str):
+        self.received = []                 # (log_time, topic, msgtype, rawdata)
+        self._lock = threading.Lock()
+        self.subscriptions = []
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        for name, msgtype in PREDICTION_TOPICS.items():
+            topic = f"{node}/{name}"
+            self.subscriptions.append(ros_node.create_subscription(
+                _ros_message_class(msgtype), topic, self._callback(topic, msgtype), reliable, raw=True))
+
+    def _callback(self, topic: str, msgtype: str):
+        def keep(rawdata: bytes) -> None:
+            with self._lock:
+                self.received.append((time.time_ns(), topic, msgtype, rawdata))
+        return keep
+
+    def count(self) -> int:
+        with self._lock:
+            return len(self.received)
+
+
+def _wait(condition, timeout: float, period: float = 0.02) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(period)
+    return True
+
+
+def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = None, node: str = NODE_NAMESPACE,
+                rate: float = 1.0, overwrite: bool = False, discovery_timeout: float = 10.0,
+                settle_time: float = 1.0, start_delay: float = 0.5, domain_id: int | None = None) -> ReplayResult:
+    """Publish a bag's observations over ROS at their recorded timing and record what a running node publishes.
+
+    Observations go out on their bag topic (remap the node's ``observations``
+    to it) with a reliable publisher, as ``ros2 bag play`` does. At a
+    ``start:`` marker the node's ``~/reset`` is called and answered before the
+    next observation goes out. The node's prediction topics are recorded as
+    they arrive (raw CDR, log time = receive time) together with the
+    published input and markers.
+
+    Parameters
+    ----------
+    bag, out : path
+    topic, marker_topic : str, optional
+        As for :func:`replay_offline`.
+    node : str
+        Fully qualified name of the running predictor node.
+    rate : float
+        Speed-up of the recorded timing (2 plays twice as fast).
+    overwrite : bool
+        Replace ``out`` if it is a bag.
+    discovery_timeout : float
+        Seconds to wait for the node's subscription, publishers and reset service.
+    settle_time : float
+        After the last observation, recording stops once nothing has arrived for this long.
+    start_delay : float
+        Seconds between discovering the node and the first message. Discovery is
+        not symmetric: this side can see the node's subscription before the node
+        has matched this publisher, and a best-effort subscription loses what
+        arrives before (``ros2 bag play --delay`` serves the same purpose).
+    domain_id : int, optional
+        ROS domain (default: ``ROS_DOMAIN_ID``).
+
+    Returns
+    -------
+    ReplayResult
+        ``counts`` and ``drops`` are empty: they are the node's (see its /diagnostics).
+    """
+    if not rate > 0:
+        raise BagError(f"rate must be > 0, got {rate}")
+    topic, msgtype = _check_topics(bag, topic, marker_topic)
+    writer = BagWriter(out, overwrite=overwrite)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    ros_node = rclpy.create_node("promp_bag_replay", context=context, start_parameter_services=False)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(ros_node)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set() and context.ok():
+            executor.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin, name="promp_bag_replay", daemon=True)
+    try:
+        recorder = _Recorder(ros_node, node)
+        publisher = ros_node.create_publisher(_ros_message_class(msgtype), topic,
+                                              QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        markers = reset = None
+        if marker_topic is not None:
+            markers = ros_node.create_publisher(_ros_message_class(STRING), marker_topic, 10)
+            reset = ros_node.create_client(Trigger, f"{node}/reset")
+        spinner.start()
+        ready = _wait(lambda: publisher.get_subscription_count() > 0
+                      and recorder.subscriptions[0].get_publisher_count() > 0
+                      and (reset is None or reset.service_is_ready()), discovery_timeout)
+        if not ready:
+            raise BagError(f"no node '{node}' subscribed to '{topic}' and publishing predictions within "
+                           f"{discovery_timeout:g} s (is predictor_node running, with observations:={topic}, "
+                           f"in this ROS_DOMAIN_ID?)")
+        time.sleep(start_delay)
+        published = []                     # (log_time, topic, msgtype, rawdata) of what went out
+        samples, first_log_time, start = 0, None, time.monotonic()
+        for connection, log_time, rawdata, message in _raw_messages(bag, [t for t in (topic, marker_topic) if t]):
+            first_log_time = log_time if first_log_time is None else first_log_time
+            delay = start + (log_time - first_log_time) * 1e-9 / rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            if connection.topic == topic:
+                publisher.publish(bytes(rawdata))
+                samples += 1
+            else:
+                markers.publish(bytes(rawdata))
+                if message.data.strip().startswith(MARKER_START):
+                    future = reset.call_async(Trigger.Request())
+                    if not _wait(future.done, discovery_timeout, 0.001):
+                        raise BagError(f"'{node}/reset' did not answer within {discovery_timeout:g} s")
+            published.append((time.time_ns(), connection.topic, connection.msgtype, rawdata))
+        last = (-1, time.monotonic())
+
+        def settled():
+            nonlocal last
+            count = recorder.count()
+            if count != last[0]:
+                last = (count, time.monotonic())
+            return time.monotonic() - last[1] >= settle_time
+
+        _wait(settled, 60.0 + settle_time, 0.05)
+    finally:
+        stop.set()
+        if spinner.is_alive():
+            spinner.join()
+        executor.shutdown()
+        ros_node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    with writer:
+        for log_time, name, type_name, rawdata in sorted(published + recorder.received, key=lambda r: r[0]):
+            writer.write_raw(name, type_name, rawdata, log_time)
+    return ReplayResult(Path(out), topic, samples, dict(writer.counts), {}, {})
+
+
+# ----------------------------------------------------------------------- CLI
+def _summary(result: ReplayResult, node: str) -> str:
+    predictions = result.written.get(f"{node}/mean", 0)
+    topics = ", ".join(f"{topic} ({count})" for topic, count in result.written.items())
+    return (f"wrote {result.out}: {result.samples} samples of {result.topic}, {predictions} predictions; "
+            f"messages per topic: {topics}")
+
+
+def cmd_replay(args) -> int:
+    """``promp-predictor replay``: offline through the node's logic, or live through a running node."""
+    from .cli import UsageError, load_params_file
+
+    if not args.rate > 0:
+        raise UsageError(f"--rate must be > 0, got {args.rate}")
+    if args.live:
+        if args.library or args.params:
+            raise UsageError("--library and --params are for the offline replay; with --live the running "
+                             "node's library and parameters apply")
+        result = replay_live(args.bag, args.out, topic=args.topic, marker_topic=args.marker_topic, node=args.node,
+                             rate=args.rate, overwrite=args.overwrite)
+        print(_summary(result, args.node))
+        return 0
+    if not args.library:
+        raise UsageError("replay: --library is required (or use --live with a running node)")
+    library = ProMPLibrary.load(args.library)
+    parameters = load_params_file(args.params) if args.params else {}
+    result = replay_offline(args.bag, library, args.out, topic=args.topic, marker_topic=args.marker_topic,
+                            parameters=parameters, node=args.node, overwrite=args.overwrite)
+    dropped = ", ".join(f"{reason} {count}" for reason, count in result.drops.items() if count) or "none"
+    print(_summary(result, args.node))
+    print(f"movements {result.counts['movements']}, processed {result.counts['processed']}, "
+          f"idle {result.counts['idle']}, dropped: {dropped}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add the ``replay`` subcommand."""
+    parser = subparsers.add_parser(
+        "replay", help="run the predictor over a bag and record its predictions in a new mcap bag",
+        description="Offline (default): feed the bag's observations through the node's logic "
+                    "(PredictionSession) and write every prediction on the node's topics and types into a "
+                    "new rosbag2 mcap bag, with the input copied. --live: publish the bag over ROS at its "
+                    "recorded timing to a running predictor node and record what it publishes.")
+    parser.add_argument("bag", help="rosbag2 folder or .mcap file")
+    parser.add_argument("--out", required=True, help="rosbag2 folder to create")
+    parser.add_argument("--library", help="library file (.npz or .yaml), offline replay")
+    parser.add_argument("--topic", help="JointState or PointStamped topic (default: the bag's only one)")
+    parser.add_argument("--marker-topic", help="std_msgs/String movement markers; each 'start:<primitive>' "
+                                               "resets the predictor as ~/reset does")
+    parser.add_argument("--params", help="node parameters (a ROS params file such as config/predictor.yaml, "
+                                         "or a plain mapping), offline replay")
+    parser.add_argument("--node", default=NODE_NAMESPACE,
+                        help=f"node name of the prediction topics (default {NODE_NAMESPACE})")
+    parser.add_argument("--live", action="store_true", help="replay over ROS into a running node")
+    parser.add_argument("--rate", type=float, default=1.0, help="--live: speed-up of the recorded timing (default 1)")
+    parser.add_argument("--overwrite", action="store_true", help="replace --out if it is a bag")
+    parser.set_defaults(func=cmd_replay)
