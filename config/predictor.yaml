@@ -27,7 +27,7 @@ promp_predictor:
     # most predictions published per second of stamp time; 0 publishes after every sample; range [0, 100000]
     publish_rate: 0.0
     # most trajectory, path and marker messages per second of stamp time (they cost far more to build than the arrays); 0 sends them with every published prediction; range [0, 100000]
-    display_rate: 30.0
+    display_rate: 10.0
     # half-width of the lower/upper band in standard deviations; range [0, 100]
     band_sigma: 2.0
     # RLS forgetting factor lambda of the target weights (Eq. 5), per 1 % of phase; range [0.5, 1]
@@ -40,6 +40,8 @@ promp_predictor:
     continuity_weight: 10.0
     # weight h2 of the soft constraint on the scale u_n (Eq. 8); range (0, 1e+06]
     scale_penalty: 0.1
+    # value the soft constraint h2 pulls the scale u_n toward (Eq. 8 as printed: 0); range [0, 10]
+    scale_penalty_target: 1.0
     # standard deviation of the most recent via-point, as a fraction of each DoF's range (sqrt of r1 in Eq. 15); range [0.0001, 10]
     noise_base: 0.02
     # growth rate r2 of the via-point variance with age in phase (Eq. 15); range [0, 1000]

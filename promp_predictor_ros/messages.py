@@ -37,6 +37,9 @@ from std_msgs.msg import ColorRGBA, Float64MultiArray, Header, MultiArrayDimensi
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+ARRAY_TOPICS = ("mean", "lower", "upper", "variance", "phase", "coefficients")
+DISPLAY_TOPICS = ("trajectory", "path", "markers")
+
 MEAN_COLOR = ColorRGBA(r=0.12, g=0.47, b=0.71, a=1.0)
 BAND_COLOR = ColorRGBA(r=0.12, g=0.47, b=0.71, a=0.35)
 TEXT_COLOR = ColorRGBA(r=0.9, g=0.9, b=0.9, a=1.0)
@@ -144,21 +147,20 @@ def joint_markers(prediction, lower, upper, header: Header, joint_names, duratio
     """A strip chart in the x-y plane: x is time since the movement start (s), y the joint value.
 
     Joint j is drawn in lane ``y + j * lane_spacing``: its mean as a LINE_STRIP
-    (ns ``mean``, id j), its band as a filled TRIANGLE_LIST (ns ``band``, id j)
-    and its name as text (ns ``label``, id j) at the lane's start.
+    (ns ``mean``, id j), its band as a LINE_LIST of vertical bars from lower to
+    upper at every horizon phase (ns ``band``, id j) and its name as text
+    (ns ``label``, id j) at the lane's start.
     """
     time = prediction.phase * duration
+    zeros = np.zeros_like(time)
     markers = []
     for j, name in enumerate(joint_names):
         offset = j * lane_spacing
         mean_marker = _marker(header, "mean", j, Marker.LINE_STRIP, width, MEAN_COLOR)
-        mean_marker.points = _points(np.c_[time, prediction.mean[:, j] + offset, np.zeros_like(time)])
-        low = np.c_[time, lower[:, j] + offset, np.zeros_like(time)]
-        high = np.c_[time, upper[:, j] + offset, np.zeros_like(time)]
-        # Two triangles per segment: (low_t, high_t, low_t+1) and (high_t, high_t+1, low_t+1).
-        triangles = np.stack([low[:-1], high[:-1], low[1:], high[:-1], high[1:], low[1:]], axis=1)
-        band_marker = _marker(header, "band", j, Marker.TRIANGLE_LIST, 1.0, BAND_COLOR)
-        band_marker.points = _points(triangles.reshape(-1, 3))
+        mean_marker.points = _points(np.c_[time, prediction.mean[:, j] + offset, zeros])
+        bars = np.stack([np.c_[time, lower[:, j] + offset, zeros], np.c_[time, upper[:, j] + offset, zeros]], axis=1)
+        band_marker = _marker(header, "band", j, Marker.LINE_LIST, 0.5 * width, BAND_COLOR)
+        band_marker.points = _points(bars.reshape(-1, 3))
         label = _marker(header, "label", j, Marker.TEXT_VIEW_FACING, 2.0 * width + 0.3 * lane_spacing, TEXT_COLOR)
         label.text = name
         label.pose.position.x, label.pose.position.y = -0.05 * duration, offset
@@ -166,7 +168,7 @@ def joint_markers(prediction, lower, upper, header: Header, joint_names, duratio
     return MarkerArray(markers=markers)
 
 
-def prediction_messages(session, outcome, header, frame_id: str = "world", point=None) -> dict:
+def prediction_messages(session, outcome, header, frame_id: str = "world", point=None, topics=None) -> dict:
     """All messages of one published sample, keyed by topic name relative to the node.
 
     Parameters
@@ -182,6 +184,8 @@ def prediction_messages(session, outcome, header, frame_id: str = "world", point
     point : geometry_msgs/Point-like, optional
         The observed point (point input): coordinates not in ``point_axes``
         are drawn at its values.
+    topics : collection of str, optional
+        Build only these (e.g. those with subscribers); default all.
 
     Returns
     -------
@@ -192,28 +196,34 @@ def prediction_messages(session, outcome, header, frame_id: str = "world", point
     """
     prediction = outcome.prediction
     lower, upper = session.band(prediction)
-    messages = {
-        "mean": multi_array(prediction.mean, ("time", "dof")),
-        "lower": multi_array(lower, ("time", "dof")),
-        "upper": multi_array(upper, ("time", "dof")),
-        "variance": multi_array(prediction.variance, ("time", "dof")),
-        "phase": multi_array(prediction.phase, ("time",)),
-        "coefficients": coefficients_array(prediction),
+    wanted = ARRAY_TOPICS + DISPLAY_TOPICS if topics is None else topics
+    arrays = {
+        "mean": lambda: multi_array(prediction.mean, ("time", "dof")),
+        "lower": lambda: multi_array(lower, ("time", "dof")),
+        "upper": lambda: multi_array(upper, ("time", "dof")),
+        "variance": lambda: multi_array(prediction.variance, ("time", "dof")),
+        "phase": lambda: multi_array(prediction.phase, ("time",)),
+        "coefficients": lambda: coefficients_array(prediction),
     }
+    messages = {name: build() for name, build in arrays.items() if name in wanted}
     if not outcome.display:
         return messages
     stamped = Header(stamp=Time(sec=header.stamp.sec, nanosec=header.stamp.nanosec),
                      frame_id=header.frame_id or frame_id)
-    scale = float(session.library.data_scale().max())
+    scale = session.data_scale
     width = 0.01 * scale
     duration = session.duration
     if session.input_type == "joint_state":
         names = session.joint_names or session.library.dof_names
-        messages["trajectory"] = joint_trajectory(prediction, stamped, names, duration)
-        messages["markers"] = joint_markers(prediction, lower, upper, stamped, names, duration,
-                                            lane_spacing=1.5 * scale, width=width)
+        if "trajectory" in wanted:
+            messages["trajectory"] = joint_trajectory(prediction, stamped, names, duration)
+        if "markers" in wanted:
+            messages["markers"] = joint_markers(prediction, lower, upper, stamped, names, duration,
+                                                lane_spacing=1.5 * scale, width=width)
     else:
         fill = (0.0, 0.0, 0.0) if point is None else (point.x, point.y, point.z)
-        messages["path"] = path(prediction, stamped, session.point_axes, fill, session.movement_start, duration)
-        messages["markers"] = point_markers(prediction, lower, upper, stamped, session.point_axes, fill, width)
+        if "path" in wanted:
+            messages["path"] = path(prediction, stamped, session.point_axes, fill, session.movement_start, duration)
+        if "markers" in wanted:
+            messages["markers"] = point_markers(prediction, lower, upper, stamped, session.point_axes, fill, width)
     return messages

@@ -26,7 +26,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -35,7 +35,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from .core import LibraryFormatError, ProMPLibrary
-from .messages import prediction_messages
+from .messages import ARRAY_TOPICS, prediction_messages
 from .session import CHOICES, DROP_REASONS, INPUT_TYPES, NUMERIC_PARAMETERS, PredictionSession, check_point_axes
 
 NODE_NAME = "promp_predictor"
@@ -45,8 +45,12 @@ DIAGNOSTICS_PERIOD = 1.0
 #: Least seconds between two warnings about dropped samples of one reason.
 WARNING_PERIOD = 2.0
 
-ARRAY_TOPICS = ("mean", "lower", "upper", "variance", "phase", "coefficients")
 RCLError = rclpy_implementation.RCLError
+#: Sensor-data QoS (best effort, volatile) with a deeper queue than its default 5, so that a burst of
+#: samples while an update runs is queued rather than lost.
+INPUT_QOS = QoSProfile(history=qos_profile_sensor_data.history, depth=100,
+                       reliability=qos_profile_sensor_data.reliability,
+                       durability=qos_profile_sensor_data.durability)
 
 
 def _choices_text(name: str) -> str:
@@ -137,7 +141,7 @@ class PredictorNode(Node):
         self._outputs["markers"] = self.create_publisher(MarkerArray, "~/markers", 10)
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(PointStamped if point_input else JointState, "observations",
-                                 self._on_observation, qos_profile_sensor_data)
+                                 self._on_observation, INPUT_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Trigger, "~/reload_library", self._on_reload_library)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -203,7 +207,8 @@ class PredictorNode(Node):
             self.get_logger().info(f"movement {self.session.counts['movements']} started")
         if outcome.publish:
             point = message.point if self.session.input_type == "point" else None
-            messages = prediction_messages(self.session, outcome, message.header, self._frame_id, point)
+            listened = {name for name, publisher in self._outputs.items() if publisher.get_subscription_count()}
+            messages = prediction_messages(self.session, outcome, message.header, self._frame_id, point, listened)
             for name, built in messages.items():
                 self._outputs[name].publish(built)
         if outcome.prediction is not None:
@@ -276,7 +281,7 @@ def usage() -> str:
     """What ``predictor_node --help`` prints."""
     lines = [
         "Topics (relative to the node, ~ = /promp_predictor):",
-        "  in   observations           sensor_msgs/JointState or geometry_msgs/PointStamped (sensor-data QoS)",
+        "  in   observations        sensor_msgs/JointState or geometry_msgs/PointStamped (sensor-data QoS, depth 100)",
         "  out  ~/mean ~/lower ~/upper ~/variance   std_msgs/Float64MultiArray, dims time x dof",
         "  out  ~/phase                 std_msgs/Float64MultiArray, the horizon's phases",
         "  out  ~/coefficients          std_msgs/Float64MultiArray, primitive x [contribution, scale(D), shift(D)]",

@@ -54,7 +54,7 @@ SESSION_PARAMETERS = (
                   "a movement ends when its phase passes 1 + overrun"),
     ParameterSpec("publish_rate", 0.0, 0.0, 100000.0,
                   "most predictions published per second of stamp time; 0 publishes after every sample"),
-    ParameterSpec("display_rate", 30.0, 0.0, 100000.0,
+    ParameterSpec("display_rate", 10.0, 0.0, 100000.0,
                   "most trajectory, path and marker messages per second of stamp time (they cost far more "
                   "to build than the arrays); 0 sends them with every published prediction"),
     ParameterSpec("band_sigma", 2.0, 0.0, 100.0,
@@ -238,6 +238,7 @@ class PredictionSession:
         self.point_axes = check_point_axes(point_axes) if input_type == "point" else point_axes
         self._check_input_fits(library)
         self.library = library
+        self._data_scale = float(library.data_scale().max())
         self.parameters = {"method": "library", "start_mode": "service"}
         self.parameters.update({name: spec.default for name, spec in NUMERIC_PARAMETERS.items()})
         self.counts = {"received": 0, "processed": 0, "published": 0, "idle": 0, "movements": 0}
@@ -262,6 +263,11 @@ class PredictionSession:
     def duration(self) -> float:
         """Seconds that span phase 0 to 1."""
         return self.parameters["duration"] or self.library.duration
+
+    @property
+    def data_scale(self) -> float:
+        """The largest per-DoF range of the library (sizes lines and lanes of the markers)."""
+        return self._data_scale
 
     @property
     def in_movement(self) -> bool:
@@ -333,6 +339,7 @@ class PredictionSession:
         except ValueError as error:
             raise LibraryFormatError(f"{path}: {error}") from None
         self.library, self._predictor = library, predictor
+        self._data_scale = float(library.data_scale().max())
         self._history = _History(library.n_dofs)
         self.reset()
         return library

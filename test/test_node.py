@@ -14,7 +14,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -25,7 +25,7 @@ from visualization_msgs.msg import MarkerArray
 from promp_predictor_ros.bagtools import open_bag, read_markers
 from promp_predictor_ros.core import PARAMETERS
 from promp_predictor_ros.messages import time_message
-from promp_predictor_ros.node import PredictorNode, main, params_file_text
+from promp_predictor_ros.node import INPUT_QOS, PredictorNode, main, params_file_text
 from promp_predictor_ros.session import NUMERIC_PARAMETERS, PredictionSession
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -33,7 +33,8 @@ ARM_LIBRARY = ROOT / "config" / "arm_library.npz"
 JOINTS = [f"joint{i}" for i in range(1, 8)]
 HOME = [0.0, -0.6, 0.0, -2.0, 0.0, 1.6, 0.8]
 TIMEOUT = 10.0
-SENSOR_DEPTH = qos_profile_sensor_data.depth
+#: Observations in flight at once: well within the depth of the node's input queue.
+BATCH = INPUT_QOS.depth // 2
 _namespaces = itertools.count()
 
 
@@ -48,7 +49,7 @@ class Harness:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
-        self.publisher = self.probe.create_publisher(message_type, "observations", qos_profile_sensor_data)
+        self.publisher = self.probe.create_publisher(message_type, "observations", INPUT_QOS)
         self.received = {}
         reliable = QoSProfile(depth=10000)
         topics = {"mean": Float64MultiArray, "lower": Float64MultiArray, "upper": Float64MultiArray,
@@ -76,11 +77,10 @@ class Harness:
     def feed(self, *messages):
         """Publish observations and spin until the node has handled them all and its means have arrived.
 
-        At most as many as the node's sensor-data subscription keeps (depth 5) are in flight at once, so
-        none is lost.
+        At most ``BATCH`` are in flight at once, fewer than the node's input queue keeps, so none is lost.
         """
-        for start in range(0, len(messages), SENSOR_DEPTH):
-            batch = messages[start:start + SENSOR_DEPTH]
+        for start in range(0, len(messages), BATCH):
+            batch = messages[start:start + BATCH]
             target = self.node.session.counts["received"] + len(batch)
             for message in batch:
                 self.publisher.publish(message)
