@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import importlib
 import shutil
+import sys
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -47,6 +48,7 @@ from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 from std_srvs.srv import Trigger
+from tqdm import tqdm
 
 from .core import ProMPLibrary
 from .messages import prediction_messages
@@ -656,61 +658,104 @@ def _session_for(library: ProMPLibrary, bag, topic: str, msgtype: str, parameter
     return session, frame_id
 
 
+class SessionReplay:
+    """A bag's observations fed through a :class:`PredictionSession` as the node feeds its messages.
+
+    Parameters
+    ----------
+    bag : path
+    library : ProMPLibrary
+    topic : str, optional
+        JointState or PointStamped topic (default: the bag's only one).
+    marker_topic : str, optional
+        ``std_msgs/String`` movement markers; each ``start:`` one resets the
+        session, as a call of the node's ``~/reset`` does.
+    parameters : dict, optional
+        The node's ROS parameters (``method``, ``start_mode``, ``joint_names``,
+        ``point_axes``, ``frame_id``, ...); ``library_path`` is ignored.
+
+    Attributes
+    ----------
+    session : PredictionSession
+    frame_id : str
+        The ``frame_id`` parameter.
+    topic : str
+    n_samples : int
+        Messages on ``topic``.
+
+    Iterating yields ``(connection, log_time, rawdata, message, outcome)`` for
+    every observation and marker in log-time order; ``outcome`` is the
+    session's :class:`~promp_predictor_ros.session.Outcome` of an
+    observation and None for a marker.
+    """
+
+    def __init__(self, bag, library: ProMPLibrary, topic: str | None = None, marker_topic: str | None = None,
+                 parameters: dict | None = None):
+        self.bag = bag
+        self.topic, msgtype = _check_topics(bag, topic, marker_topic)
+        self.marker_topic = marker_topic
+        self.session, self.frame_id = _session_for(library, bag, self.topic, msgtype, parameters or {})
+        with open_bag(bag) as reader:
+            self.n_samples = reader.topics[self.topic].msgcount
+
+    def __iter__(self) -> Iterator:
+        topics = [t for t in (self.topic, self.marker_topic) if t]
+        for connection, log_time, rawdata, message in _raw_messages(self.bag, topics):
+            if connection.topic == self.topic:
+                yield connection, log_time, rawdata, message, self.session.step_message(message)
+                continue
+            if message.data.strip().startswith(MARKER_START):
+                self.session.reset()
+            yield connection, log_time, rawdata, message, None
+
+
 def replay_offline(bag, library: ProMPLibrary, out, topic: str | None = None, marker_topic: str | None = None,
                    parameters: dict | None = None, node: str = NODE_NAMESPACE, overwrite: bool = False,
                    progress=None) -> ReplayResult:
     """Run the node's logic over a bag and write every prediction as the node publishes it.
 
-    Each observation goes through a :class:`PredictionSession` configured
-    from ``parameters`` (the node's ROS parameters: ``method``,
-    ``start_mode``, ``joint_names``, ...); every published outcome is written
-    as :func:`prediction_messages` builds it, on ``<node>/mean`` ... at the
-    observation's log time. A ``start:`` marker resets the session as the
-    node's ``~/reset`` service does. The input and marker topics are copied.
+    Observations go through a :class:`SessionReplay`; every published
+    outcome is written as :func:`prediction_messages` builds it for the node,
+    on ``<node>/mean`` ..., at the observation's log time. The input and
+    marker topics are copied.
 
     Parameters
     ----------
     bag, out : path
         Bag to read; bag to create (mcap).
     library : ProMPLibrary
-    topic : str, optional
-        JointState or PointStamped topic (default: the bag's only one).
-    marker_topic : str, optional
-        ``std_msgs/String`` movement markers; ``start:`` ones reset the session.
-    parameters : dict, optional
-        Node parameters; ``library_path`` is ignored.
+    topic, marker_topic, parameters
+        As for :class:`SessionReplay`.
     node : str
         Node name the prediction topics are written under.
     overwrite : bool
         Replace ``out`` if it is a bag.
     progress : callable, optional
-        Called with the number of observations processed so far, every 100.
+        Called with ``(observations fed, observations in the bag)`` after every observation.
 
     Returns
     -------
     ReplayResult
     """
-    topic, msgtype = _check_topics(bag, topic, marker_topic)
-    session, frame_id = _session_for(library, bag, topic, msgtype, parameters or {})
+    replay = SessionReplay(bag, library, topic, marker_topic, parameters)
+    session = replay.session
     point_input = session.input_type == "point"
     samples = 0
     with BagWriter(out, overwrite=overwrite) as writer:
-        for connection, log_time, rawdata, message in _raw_messages(bag, [t for t in (topic, marker_topic) if t]):
+        for connection, log_time, rawdata, message, outcome in replay:
             writer.write_raw(connection.topic, connection.msgtype, rawdata, log_time)
-            if connection.topic != topic:
-                if message.data.strip().startswith(MARKER_START):
-                    session.reset()
+            if outcome is None:
                 continue
             samples += 1
-            outcome = session.step_message(message)
             if outcome.publish:
-                built = prediction_messages(session, outcome, message.header, frame_id,
+                built = prediction_messages(session, outcome, message.header, replay.frame_id,
                                             message.point if point_input else None)
                 for name, ros_message in built.items():
                     writer.write(f"{node}/{name}", from_rclpy(ros_message), log_time)
-            if progress is not None and samples % 100 == 0:
-                progress(samples)
-    return ReplayResult(Path(out), topic, samples, dict(writer.counts), dict(session.counts), dict(session.drops))
+            if progress is not None:
+                progress(samples, replay.n_samples)
+    return ReplayResult(Path(out), replay.topic, samples, dict(writer.counts), dict(session.counts),
+                        dict(session.drops))
 
 
 def _ros_message_class(msgtype: str):
@@ -890,8 +935,20 @@ def cmd_replay(args) -> int:
         raise UsageError("replay: --library is required (or use --live with a running node)")
     library = ProMPLibrary.load(args.library)
     parameters = load_params_file(args.params) if args.params else {}
-    result = replay_offline(args.bag, library, args.out, topic=args.topic, marker_topic=args.marker_topic,
-                            parameters=parameters, node=args.node, overwrite=args.overwrite)
+    bars = []                              # opened with the first sample, once the inputs are checked
+
+    def progress(done, total):
+        if not bars:
+            bars.append(tqdm(total=total, unit=" samples", desc="replay", leave=False, file=sys.stderr))
+        bars[0].update(done - bars[0].n)
+
+    try:
+        result = replay_offline(args.bag, library, args.out, topic=args.topic, marker_topic=args.marker_topic,
+                                parameters=parameters, node=args.node, overwrite=args.overwrite,
+                                progress=progress)
+    finally:
+        for bar in bars:
+            bar.close()
     dropped = ", ".join(f"{reason} {count}" for reason, count in result.drops.items() if count) or "none"
     print(_summary(result, args.node))
     print(f"movements {result.counts['movements']}, processed {result.counts['processed']}, "
