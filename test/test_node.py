@@ -1,14 +1,22 @@
 """The promp_predictor node in-process: real rclpy and DDS in a domain of its own (see conftest.py)."""
 
 import itertools
+import os
 import shutil
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
+import yaml
 from conftest import ros_domain_id
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Path as PathMessage
 from rcl_interfaces.msg import Parameter as ParameterMessage
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
@@ -23,7 +31,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from promp_predictor_ros.bagtools import open_bag, read_markers
-from promp_predictor_ros.core import PARAMETERS
+from promp_predictor_ros.core import PARAMETERS, ProMPLibrary
 from promp_predictor_ros.messages import time_message
 from promp_predictor_ros.node import INPUT_QOS, PredictorNode, main, params_file_text
 from promp_predictor_ros.session import NUMERIC_PARAMETERS, PredictionSession
@@ -278,6 +286,33 @@ def test_published_arrays_have_labelled_row_major_layouts(harness_factory):
     assert all(m.header.frame_id == "world" for m in markers)
 
 
+def test_point_input_publishes_a_path_and_markers_in_the_input_frame(harness_factory, tmp_path):
+
+
+    planar = ProMPLibrary.train({"line": [np.c_[np.linspace(0.0, 0.1, 60), np.linspace(0.0, 0.05, 60)]] * 3},
+                                n_basis=10, timestamps={"line": [np.linspace(0.0, 2.0, 60)] * 3}, dof_names=["x", "y"])
+    planar.save(tmp_path / "planar.npz")
+    harness = harness_factory({"library_path": str(tmp_path / "planar.npz"), "input_type": "point",
+                               "point_axes": "xy", "display_rate": 0.0},
+                              message_type=PointStamped, extra_topics={"path": PathMessage, "markers": MarkerArray})
+    message = PointStamped()
+    message.header.stamp, message.header.frame_id = time_message(7.25), "table"
+    message.point.x, message.point.y, message.point.z = 0.0, 0.0, 0.3
+    harness.feed(message)
+    harness.spin_until(lambda: harness.received["path"] and harness.received["markers"])
+    path = harness.received["path"][0]
+    mean, phase = unpack(harness.received["mean"][0]), unpack(harness.received["phase"][0])
+    assert path.header.frame_id == "table" and (path.header.stamp.sec, path.header.stamp.nanosec) == (7, 250_000_000)
+    positions = np.array([(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in path.poses])
+    np.testing.assert_allclose(positions, np.c_[mean, np.full(len(mean), 0.3)])      # z from the observed point
+    stamps = [p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in path.poses]
+    np.testing.assert_allclose(stamps, 7.25 + phase * 2.0, atol=1e-6)
+    markers = harness.received["markers"][0].markers
+    assert [(m.ns, m.type) for m in markers] == [("mean", 4), ("band", 5)]          # LINE_STRIP, LINE_LIST
+    assert all(m.header.frame_id == "table" for m in markers)
+    assert len(markers[1].points) == 2 * 2 * len(mean)                               # a bar per axis and phase
+
+
 # --------------------------------------------------------------------- replays
 def bag_messages(bag: Path, topic: str, message_type) -> list:
     """The bag's messages of ``topic`` as the rclpy messages they were recorded as."""
@@ -299,9 +334,6 @@ BAGS = {
 
 @pytest.mark.parametrize("name", sorted(BAGS))
 def test_bag_replay_through_the_node_equals_the_offline_session(harness_factory, name):
-    from geometry_msgs.msg import PointStamped
-    from nav_msgs.msg import Path as PathMessage
-
     case = BAGS[name]
     message_type = JointState if case["type"].endswith("JointState") else PointStamped
     bag = ROOT / "bags" / case["bag"]
@@ -330,9 +362,7 @@ def test_bag_replay_through_the_node_equals_the_offline_session(harness_factory,
         np.testing.assert_allclose(unpack(message), mean, rtol=1e-12, atol=1e-12)
 
 
-def test_parameter_overrides_from_the_params_file_are_loaded(ros_context, tmp_path):
-    import rclpy
-
+def test_parameter_overrides_from_the_params_file_are_loaded(ros_context):
     params = ROOT / "config" / "predictor.yaml"
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=ros_context.get_domain_id(),
@@ -348,8 +378,6 @@ def test_parameter_overrides_from_the_params_file_are_loaded(ros_context, tmp_pa
 
 
 def test_params_file_holds_the_declared_defaults():
-    import yaml
-
     text = (ROOT / "config" / "predictor.yaml").read_text(encoding="utf-8")
     assert text == params_file_text(), (
         "config/predictor.yaml is not the defaults the node declares; regenerate it: "
@@ -376,3 +404,21 @@ def test_bad_library_at_start_up_exits_2_with_one_line(tmp_path, capsys, monkeyp
     assert code == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "bad.yaml" in error[0] and error[0].startswith("predictor_node: error:")
+
+
+def test_sigint_stops_the_node_cleanly():
+    env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain_id()), "PYTHONUNBUFFERED": "1"}
+    process = subprocess.Popen([sys.executable, "-m", "promp_predictor_ros.node", "--ros-args",
+                                "-p", f"library_path:={ARM_LIBRARY}"], env=env, stdin=subprocess.DEVNULL,
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        started = process.stdout.readline()
+        assert "3 primitives" in started, started
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=TIMEOUT)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == 0
+    assert "Traceback" not in output and "KeyboardInterrupt" not in output
