@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from promp_predictor_ros.core import PARAMETERS, ProMPLibrary, make_predictor
+from promp_predictor_ros.core import PARAMETERS, ProMPLibrary, make_predictor, parameter_defaults
 
 PHASE = np.linspace(0, 1, 60)
 
@@ -47,7 +47,7 @@ def test_configure_is_all_or_nothing():
     predictor.update(0.1, [0.1, 0.2])
     with pytest.raises(ValueError, match="approach_decay"):
         predictor.configure(noise_growth=3.0, approach_decay=-1.0)
-    assert predictor.params["noise_growth"] == PARAMETERS["library"][6].default
+    assert predictor.params["noise_growth"] == parameter_defaults("library")["noise_growth"]
     predictor.configure(noise_growth=3.0, horizon=20)
     assert predictor.update(0.2, [0.1, 0.2]).mean.shape == (20, 2)
 

@@ -160,7 +160,18 @@ class LibraryPredictor(_OnlinePredictor):
       blends all DoFs; the blend and the conditioning use each DoF's block of
       Sigma_w (every DoF is observed at every sample);
     * noise parameters are fractions of each DoF's range in the library
-      (:meth:`ProMPLibrary.data_scale`).
+      (:meth:`ProMPLibrary.data_scale`), and the scale-penalty row of Eq. 8 is
+      multiplied by that range, so one set of defaults serves radians and millimetres.
+
+    Changes to the method as printed (each measured in the README; the paper's
+    version is ``scale_penalty_target=0``, ``scale_prior_std`` and
+    ``shift_prior_std`` at their upper bound, which make the prior uniform):
+
+    * the soft constraint of Eq. 8 pulls u_n toward ``scale_penalty_target``
+      (default 1, "not scaled") rather than toward 0;
+    * Eq. 10's prior p(X'_n) is a Gaussian on (u_n - 1, v_n) instead of
+      uniform, so a primitive that needs less transforming is preferred;
+    * Eq. 12 sums the evidence of the centers already reached (c_m <= t_k).
     """
 
     method = "library"
@@ -267,8 +278,10 @@ class LibraryPredictor(_OnlinePredictor):
         posterior = np.exp(log_posterior)
         posterior /= posterior.sum(axis=0, keepdims=True)          # (N, M)
 
-        # Eq. 12: contributions.
-        contributions = posterior @ approach
+        # Eq. 12: contributions, with the evidence of the centers already reached only: ahead of
+        # t_k, w-hat is the RLS extrapolation towards w_0 = 0, not an observation.
+        reached = self._centers <= phase
+        contributions = posterior @ (approach * reached if reached.any() else approach)
         contributions /= contributions.sum()
 
         blend_mean, blend_cov = blend(contributions, scale, shift, means, self._blocks)
