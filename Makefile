@@ -21,5 +21,9 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest
 
+# The node live on the bundled test bags: error table on stdout, out/demo.png, recorded bags in out/.
+demo: $(STAMP)
+	$(BIN)/python scripts/demo.py
+
 clean:
 	rm -rf $(VENV) build install log out

@@ -225,6 +225,13 @@ def read_markers(bag, topic: str) -> list:
     return [MovementMarker(log_time, message.data) for _, log_time, _, message in _raw_messages(bag, [topic])]
 
 
+def read_multi_arrays(bag, topic: str) -> list:
+    """Every ``std_msgs/Float64MultiArray`` of ``topic`` as an ndarray shaped by its layout's dimensions."""
+    _require_topic(bag, topic_types(bag), topic, ("std_msgs/msg/Float64MultiArray",))
+    return [np.asarray(message.data).reshape([dim.size for dim in message.layout.dim])
+            for _, _, _, message in _raw_messages(bag, [topic])]
+
+
 def select_values(observation: Observation, dof_names: Sequence[str]) -> np.ndarray:
     """The observation's values of ``dof_names``, in that order (ValueError naming a missing one)."""
     if observation.names == tuple(dof_names):

@@ -16,7 +16,9 @@ Writes, relative to the repository:
 
 Every movement is a sequence of minimum-jerk segments between via-points (the
 wave adds a windowed oscillation, the circle a minimum-jerk sweep of the
-angle); each demonstration varies its amplitudes, via-point times and duration.
+angle); each demonstration varies its amplitudes, via-point times and, by 3 %,
+its duration (2.5 s for the arm, 3 s for the pen: the predictor maps time to
+phase with one a-priori duration).
 The test bags hold one new draw of every library movement and novel ones:
 scaled, shifted, a combination of two primitives and, for the pen, a shape the
 library has never seen.
@@ -85,7 +87,11 @@ ARM_PRIMITIVES = {
              [np.zeros(7), [-0.4, 0.6, 0.0, 0.3, 0.0, 0.4, 0.0], [-0.4, 0.1, 0.0, -0.3, 0.0, 0.2, 0.0],
               np.zeros(7)]),
 }
-ARM_DURATIONS = {"reach": 2.4, "wave": 2.8, "lift": 2.6}
+#: Every arm movement takes about this long: the predictor maps time to phase with one a-priori
+#: duration (the library's mean), as the paper assumes (Sec. III-A).
+ARM_DURATION = 2.5
+#: Relative standard deviation of a movement's duration.
+DURATION_SPREAD = 0.03
 #: The wave's oscillation of joint5 and joint7: amplitudes, cycles and phase window.
 WAVE = {"amplitude": np.array([0.0, 0.0, 0.0, 0.0, 0.45, 0.0, 0.25]), "cycles": 3, "window": (0.25, 0.8)}
 
@@ -121,16 +127,17 @@ def arm_recipe(label: str, rng: np.random.Generator):
         "wave_high": ("wave", {"offset": np.array([0.0, -0.35, 0.0, 0.4, 0.0, 0.0, 0.0])}),  # shifted
     }
     if label == "reach_and_wave":                                      # a combination of two primitives
-        duration = 0.5 * (ARM_DURATIONS["reach"] + ARM_DURATIONS["wave"]) * (1.0 + rng.normal(0.0, 0.04))
+        duration = ARM_DURATION * (1.0 + rng.normal(0.0, DURATION_SPREAD))
         return duration, lambda phase: 0.5 * (arm_movement("reach", phase, rng)
                                               + arm_movement("wave", phase, rng))
     kind, variation = novel.get(label, (label, {}))
-    duration = ARM_DURATIONS[kind] * (1.0 + rng.normal(0.0, 0.04))
+    duration = ARM_DURATION * (1.0 + rng.normal(0.0, DURATION_SPREAD))
     return duration, lambda phase: arm_movement(kind, phase, rng, **variation)
 
 
 # ----------------------------------------------------------------------- pen
-PEN_DURATIONS = {"circle": 3.0, "triangle": 3.2, "zigzag": 2.8}
+PEN_SHAPES = ("circle", "triangle", "zigzag")
+PEN_DURATION = 3.0
 #: Phases of the approach's end and the lift's start.
 PEN_DRAW = (0.18, 0.82)
 
@@ -173,7 +180,7 @@ def pen_recipe(label: str, rng: np.random.Generator):
         "square": ("square", {}),                                                   # a shape not in the library
     }
     kind, variation = novel.get(label, (label, {}))
-    duration = PEN_DURATIONS.get(kind, np.mean(list(PEN_DURATIONS.values()))) * (1.0 + rng.normal(0.0, 0.04))
+    duration = PEN_DURATION * (1.0 + rng.normal(0.0, DURATION_SPREAD))
     return duration, lambda phase: pen_movement(kind, phase, rng, **variation)
 
 
@@ -245,7 +252,7 @@ def main(argv=None) -> int:
         ("arm_demos", demo_labels(ARM_PRIMITIVES, rng), arm_recipe, ARM_RATE, ARM_TOPIC, HOME, arm_message, 0.0),
         ("arm_test", ["reach", "wave", "lift", "reach_far", "wave_high", "reach_and_wave"],
          arm_recipe, ARM_RATE, ARM_TOPIC, HOME, arm_message, 0.0),
-        ("point_demos", demo_labels(PEN_DURATIONS, rng), pen_recipe, PEN_RATE, PEN_TOPIC, PEN_REST,
+        ("point_demos", demo_labels(PEN_SHAPES, rng), pen_recipe, PEN_RATE, PEN_TOPIC, PEN_REST,
          pen_message, PEN_NOISE),
         ("point_test", ["circle", "triangle", "zigzag", "circle_large", "ellipse", "square"],
          pen_recipe, PEN_RATE, PEN_TOPIC, PEN_REST, pen_message, PEN_NOISE),

@@ -28,6 +28,7 @@ from promp_predictor_ros.bagtools import (
     point_stamped_message,
     read_events,
     read_markers,
+    read_multi_arrays,
     read_observations,
     replay_live,
     replay_offline,
@@ -106,12 +107,6 @@ def test_bag(tmp_path_factory):
     values, markers, movements = timeline([("rest", 0.3), ("up", bump(51, 1.2)), ("rest", 0.4),
                                            ("novel", bump(56, 0.8) * [1.0, -0.5]), ("rest", 0.3)])
     return write_joint_bag(tmp_path_factory.mktemp("bags") / "test", values, markers), movements
-
-
-def float_arrays(bag, topic):
-    """Every Float64MultiArray of ``topic`` reshaped by its layout."""
-    return [np.asarray(m.data).reshape([d.size for d in m.layout.dim])
-            for _, _, _, m in bagtools._raw_messages(bag, [topic])]
 
 
 # ------------------------------------------------------------------ round trip
@@ -259,13 +254,14 @@ def test_offline_replay_writes_the_node_topics_and_the_core_predictions(tmp_path
     assert result.written["/joints"] == result.samples
     for name in ("mean", "lower", "upper", "variance", "phase", "coefficients"):
         assert result.written[node + name] == processed, name
-    means = float_arrays(tmp_path / "out", node + "mean")
+    means = read_multi_arrays(tmp_path / "out", node + "mean")
     expected = offline_means(library, bag, movements)
     assert len(means) == len(expected) == processed
     for got, want in zip(means, expected):
         np.testing.assert_array_equal(got, want)
-    variances = float_arrays(tmp_path / "out", node + "variance")
-    lower, upper = float_arrays(tmp_path / "out", node + "lower"), float_arrays(tmp_path / "out", node + "upper")
+    variances = read_multi_arrays(tmp_path / "out", node + "variance")
+    lower = read_multi_arrays(tmp_path / "out", node + "lower")
+    upper = read_multi_arrays(tmp_path / "out", node + "upper")
     np.testing.assert_allclose(upper[-1] - means[-1], 2.0 * np.sqrt(variances[-1]))
     np.testing.assert_allclose(means[-1] - lower[-1], 2.0 * np.sqrt(variances[-1]))
 
@@ -283,7 +279,7 @@ def test_offline_replay_of_points_writes_a_path(tmp_path):
     assert result.written["/promp_predictor/path"] == result.counts["processed"] == 41
     paths = [m for _, _, _, m in bagtools._raw_messages(tmp_path / "out", ["/promp_predictor/path"])]
     assert paths[0].header.frame_id == "table"
-    means = float_arrays(tmp_path / "out", "/promp_predictor/mean")
+    means = read_multi_arrays(tmp_path / "out", "/promp_predictor/mean")
     assert means[-1].shape == (100, 3)     # point_axes follows the library's x, y, z
 
 
@@ -293,7 +289,7 @@ def test_replay_parameters_reach_the_session(tmp_path, library, test_bag):
                                         "library_path": "ignored.npz"})
     assert result.counts["published"] < result.counts["processed"]
     assert result.written["/promp_predictor/mean"] == result.counts["published"]
-    assert float_arrays(tmp_path / "out", "/promp_predictor/mean")[0].shape == (20, 2)
+    assert read_multi_arrays(tmp_path / "out", "/promp_predictor/mean")[0].shape == (20, 2)
     with pytest.raises(BagError, match="input_type is 'point'"):
         replay_offline(test_bag[0], library, tmp_path / "other", parameters={"input_type": "point"})
     with pytest.raises(ValueError, match="forgetting_factor"):
@@ -357,8 +353,8 @@ def test_live_replay_records_what_a_running_node_publishes(tmp_path, library, te
     expected = replay_offline(test_bag[0], library, tmp_path / "offline", marker_topic="/markers")
     assert result.samples == expected.samples
     assert result.written["/joints"] == result.samples and result.written["/markers"] == 4
-    live = float_arrays(tmp_path / "live", "/bag_replay_test/mean")
-    offline = float_arrays(tmp_path / "offline", "/promp_predictor/mean")
+    live = read_multi_arrays(tmp_path / "live", "/bag_replay_test/mean")
+    offline = read_multi_arrays(tmp_path / "offline", "/promp_predictor/mean")
     assert len(live) == len(offline) == expected.counts["processed"]
     for got, want in zip(live, offline):
         np.testing.assert_array_equal(got, want)

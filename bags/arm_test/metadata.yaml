@@ -4,23 +4,23 @@ rosbag2_bagfile_information:
   custom_data:
     written_by: promp_predictor_ros.bagtools
   duration:
-    nanoseconds: 22720485263
+    nanoseconds: 22080475297
   files:
   - duration:
-      nanoseconds: 22720485263
-    message_count: 2285
+      nanoseconds: 22080475297
+    message_count: 2221
     path: arm_test.mcap
     starting_time:
-      nanoseconds_since_epoch: 1735689600000558362
-  message_count: 2285
+      nanoseconds_since_epoch: 1735689600000738007
+  message_count: 2221
   relative_file_paths:
   - arm_test.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1735689600000558362
+    nanoseconds_since_epoch: 1735689600000738007
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 2273
+  - message_count: 2209
     topic_metadata:
       name: /joint_states
       offered_qos_profiles: []

@@ -4,23 +4,23 @@ rosbag2_bagfile_information:
   custom_data:
     written_by: promp_predictor_ros.bagtools
   duration:
-    nanoseconds: 97419547148
+    nanoseconds: 96360002282
   files:
   - duration:
-      nanoseconds: 97419547148
-    message_count: 4920
+      nanoseconds: 96360002282
+    message_count: 4867
     path: point_demos.mcap
     starting_time:
-      nanoseconds_since_epoch: 1735689600001412003
-  message_count: 4920
+      nanoseconds_since_epoch: 1735689600000874335
+  message_count: 4867
   relative_file_paths:
   - point_demos.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1735689600001412003
+    nanoseconds_since_epoch: 1735689600000874335
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 4872
+  - message_count: 4819
     topic_metadata:
       name: /tool_tip
       offered_qos_profiles: []

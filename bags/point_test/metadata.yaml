@@ -4,23 +4,23 @@ rosbag2_bagfile_information:
   custom_data:
     written_by: promp_predictor_ros.bagtools
   duration:
-    nanoseconds: 25380738676
+    nanoseconds: 25259695679
   files:
   - duration:
-      nanoseconds: 25380738676
-    message_count: 1282
+      nanoseconds: 25259695679
+    message_count: 1276
     path: point_test.mcap
     starting_time:
-      nanoseconds_since_epoch: 1735689600000723525
-  message_count: 1282
+      nanoseconds_since_epoch: 1735689600001330097
+  message_count: 1276
   relative_file_paths:
   - point_test.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1735689600000723525
+    nanoseconds_since_epoch: 1735689600001330097
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 1270
+  - message_count: 1264
     topic_metadata:
       name: /tool_tip
       offered_qos_profiles: []
