@@ -33,25 +33,25 @@ promp_predictor:
     # RLS forgetting factor lambda of the target weights (Eq. 5), per 1 % of phase; range [0.5, 1]
     forgetting_factor: 0.95
     # RLS forgetting factor of the scale/shift fit (Eqs. 4, 8), per 1 % of phase; range [0.5, 1]
-    fit_forgetting_factor: 0.9
+    fit_forgetting_factor: 0.99
     # decay rate r of the approach coefficients away from the current phase (Eq. 7); range [0, 1000]
-    approach_decay: 10.0
+    approach_decay: 80.0
     # weight h1 of the continuity row of the fit (Eq. 8); range [0, 1e+06]
-    continuity_weight: 10.0
+    continuity_weight: 0.5
     # weight h2 of the soft constraint on the scale u_n (Eq. 8); range (0, 1e+06]
-    scale_penalty: 0.1
+    scale_penalty: 1.0
     # value the soft constraint h2 pulls the scale u_n toward (Eq. 8 as printed: 0); range [0, 10]
     scale_penalty_target: 1.0
     # standard deviation of the most recent via-point, as a fraction of each DoF's range (sqrt of r1 in Eq. 15); range [0.0001, 10]
-    noise_base: 0.02
+    noise_base: 0.08
     # growth rate r2 of the via-point variance with age in phase (Eq. 15); range [0, 1000]
-    noise_growth: 20.0
+    noise_growth: 1.4
     # standard deviation of the prior p(X'_n) on the scale u_n around 1 (Eq. 10; the paper's uniform prior is the upper end); range [0.001, 1000]
-    scale_prior_std: 1000.0
+    scale_prior_std: 0.15
     # standard deviation of the prior p(X'_n) on the shift v_n around 0, as a fraction of each DoF's range (Eq. 10; the paper's uniform prior is the upper end); range [0.001, 1000]
-    shift_prior_std: 1000.0
+    shift_prior_std: 0.05
     # standard deviation of the target-weight estimate, as a fraction of each DoF's range (sigma_w-hat of Eq. 11); range [0.0001, 10]
-    target_noise: 0.05
+    target_noise: 0.01
     # standard deviation of the sensor noise, as a fraction of each DoF's range in the library (Sigma_y of Eq. 2, Sigma_o of Eq. 16); range [0.0001, 10]
     observation_noise: 0.01
     # number of phases in [0, 1] at which the prediction is returned; range [2, 100000]
