@@ -75,9 +75,6 @@ CASES = {
     "point": Case("point", ROOT / "bags/point_test", ROOT / "config/point_library.yaml", "/tool_tip",
                   {"input_type": "point", "point_axes": "xyz"}, "circle_large", "m"),
 }
-#: Node parameters of the demo on top of config/predictor.yaml: fewer marker messages leave the CPU to the
-#: predictions on a small machine.
-DEMO_PARAMETERS = {"display_rate": 10.0}
 
 
 def start_node(case: Case, domain_id: int, log_path: Path) -> subprocess.Popen:
@@ -85,7 +82,7 @@ def start_node(case: Case, domain_id: int, log_path: Path) -> subprocess.Popen:
     arguments = [sys.executable, "-m", "promp_predictor_ros.node", "--ros-args",
                  "--params-file", str(PARAMS_FILE),
                  "-p", f"library_path:={case.library}", "-r", f"observations:={case.topic}"]
-    for name, value in {**case.parameters, **DEMO_PARAMETERS}.items():
+    for name, value in case.parameters.items():
         arguments += ["-p", f"{name}:={value}"]
     with open(log_path, "w") as log:
         return subprocess.Popen(arguments, env={**os.environ, "ROS_DOMAIN_ID": str(domain_id)},
@@ -108,9 +105,9 @@ def stop_node(node: subprocess.Popen, log_path: Path) -> None:
 def offline_predictions(case: Case, library: ProMPLibrary) -> tuple[list, float]:
     """(observation index, prediction, movement start) of every published outcome, in order, and the duration.
 
-    The session gets the node's parameters: the params file, the case's and the demo's.
+    The session gets the node's parameters: the params file and the case's.
     """
-    parameters = {**load_params_file(PARAMS_FILE), **case.parameters, **DEMO_PARAMETERS}
+    parameters = {**load_params_file(PARAMS_FILE), **case.parameters}
     replay = SessionReplay(case.bag, library, case.topic, MARKER_TOPIC, parameters)
     out, index = [], -1
     for _, _, _, _, outcome in replay:
