@@ -23,6 +23,17 @@ says where movements are:
 
 Markers and observations are ordered by their log (receive) times, the one
 clock both topics share; ``String`` has no header.
+
+Replay
+------
+:func:`replay_offline` feeds a bag through the node's own logic
+(:class:`SessionReplay`, a :class:`~promp_predictor_ros.session.PredictionSession`
+configured from the node's parameters) and writes every prediction on the
+node's topics and types; :func:`replay_live` publishes a bag to a running node
+at its recorded timing and records what the node publishes. Both reset the
+movement at each ``start:`` marker (offline the session, live the node's
+``~/reset`` service), so for the same bag they give the same predictions.
+``promp-predictor replay`` (:func:`register`) runs either.
 """
 
 from __future__ import annotations
@@ -52,7 +63,7 @@ from tqdm import tqdm
 
 from .core import ProMPLibrary
 from .messages import prediction_messages
-from .session import PredictionSession
+from .session import PredictionSession, stamp_seconds
 
 #: Message definitions of ROS 2 Jazzy, used for every bag read or written.
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -180,7 +191,7 @@ def _deserialize(connection, rawdata: bytes, index: int):
 def to_observation(msgtype: str, message, log_time: int) -> Observation:
     """A deserialized JointState or PointStamped as an :class:`Observation`."""
     header = message.header
-    stamp = header.stamp.sec + header.stamp.nanosec * 1e-9
+    stamp = stamp_seconds(header.stamp)
     if msgtype == JOINT_STATE:
         return Observation(log_time, stamp, tuple(message.name),
                            np.asarray(message.position, dtype=float), header.frame_id)
@@ -234,12 +245,10 @@ def read_multi_arrays(bag, topic: str) -> list:
 
 def select_values(observation: Observation, dof_names: Sequence[str]) -> np.ndarray:
     """The observation's values of ``dof_names``, in that order (ValueError naming a missing one)."""
-    if observation.names == tuple(dof_names):
-        if observation.values.shape != (len(dof_names),):
-            raise ValueError(f"{len(observation.names)} names but {observation.values.size} values")
-        return observation.values
     if len(observation.names) != observation.values.size:
         raise ValueError(f"{len(observation.names)} names but {observation.values.size} values")
+    if observation.names == tuple(dof_names):
+        return observation.values
     index = {name: i for i, name in enumerate(observation.names)}
     missing = [name for name in dof_names if name not in index]
     if missing:
@@ -333,9 +342,9 @@ def marker_segments(log_times: np.ndarray, markers: Sequence[MovementMarker]) ->
     for k, marker in enumerate(markers):
         text = marker.text.strip()
         if text.startswith(MARKER_START) and text[len(MARKER_START):].strip():
-            close(int(np.searchsorted(log_times, marker.log_time, side="left")))
-            open_name = text[len(MARKER_START):].strip()
-            open_start = int(np.searchsorted(log_times, marker.log_time, side="left"))
+            first_after = int(np.searchsorted(log_times, marker.log_time, side="left"))
+            close(first_after)
+            open_name, open_start = text[len(MARKER_START):].strip(), first_after
         elif text == MARKER_END:
             close(int(np.searchsorted(log_times, marker.log_time, side="right")))
             open_name = None
