@@ -316,9 +316,11 @@ def library_update_flops(n_dofs: int, n_primitives: int, n_basis: int, horizon: 
 
     Counted from the sizes in :meth:`LibraryPredictor.update` with
     K = M + 1 via-points (every center, the future ones as zero rows, and the
-    last observation); a product of (a, b) and (b, c) is 2abc FLOPs, an LU
-    solve of K x K with r right-hand sides 2/3 K^3 + 2 K^2 r, and the horizon
-    variance diag(Psi Sigma Psi^T) is Psi Sigma then a row-wise dot product.
+    last observation); a product of (a, b) and (b, c) is 2abc FLOPs; applying
+    S^-1 (K x K) to r right-hand sides is 2/3 K^3 + 2 K^2 r (an LU solve, or a
+    Cholesky factorization, a triangular inverse and two products: the same
+    count); the horizon variance diag(Psi Sigma Psi^T) is Psi Sigma then a
+    row-wise dot product.
     Element-wise work on (N, D, M) arrays and smaller is left out.
 
     Returns
@@ -449,6 +451,7 @@ class _NodeProbe:
         self.mean_receipts = []
         self.trajectory_latencies = []
         self.diagnostics = None
+        self.update_latencies_ms = []
         self.node.create_subscription(Float64MultiArray, self.mean_topic,
                                       lambda _: self.mean_receipts.append(time.time_ns()), reliable)
         self.node.create_subscription(JointTrajectory, f"/{node_name}/trajectory", self._on_trajectory, reliable)
@@ -463,6 +466,8 @@ class _NodeProbe:
         for status in message.status:
             if status.hardware_id.endswith(self.node_name):
                 self.diagnostics = {pair.key: pair.value for pair in status.values}
+                if self.diagnostics.get("update_latency_median_ms", "n/a") != "n/a":
+                    self.update_latencies_ms.append(float(self.diagnostics["update_latency_median_ms"]))
 
     def connected(self) -> bool:
         return (self.node.count_subscribers("/observations") > 0
@@ -509,8 +514,9 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
     dict
         ``sent``, ``processed`` and ``received_by_node`` (from the node's last
         /diagnostics), ``dropped`` (sent - processed), ``predictions_received``,
-        ``latency_mean`` and ``latency_trajectory`` (median/p99 in µs), and the
-        node's own ``update_latency_median_ms`` of its last diagnostics period.
+        ``latency_mean`` and ``latency_trajectory`` (median/p99 in µs; the
+        first an upper bound when not ``order_matched``), and the median of the
+        node's own per-period ``update_latency_median_ms`` (callback time).
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -541,6 +547,7 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
         time.sleep(0.5)                                  # let discovery settle both ways
         probe.mean_receipts.clear()
         probe.trajectory_latencies.clear()
+        probe.update_latencies_ms.clear()
         stamps = probe.publish(values, rate, seconds, stop)
         sent = len(stamps)
         settle = time.monotonic() + 5.0
@@ -578,7 +585,8 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
         "order_matched": order_matched,
         "latency_mean": latency_stats(receipts[:matched] - np.array(stamps[:matched])) if matched else None,
         "latency_trajectory": latency_stats(probe.trajectory_latencies) if probe.trajectory_latencies else None,
-        "node_update_latency_median_ms": counts.get("update_latency_median_ms"),
+        "node_update_latency_median_ms": (float(np.median(probe.update_latencies_ms))
+                                          if probe.update_latencies_ms else None),
         "node_log": log.name,
     }
     return report
@@ -620,12 +628,14 @@ def evaluate_targets(results: dict, settings: BenchSettings) -> list:
     node = results.get("node")
     if node and "error" not in node:
         add("node samples dropped at 1 kHz", str(node["dropped"]), "0", node["dropped"] == 0)
-        latency = node["latency_mean"]
-        if latency and node["order_matched"]:
+        # ~/mean when every sample came back in order, else the exact (stamped) ~/trajectory subset.
+        source, latency = (("~/mean", node["latency_mean"]) if node["order_matched"]
+                           else ("~/trajectory", node["latency_trajectory"]))
+        if latency:
             p99_ms = latency["p99_us"] / 1e3
-            add("node stamp-to-prediction p99", f"{p99_ms:.2f} ms", "<= 5 ms", p99_ms <= 5)
+            add(f"node stamp-to-prediction p99 ({source})", f"{p99_ms:.2f} ms", "<= 5 ms", p99_ms <= 5)
         else:
-            add("node stamp-to-prediction p99", "not order-matched", "<= 5 ms", False)
+            add("node stamp-to-prediction p99", "no prediction received", "<= 5 ms", False)
     return targets
 
 
@@ -680,9 +690,13 @@ def format_report(results: dict, settings: BenchSettings) -> str:
             for key, label in (("latency_mean", "stamp -> ~/mean receipt"),
                                ("latency_trajectory", "stamp -> ~/trajectory receipt")):
                 if node[key]:
-                    note = "" if key != "latency_mean" or node["order_matched"] else " (NOT order-matched)"
+                    note = ("" if key != "latency_mean" or node["order_matched"]
+                            else " (samples were lost, so not order-matched: an upper bound)")
                     lines.append(f"  {label}: median {node[key]['median_us'] / 1e3:.2f} ms, "
                                  f"p99 {node[key]['p99_us'] / 1e3:.2f} ms ({node[key]['updates']} messages){note}")
+            if node["node_update_latency_median_ms"] is not None:
+                lines.append(f"  the node's own callback time (its /diagnostics): median "
+                             f"{node['node_update_latency_median_ms']:.3f} ms")
     lines += ["", "targets (issue 4; informational):"]
     for target in results["targets"]:
         verdict = "PASS" if target["passed"] else "FAIL"
