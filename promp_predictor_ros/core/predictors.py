@@ -126,7 +126,7 @@ class _OnlinePredictor:
 
     def _prediction(self, weight_mean, weight_blocks, contributions, scale, shift, chosen) -> Prediction:
         psi = self._horizon_basis
-        variance = np.einsum("tm,dmk,tk->td", psi, weight_blocks, psi)
+        variance = np.einsum("dtm,tm->td", psi @ weight_blocks, psi)          # diag(Psi Sigma_d Psi^T)
         return Prediction(
             phase=self.horizon_phase, mean=psi @ weight_mean.T,
             variance=np.maximum(variance, 0.0) + self._observation_variance,
@@ -255,7 +255,7 @@ class LibraryPredictor(_OnlinePredictor):
         gram[..., 0, 1] = gram[..., 1, 0] = means @ b2 + h1 * expected_now
         gram[..., 1, 1] = b2.sum() + h1
         rhs = np.empty_like(self._fit_vector)
-        rhs[..., 0] = (np.einsum("ndm,m,dm->nd", means, b2, target_weights) + h1 * expected_now * y
+        rhs[..., 0] = ((means * (b2 * target_weights)).sum(axis=2) + h1 * expected_now * y
                        + h2 * p["scale_penalty_target"])
         rhs[..., 1] = target_weights @ b2 + h1 * y
         fit_forgetting = p["fit_forgetting_factor"] ** (step / PHASE_UNIT)
@@ -280,22 +280,20 @@ class LibraryPredictor(_OnlinePredictor):
 
         # Eq. 12: contributions, with the evidence of the centers already reached only: ahead of
         # t_k, w-hat is the RLS extrapolation towards w_0 = 0, not an observation.
-        reached = self._centers <= phase
-        contributions = posterior @ (approach * reached if reached.any() else approach)
+        past = self._centers <= phase
+        contributions = posterior @ (approach * past if past.any() else approach)
         contributions /= contributions.sum()
 
         blend_mean, blend_cov = blend(contributions, scale, shift, means, self._blocks)
 
         # Eq. 15: condition on the past target values at c_m <= t_k (noise r1 e^{r2 (t_k - c_m)})
-        # and on the last observation; rows of future centers are zeroed out.
-        past = self._centers <= phase
-        rows = np.vstack([self._center_basis * past[:, None], psi[None, :]])      # (M+1, M)
-        age = np.where(past, phase - self._centers, 0.0)
-        noise = np.empty((self.n_dofs, len(past) + 1))
-        noise[:, :-1] = np.where(past, self._noise_base_variance[:, None]
-                                 * np.exp(p["noise_growth"] * age)[None, :], 1.0)
+        # and on the last observation.
+        rows = np.vstack([self._center_basis[past], psi[None, :]])               # (K, M)
+        noise = np.empty((self.n_dofs, len(rows)))
+        noise[:, :-1] = self._noise_base_variance[:, None] * np.exp(p["noise_growth"]
+                                                                    * (phase - self._centers[past]))[None, :]
         noise[:, -1] = self._observation_variance
-        values = np.concatenate([np.where(past, target_values, 0.0), y[:, None]], axis=1)
+        values = np.concatenate([target_values[:, past], y[:, None]], axis=1)
         weight_mean, weight_blocks = condition(blend_mean, blend_cov, rows, values, noise)
         return self._prediction(weight_mean, weight_blocks, contributions, scale, shift, None)
 
