@@ -46,11 +46,13 @@ import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import partial
 from operator import attrgetter
 from pathlib import Path
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Nodetype
@@ -803,6 +805,24 @@ class _Recorder:
             return len(self.received)
 
 
+class _ReceivedCount:
+    """The node's count of samples received, from its ``/diagnostics`` (about once a second)."""
+
+    def __init__(self, ros_node, node: str):
+        self.value = None
+        self._node = node
+        ros_node.create_subscription(DiagnosticArray, "/diagnostics", self._update, 10)
+
+    def _update(self, array) -> None:
+        for status in array.status:
+            if status.hardware_id == self._node:
+                self.value = next((int(item.value) for item in status.values if item.key == "received"), self.value)
+
+
+def _reached(count: _ReceivedCount, target: int) -> bool:
+    return count.value >= target
+
+
 def _wait(condition, timeout: float, period: float = 0.02) -> bool:
     deadline = time.monotonic() + timeout
     while not condition():
@@ -814,7 +834,8 @@ def _wait(condition, timeout: float, period: float = 0.02) -> bool:
 
 def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = None, node: str = NODE_NAMESPACE,
                 rate: float = 1.0, overwrite: bool = False, discovery_timeout: float = 10.0,
-                settle_time: float = 1.0, start_delay: float = 0.5, domain_id: int | None = None) -> ReplayResult:
+                settle_time: float = 1.0, start_delay: float = 0.5, sync_resets: bool = True,
+                domain_id: int | None = None) -> ReplayResult:
     """Publish a bag's observations over ROS at their recorded timing and record what a running node publishes.
 
     Observations go out on their bag topic (remap the node's ``observations``
@@ -823,6 +844,14 @@ def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = N
     next observation goes out. The node's prediction topics are recorded as
     they arrive (raw CDR, log time = receive time) together with the
     published input and markers.
+
+    Samples and the reset reach the node through different queues: a node
+    that lags behind could take samples sent before the marker after the
+    reset. With ``sync_resets`` the replay therefore pauses at each ``start:``
+    marker until the node's ``/diagnostics`` report that it has received every
+    sample sent so far (up to its diagnostics period, about 1 s), then resets
+    it and goes on; the pause shifts the log times, not the header stamps the
+    node predicts from.
 
     Parameters
     ----------
@@ -844,6 +873,8 @@ def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = N
         not symmetric: this side can see the node's subscription before the node
         has matched this publisher, and a best-effort subscription loses what
         arrives before (``ros2 bag play --delay`` serves the same purpose).
+    sync_resets : bool
+        Pause at each ``start:`` marker until the node has every sample sent (see above).
     domain_id : int, optional
         ROS domain (default: ``ROS_DOMAIN_ID``).
 
@@ -872,10 +903,12 @@ def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = N
         recorder = _Recorder(ros_node, node)
         publisher = ros_node.create_publisher(_ros_message_class(msgtype), topic,
                                               QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-        markers = reset = None
+        markers = reset = received = None
         if marker_topic is not None:
             markers = ros_node.create_publisher(_ros_message_class(STRING), marker_topic, 10)
             reset = ros_node.create_client(Trigger, f"{node}/reset")
+            if sync_resets:
+                received = _ReceivedCount(ros_node, node)
         spinner.start()
         ready = _wait(lambda: publisher.get_subscription_count() > 0
                       and recorder.subscriptions[0].get_publisher_count() > 0
@@ -885,6 +918,10 @@ def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = N
                            f"{discovery_timeout:g} s (is predictor_node running, with observations:={topic}, "
                            f"in this ROS_DOMAIN_ID?)")
         time.sleep(start_delay)
+        if received is not None and not _wait(lambda: received.value is not None, discovery_timeout):
+            raise BagError(f"no /diagnostics from '{node}' within {discovery_timeout:g} s to synchronize the "
+                           "resets with")
+        already = received.value if received is not None else 0
         published = []                     # (log_time, topic, msgtype, rawdata) of what went out
         samples, first_log_time, start = 0, None, time.monotonic()
         for connection, log_time, rawdata, message in _raw_messages(bag, [t for t in (topic, marker_topic) if t]):
@@ -898,6 +935,12 @@ def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = N
             else:
                 markers.publish(bytes(rawdata))
                 if message.data.strip().startswith(MARKER_START):
+                    paused = time.monotonic()
+                    if received is not None and not _wait(partial(_reached, received, already + samples),
+                                                          discovery_timeout):
+                        raise BagError(f"'{node}' reported {received.value - already} of the {samples} samples "
+                                       f"sent within {discovery_timeout:g} s; is it dropping input?")
+                    start += time.monotonic() - paused
                     future = reset.call_async(Trigger.Request())
                     if not _wait(future.done, discovery_timeout, 0.001):
                         raise BagError(f"'{node}/reset' did not answer within {discovery_timeout:g} s")
@@ -944,7 +987,7 @@ def cmd_replay(args) -> int:
             raise UsageError("--library and --params are for the offline replay; with --live the running "
                              "node's library and parameters apply")
         result = replay_live(args.bag, args.out, topic=args.topic, marker_topic=args.marker_topic, node=args.node,
-                             rate=args.rate, overwrite=args.overwrite)
+                             rate=args.rate, overwrite=args.overwrite, sync_resets=args.sync_resets)
         print(_summary(result, args.node))
         return 0
     if not args.library:
@@ -992,5 +1035,8 @@ def register(subparsers) -> None:
                         help=f"node name of the prediction topics (default {NODE_NAMESPACE})")
     parser.add_argument("--live", action="store_true", help="replay over ROS into a running node")
     parser.add_argument("--rate", type=float, default=1.0, help="--live: speed-up of the recorded timing (default 1)")
+    parser.add_argument("--no-sync-resets", dest="sync_resets", action="store_false",
+                        help="--live: call ~/reset at the markers' recorded times instead of pausing first until "
+                             "the node's /diagnostics show it has every sample sent so far")
     parser.add_argument("--overwrite", action="store_true", help="replace --out if it is a bag")
     parser.set_defaults(func=cmd_replay)
