@@ -102,12 +102,12 @@ def stop_node(node: subprocess.Popen, log_path: Path) -> None:
         raise SystemExit(f"demo: the node exited with status {node.returncode}; its log: {log_path}")
 
 
-def offline_predictions(case: Case, library: ProMPLibrary) -> tuple[list, float]:
+def offline_predictions(case: Case, library: ProMPLibrary, method: str | None = None) -> tuple[list, float]:
     """(observation index, prediction, movement start) of every published outcome, in order, and the duration.
 
-    The session gets the node's parameters: the params file and the case's.
+    The session gets the node's parameters: the params file and the case's (and ``method`` when given).
     """
-    parameters = {**load_params_file(PARAMS_FILE), **case.parameters}
+    parameters = {**load_params_file(PARAMS_FILE), **case.parameters, **({"method": method} if method else {})}
     replay = SessionReplay(case.bag, library, case.topic, MARKER_TOPIC, parameters)
     out, index = [], -1
     for _, _, _, _, outcome in replay:
@@ -149,6 +149,7 @@ def run_case(case: Case, out: Path, domain_id: int, rate: float) -> dict:
     means, variances, lower, upper, horizon = (read_multi_arrays(live_bag, f"{NODE}/{name}")
                                                for name in ("mean", "variance", "lower", "upper", "phase"))
     offline, duration = offline_predictions(case, library)
+    baseline, _ = offline_predictions(case, library, method="baseline")
     if len(means) != len(offline):
         raise SystemExit(f"demo: the node published {len(means)} predictions for the {len(offline)} samples it "
                          f"should have processed: it dropped input (a busy machine?); rerun with --rate 0.5")
@@ -167,13 +168,17 @@ def run_case(case: Case, out: Path, domain_id: int, rate: float) -> dict:
     for movement in movements:
         first = int(np.searchsorted(log_times, movement.log_times[0]))
         row = {"movement": movement.primitive, "novel": movement.primitive not in library.names,
-               "errors": [], "predictions": {}}
+               "errors": [], "baseline_distance": [], "predictions": {}}
         for fraction in FRACTIONS:
             observed = observed_index(len(movement.stamps), fraction)
             k = by_sample[first + observed]
             start = offline[k][2]
             row["errors"].append(remainder_errors(means[k], variances[k], horizon[k], movement.stamps,
                                                   movement.values, observed, start, duration))
+            prediction = baseline[k][1]
+            row["baseline_distance"].append(remainder_errors(prediction.mean, prediction.variance, prediction.phase,
+                                                             movement.stamps, movement.values, observed, start,
+                                                             duration)[0])
             row["predictions"][fraction] = (observed, start, means[k], lower[k], upper[k], horizon[k])
         row["movement_data"] = movement
         rows.append(row)
@@ -184,19 +189,20 @@ def run_case(case: Case, out: Path, domain_id: int, rate: float) -> dict:
 def print_table(case: Case, rows) -> None:
     percent = [f"{int(100 * f)}%" for f in FRACTIONS]
     print(f"prediction errors of the node with 25/50/75 % of each movement observed: mean distance "
-          f"({case.unit}) and Mahalanobis error over the rest")
+          f"({case.unit}) and Mahalanobis error over the rest; last columns: the baseline (Dermy et al.) "
+          f"offline on the same samples, mean distance")
     print(f"{'movement':<16}{'':<8}" + "".join(f"{'dist@' + p:>10}" for p in percent)
-          + "".join(f"{'mahal@' + p:>11}" for p in percent))
-    for row in rows:
-        errors = np.array(row["errors"])
-        print(f"{row['movement']:<16}{'novel' if row['novel'] else 'in lib':<8}"
-              + "".join(f"{d:>10.4f}" for d in errors[:, 0]) + "".join(f"{m:>11.2f}" for m in errors[:, 1]))
-    for label, selected in (("mean in library", [r for r in rows if not r["novel"]]),
-                            ("mean novel", [r for r in rows if r["novel"]])):
-        if selected:
-            errors = np.mean([r["errors"] for r in selected], axis=0)
-            print(f"{label:<24}" + "".join(f"{d:>10.4f}" for d in errors[:, 0])
-                  + "".join(f"{m:>11.2f}" for m in errors[:, 1]))
+          + "".join(f"{'mahal@' + p:>11}" for p in percent) + "".join(f"{'base@' + p:>10}" for p in percent))
+    lines = [(row["movement"], "novel" if row["novel"] else "in lib", [row]) for row in rows]
+    lines += [("mean in library", "", [r for r in rows if not r["novel"]]),
+              ("mean novel", "", [r for r in rows if r["novel"]])]
+    for label, kind, selected in lines:
+        if not selected:
+            continue
+        errors = np.mean([r["errors"] for r in selected], axis=0)
+        baseline = np.mean([r["baseline_distance"] for r in selected], axis=0)
+        print(f"{label:<16}{kind:<8}" + "".join(f"{d:>10.4f}" for d in errors[:, 0])
+              + "".join(f"{m:>11.2f}" for m in errors[:, 1]) + "".join(f"{b:>10.4f}" for b in baseline))
 
 
 def plot(results, path: Path) -> None:
