@@ -42,13 +42,17 @@ class RBFBasis:
         ndarray, shape (T, M)
             Row t holds Psi(z_t); a scalar phase gives shape (1, M).
         """
-        z = np.atleast_1d(np.asarray(phase, dtype=float))
+        z = np.asarray(phase, dtype=float).reshape(-1, 1)
         # Squared distance in units of the variance; subtracting the row minimum
         # before exponentiating keeps far-out phases from underflowing to 0/0.
-        exponent = -0.5 * (z[:, None] - self.centers[None, :]) ** 2 / self.variance
-        exponent -= exponent.max(axis=1, keepdims=True)
-        psi = np.exp(exponent)
-        return psi / psi.sum(axis=1, keepdims=True)
+        psi = z - self.centers
+        psi *= psi
+        psi *= -0.5
+        psi /= self.variance
+        psi -= psi.max(axis=1, keepdims=True)
+        np.exp(psi, out=psi)
+        psi /= psi.sum(axis=1, keepdims=True)
+        return psi
 
     def __eq__(self, other) -> bool:
         return isinstance(other, RBFBasis) and other.n_basis == self.n_basis

@@ -6,10 +6,12 @@ Both take one observation at a time, ``update(phase, y)``, and return a
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .basis import RBFBasis
 from .library import ProMPLibrary
@@ -111,13 +113,13 @@ class _OnlinePredictor:
             phase = float(phase)
         except (TypeError, ValueError):
             raise ValueError(f"phase must be a number, got {phase!r}") from None
-        if not np.isfinite(phase):
+        if not math.isfinite(phase):
             raise ValueError(f"phase must be finite, got {phase}")
         y = np.asarray(y, dtype=float).reshape(-1)
         if y.shape != (self.n_dofs,):
             raise ValueError(f"observation has {y.size} values, the library has {self.n_dofs} DoFs "
                              f"({', '.join(self.library.dof_names)})")
-        if not np.all(np.isfinite(y)):
+        if not np.isfinite(y).all():
             raise ValueError(f"observation contains NaN or Inf: {y.tolist()}")
         if self.last_phase is not None and phase < self.last_phase:
             raise ValueError(f"phase went backwards: {phase:.6g} after {self.last_phase:.6g} "
@@ -183,9 +185,12 @@ class LibraryPredictor(_OnlinePredictor):
         blocks = np.stack([p.block_covariances() for p in library.primitives])
         self._blocks = blocks                                      # (N, D, M, M)
         # Primitive mean and variance at every center, (N, D, M).
-        self._center_means = np.einsum("km,ndm->ndk", self._center_basis, library.stacked_means())
+        means = library.stacked_means()
+        self._center_means = np.einsum("km,ndm->ndk", self._center_basis, means)
         self._center_variances = np.einsum("km,ndml,kl->ndk", self._center_basis, blocks,
                                            self._center_basis)
+        self._mean_moments = np.stack([means ** 2, means])         # mu^2 and mu, (2, N, D, M)
+        self._means_by_dof = np.ascontiguousarray(means.transpose(1, 0, 2))          # (D, N, M)
         super().__init__(library, **params)
 
     def _apply_parameters(self) -> None:
@@ -228,14 +233,14 @@ class LibraryPredictor(_OnlinePredictor):
         # pauses while trace(P) exceeds RLS_MAX_TRACE, so P cannot wind up in the directions
         # of basis functions the movement has not reached yet.
         forgetting = p["forgetting_factor"] ** (step / PHASE_UNIT)
-        if np.trace(self._rls_covariance) > RLS_MAX_TRACE * len(psi):
+        if self._rls_covariance.trace() > RLS_MAX_TRACE * len(psi):
             forgetting = 1.0
         p_psi = self._rls_covariance @ psi
         gain = p_psi / (forgetting + psi @ p_psi)
-        self._rls_covariance = (self._rls_covariance - np.outer(gain, p_psi)) / forgetting
-        self._rls_covariance = 0.5 * (self._rls_covariance + self._rls_covariance.T)
+        updated = self._rls_covariance - np.outer(gain, p_psi)
+        self._rls_covariance = (0.5 / forgetting) * (updated + updated.T)          # kept exactly symmetric
         residual = y - self._target_weights @ psi
-        self._target_weights += residual[:, None] * gain[None, :]   # P_k Psi^T equals the gain
+        self._target_weights += residual[:, None] * gain            # P_k Psi^T equals the gain
         target_weights = self._target_weights                       # (D, M)
 
         # Eq. 6: confidence; Eq. 7: approach, decaying on both sides of t_k.
@@ -250,13 +255,15 @@ class LibraryPredictor(_OnlinePredictor):
         b2 = approach ** 2
         # h2 is made unit-free by the DoF's range: a unit of scale costs as much as a range of value.
         h1, h2 = p["continuity_weight"] ** 2, (p["scale_penalty"] * self._scale) ** 2
+        squares, sums = self._mean_moments @ b2                    # sum_m b_m^2 mu_m^2, sum_m b_m^2 mu_m, (N, D)
+        products = (self._means_by_dof @ (b2 * target_weights)[..., None])[..., 0].T   # sum_m b_m^2 mu_m w-hat_m
+        continuity = h1 * expected_now
         gram = np.empty_like(self._fit_information)
-        gram[..., 0, 0] = (means ** 2) @ b2 + h1 * expected_now ** 2 + h2
-        gram[..., 0, 1] = gram[..., 1, 0] = means @ b2 + h1 * expected_now
+        gram[..., 0, 0] = squares + continuity * expected_now + h2
+        gram[..., 0, 1] = gram[..., 1, 0] = sums + continuity
         gram[..., 1, 1] = b2.sum() + h1
         rhs = np.empty_like(self._fit_vector)
-        rhs[..., 0] = ((means * (b2 * target_weights)).sum(axis=2) + h1 * expected_now * y
-                       + h2 * p["scale_penalty_target"])
+        rhs[..., 0] = products + continuity * y + h2 * p["scale_penalty_target"]
         rhs[..., 1] = target_weights @ b2 + h1 * y
         fit_forgetting = p["fit_forgetting_factor"] ** (step / PHASE_UNIT)
         weight = step / PHASE_UNIT
@@ -268,8 +275,12 @@ class LibraryPredictor(_OnlinePredictor):
         target_values = target_weights @ self._center_basis.T       # Psi(c_m) w-hat, (D, M)
         fitted_mean = scale[..., None] * self._center_means + shift[..., None]
         fitted_variance = scale[..., None] ** 2 * self._center_variances + self._target_variance[:, None]
-        log_likelihood = -0.5 * (np.log(2 * np.pi * fitted_variance)
-                                 + (target_values - fitted_mean) ** 2 / fitted_variance).sum(axis=1)
+        # The log-likelihood up to its constant -D M log(2 pi) / 2, which the normalization over n removes.
+        misfit = target_values - fitted_mean
+        misfit *= misfit
+        misfit /= fitted_variance
+        misfit += np.log(fitted_variance)
+        log_likelihood = -0.5 * misfit.sum(axis=1)
         # Eq. 10 with the prior p(X'_n): Gaussian in (u_n - 1) and v_n over the DoFs.
         log_prior = -0.5 * (((scale - 1.0) / p["scale_prior_std"]) ** 2
                             + (shift / (p["shift_prior_std"] * self._scale)) ** 2).sum(axis=1)
@@ -413,16 +424,35 @@ def condition(mean, covariance, rows, values, noise):
     Notes
     -----
     K = Sigma Psi^T (Sigma_y + Psi Sigma Psi^T)^-1, mu' = mu + K (y - Psi mu),
-    Sigma' = Sigma - K Psi Sigma.
+    Sigma' = Sigma - K Psi Sigma, computed with the Cholesky factor L of the
+    innovation S = Sigma_y + Psi Sigma Psi^T (S is positive definite: Sigma_y is).
     """
     cross = rows @ covariance                                      # Psi Sigma, (D, K, M)
     innovation = cross @ rows.T                                    # Psi Sigma Psi^T, (D, K, K)
-    innovation[:, np.arange(len(rows)), np.arange(len(rows))] += noise
-    solved = np.linalg.solve(innovation, np.concatenate(
-        [cross, (values - mean @ rows.T)[..., None]], axis=2))     # S^-1 [Psi Sigma, y - Psi mu]
-    posterior_mean = mean + np.einsum("dkm,dk->dm", cross, solved[..., -1])
-    posterior_cov = covariance - np.swapaxes(cross, 1, 2) @ solved[..., :-1]
+    innovation.reshape(len(innovation), -1)[:, ::len(rows) + 1] += noise      # + Sigma_y on the diagonals
+    # S = L L^T; with A = L^-1 Psi Sigma and a = L^-1 (y - Psi mu): mu' = mu + A^T a, Sigma' = Sigma - A^T A.
+    inverse_factor = _inverse_cholesky_factors(innovation)
+    whitened = inverse_factor @ cross                              # A, (D, K, M)
+    residual = inverse_factor @ (values - mean @ rows.T)[..., None]        # a, (D, K, 1)
+    whitened_t = np.swapaxes(whitened, 1, 2)
+    posterior_mean = mean + (whitened_t @ residual)[..., 0]
+    posterior_cov = covariance - whitened_t @ whitened
     return posterior_mean, 0.5 * (posterior_cov + np.swapaxes(posterior_cov, 1, 2))
+
+
+def _inverse_cholesky_factors(matrices):
+    """L^-1 for each symmetric positive definite matrix S = L L^T of a stack (B, K, K).
+
+    numpy factors the whole stack in one call; LAPACK's triangular inverse
+    (dtrtri) then takes a fraction of the time of a general solve.
+    """
+    factors = np.linalg.cholesky(matrices)
+    inverses = np.empty_like(factors)
+    for i, factor in enumerate(factors):
+        inverses[i], info = lapack.dtrtri(factor, lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"singular Cholesky factor (dtrtri info {info})")
+    return inverses
 
 
 def _solve_2x2(matrix, vector):
