@@ -16,9 +16,10 @@ import numpy as np
 import yaml
 
 from . import bagtools, bench, experiments, lasa
-from .core import LibraryFormatError, ProMPLibrary, make_predictor
+from .core import PARAMETERS, LibraryFormatError, ProMPLibrary, make_predictor
 from .core.datasets import DataError, load_demos, load_trajectories
 from .core.evaluation import evaluate_trajectory
+from .core.parameters import method_parameters
 
 
 class UsageError(Exception):
@@ -40,8 +41,13 @@ def _parse_fractions(text: str) -> list:
     return fractions
 
 
-def load_params_file(path) -> dict:
-    """Predictor parameters from a YAML mapping (a ROS params file's ``ros__parameters`` works too)."""
+def load_params_file(path, predictor_only: bool = False) -> dict:
+    """Parameters from a YAML mapping, or from the ``ros__parameters`` of a ROS params file.
+
+    With ``predictor_only``, the node's own parameters of a ROS params file (``library_path``,
+    ``start_mode``, ...) are left out, so ``config/predictor.yaml`` serves the offline tools too;
+    in a plain mapping every name must be a predictor parameter.
+    """
     path = Path(path)
     try:
         with open(path, encoding="utf-8") as stream:
@@ -54,6 +60,9 @@ def load_params_file(path) -> dict:
         (only,) = document.values()
         if isinstance(only, dict) and "ros__parameters" in only:
             document = only["ros__parameters"]
+            if predictor_only and isinstance(document, dict):
+                names = {spec.name for specs in PARAMETERS.values() for spec in specs}
+                document = {name: value for name, value in document.items() if name in names}
     if not isinstance(document, dict):
         raise UsageError(f"--params: {path} must hold a mapping of parameter names to values")
     return document
@@ -86,8 +95,8 @@ def cmd_evaluate(args) -> int:
     library = _load_library(args.library)
     trajectories = load_trajectories(args.trajectories)
     fractions = _parse_fractions(args.fractions)
-    params = load_params_file(args.params) if args.params else {}
-    predictor = make_predictor(args.method, library, **params)
+    params = load_params_file(args.params, predictor_only=True) if args.params else {}
+    predictor = make_predictor(args.method, library, **method_parameters(params)[args.method])
     for key, values in trajectories.items():
         if values.shape[1] != library.n_dofs:
             raise UsageError(f"trajectory '{key}' has {values.shape[1]} DoFs, the library has "

@@ -19,9 +19,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .core import PARAMETERS, ProMPLibrary, fit_weights, make_predictor, novelty
+from .core import ProMPLibrary, fit_weights, make_predictor, novelty
 from .core.evaluation import observed_index
 from .core.metrics import mahalanobis_error, mean_distance
+from .core.parameters import method_parameters
 from .core.promp import DEFAULT_RIDGE
 
 #: Samples of every test trajectory, uniform over phase [0, 1].
@@ -139,21 +140,6 @@ FIGURE_4_FRACTIONS = (0.25, 0.4, 0.5, 0.6, 0.75)
 FIGURE_2_TRAJECTORIES = ("Tr1", "Tr2", "Tr3", "Tr4")
 FIGURE_3_TRAJECTORIES = ("Tr5", "Tr6", "Tr7", "Tr8")
 FIGURE_4_TRAJECTORIES = ("Tr2", "Tr4")
-
-
-def method_parameters(params: Mapping) -> dict:
-    """Split one mapping of predictor parameters into each method's own.
-
-    A name is passed to every method that has it (``observation_noise`` and
-    ``horizon`` to both); a name no method has raises ValueError.
-    """
-    known = {method: {spec.name for spec in PARAMETERS[method]} for method in METHODS}
-    everything = set().union(*known.values())
-    unknown = sorted(set(params) - everything)
-    if unknown:
-        raise ValueError(f"unknown parameter(s) {', '.join(unknown)} (known: {', '.join(sorted(everything))})")
-    return {method: {name: value for name, value in params.items() if name in known[method]}
-            for method in METHODS}
 
 
 @dataclass
@@ -553,7 +539,7 @@ def cmd_experiments(args) -> int:
     """``promp-predictor experiments``: see :func:`run_experiments`."""
     from .cli import load_params_file
 
-    params = load_params_file(args.params) if args.params else {}
+    params = load_params_file(args.params, predictor_only=True) if args.params else {}
     report = run_experiments(args.out, seed=args.seed, params=params)
     print(error_table_text(report["errors"], report["fractions"]))
     print(f"wrote figure2.png, figure3.png, figure4.png, table1.md, table1.json, errors.json to {args.out}")

@@ -29,7 +29,8 @@ from tqdm import tqdm
 
 from .core import ProMPLibrary, make_predictor
 from .core.evaluation import evaluate_trajectory
-from .experiments import METHODS, method_parameters
+from .core.parameters import method_parameters
+from .experiments import METHODS
 
 #: Primitives of the library: five shapes that differ in start point, direction and curvature.
 LIBRARY_SHAPES = ("Angle", "CShape", "JShape", "Sine", "Sshape")
@@ -210,7 +211,7 @@ def cmd_lasa(args) -> int:
     """``promp-predictor benchmark lasa``: see :func:`run_benchmark`."""
     from .cli import UsageError, load_params_file
 
-    params = load_params_file(args.params) if args.params else {}
+    params = load_params_file(args.params, predictor_only=True) if args.params else {}
     try:
         report = run_benchmark(_shape_list(args.library_shapes), _shape_list(args.novel_shapes),
                                n_basis=args.n_basis, n_samples=args.samples, train_demos=args.train_demos,

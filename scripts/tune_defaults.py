@@ -126,7 +126,7 @@ def cmd_search(args) -> int:
 
 
 def cmd_check(args) -> int:
-    params = load_params_file(args.params) if args.params else {}
+    params = load_params_file(args.params, predictor_only=True) if args.params else {}
     library_params = {k: v for k, v in params.items() if k not in ("observation_noise", "horizon")}
     for label, cases in (("tuning groups", paper_cases(0) + lasa_cases(slice(0, None, 2))),
                          ("unseen: paper_setup(1)", paper_cases(1)),

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -73,12 +74,18 @@ def test_evaluate_writes_json_and_table(tmp_path, library_path, capsys):
         assert "near" in out and "dist@0.3" in out
 
 
-def test_evaluate_reads_params_file_including_ros_params_form(tmp_path, library_path, capsys):
+def test_evaluate_reads_the_nodes_params_file(tmp_path, library_path, capsys):
     np.savez(tmp_path / "test.npz", a=np.stack([PHASE, PHASE ** 2], 1))
-    (tmp_path / "p.yaml").write_text("promp_predictor:\n  ros__parameters:\n    horizon: 30\n    approach_decay: 3.0\n")
+    params = Path(__file__).resolve().parent.parent / "config" / "predictor.yaml"
+    for method in ("library", "baseline"):
+        code, _, err = run_cli(["evaluate", "--library", library_path, tmp_path / "test.npz", "--method", method,
+                                "--params", params, "--json", tmp_path / "o.json"], capsys)
+        assert code == 0, err
+    # In a plain mapping every name must be a predictor parameter.
+    (tmp_path / "p.yaml").write_text("horizon: 30\nstart_mode: motion\n")
     code, _, err = run_cli(["evaluate", "--library", library_path, tmp_path / "test.npz", "--method", "library",
                             "--params", tmp_path / "p.yaml", "--json", tmp_path / "o.json"], capsys)
-    assert code == 0, err
+    assert code == 2 and "unknown parameter(s) start_mode" in err
 
 
 @pytest.mark.parametrize("setup, args, message", [
@@ -95,7 +102,7 @@ def test_evaluate_reads_params_file_including_ros_params_form(tmp_path, library_
     (None, ["evaluate", "--library", "{lib}", "{tmp}/t.npz", "--method", "kalman", "--json", "{tmp}/o"],
      "argument --method: invalid choice: 'kalman'"),
     ("params", ["evaluate", "--library", "{lib}", "{tmp}/t.npz", "--method", "baseline", "--params", "{tmp}/p.yaml",
-                "--json", "{tmp}/o"], "unknown parameter 'approach_decay' for method 'baseline'"),
+                "--json", "{tmp}/o"], "unknown parameter(s) no_such_parameter"),
     ("range", ["evaluate", "--library", "{lib}", "{tmp}/t.npz", "--method", "library", "--params", "{tmp}/r.yaml",
                "--json", "{tmp}/o"], "parameter 'forgetting_factor' must be in [0.5, 1], got 1.5"),
     (None, ["evaluate", "--library", "{lib}", "{tmp}/t.npz", "--method", "library", "--fractions", "0.5,1.2",
@@ -117,7 +124,7 @@ def test_cli_errors_exit_2_with_one_line(tmp_path, library_path, capsys, setup, 
     elif setup == "dofs":
         np.savez(tmp_path / "dofs.npz", a=np.stack([PHASE] * 3, 1))
     elif setup == "params":
-        (tmp_path / "p.yaml").write_text("approach_decay: 2.0\n")
+        (tmp_path / "p.yaml").write_text("approach_decay: 2.0\nno_such_parameter: 1\n")
     elif setup == "range":
         (tmp_path / "r.yaml").write_text("forgetting_factor: 1.5\n")
     elif setup == "keys":

@@ -7,6 +7,7 @@ import pytest
 
 from promp_predictor_ros.cli import main
 from promp_predictor_ros.core import PARAMETERS, make_predictor
+from promp_predictor_ros.core.parameters import method_parameters
 from promp_predictor_ros.experiments import (
     METHODS,
     N_SAMPLES,
@@ -15,7 +16,6 @@ from promp_predictor_ros.experiments import (
     TR3_SCALE,
     TR5_SHIFT,
     TR6_COEFFICIENTS,
-    method_parameters,
     novelty_table,
     paper_setup,
     run_trajectory,

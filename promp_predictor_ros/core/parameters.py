@@ -101,3 +101,19 @@ def validate_parameters(method: str, values: Mapping, current: Mapping | None = 
                              f"(known: {', '.join(sorted(specs))})")
         merged[name] = specs[name].validate(value)
     return merged
+
+
+def method_parameters(params: Mapping) -> dict:
+    """Split one mapping of predictor parameters into each method's own.
+
+    A name is passed to every method that has it (``observation_noise`` and
+    ``horizon`` to both); a name no method has raises ValueError.
+    """
+    known = {method: {spec.name for spec in specs} for method, specs in PARAMETERS.items()}
+    everything = set().union(*known.values())
+    unknown = sorted(set(params) - everything)
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {', '.join(unknown)} (known: {', '.join(sorted(everything))})")
+    return {method: {name: value for name, value in params.items() if name in names}
+            for method, names in known.items()}
+
