@@ -1,16 +1,18 @@
 # The library method as the paper prints it (scale penalty toward 0, uniform prior p(X'_n) in Eq. 10),
-# with the values of its free constants that scored best in the same random search that chose the
-# package defaults (see README, "How the defaults were chosen"). For comparisons only:
+# with the best values of its free constants found by the same search that chose the package
+# defaults, rounded:
+#   .venv/bin/python scripts/tune_defaults.py search --draws 200 --seed 11 --as-printed
+# For comparisons only (README, "How the defaults were chosen"):
 #   promp-predictor experiments --out out/paper --params config/paper_as_written.yaml
 #   promp-predictor benchmark lasa --params config/paper_as_written.yaml
-forgetting_factor: 0.8
+forgetting_factor: 0.9
 fit_forgetting_factor: 0.98
-approach_decay: 1.3
-continuity_weight: 0.12
-scale_penalty: 0.023
+approach_decay: 34.0
+continuity_weight: 0.17
+scale_penalty: 0.0004
 scale_penalty_target: 0.0
-noise_base: 0.086
-noise_growth: 7.45
-target_noise: 0.026
+noise_base: 0.22
+noise_growth: 3.0
+target_noise: 0.018
 scale_prior_std: 1000.0
 shift_prior_std: 1000.0
