@@ -200,12 +200,12 @@ def _read_yaml(path: Path) -> dict:
             raise LibraryFormatError(f"field 'primitives[{i}].n_basis': {entry.get('n_basis')!r} differs "
                                      f"from the shared basis.n_basis {n_basis!r}")
 
-    def stacked(key, i_label):
+    def stacked(key):
         try:
             return np.array([np.asarray(entry[key], dtype=float) for entry in primitives])
         except (TypeError, ValueError):
-            raise LibraryFormatError(f"field 'primitives[*].{key}': not numeric arrays "
-                                     f"of one shape {i_label}") from None
+            raise LibraryFormatError(f"field 'primitives[*].{key}': not numbers, or not of one shape "
+                                     "in every primitive") from None
 
     return {
         "format": document.get("format"),
@@ -213,10 +213,10 @@ def _read_yaml(path: Path) -> dict:
         "n_basis": n_basis,
         "dof_names": _field(document, "dof_names"),
         "names": [entry["name"] for entry in primitives],
-        "durations": stacked("duration", ""),
-        "n_demos": stacked("n_demos", ""),
-        "means": stacked("mean", "(D, M)"),
-        "covariances": stacked("covariance", "(D*M, D*M)"),
+        "durations": stacked("duration"),
+        "n_demos": stacked("n_demos"),
+        "means": stacked("mean"),
+        "covariances": stacked("covariance"),
     }
 
 
