@@ -21,6 +21,7 @@ everything as JSON. The verdicts inform; the command exits 0 whatever they are.
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import signal
@@ -773,14 +774,23 @@ def _version(package: str) -> str:
     return version(package)
 
 
+#: ROS domain ids Fast DDS can map to ports.
+MAX_DOMAIN_ID = 232
+
+
 def cmd_bench(args) -> int:
+    """``promp-predictor bench``: see :func:`run_bench`; every argument is checked before anything runs."""
     settings = (BenchSettings.quick(node_seconds=args.node_seconds if args.node_seconds is not None else 2.0)
                 if args.quick else BenchSettings(node_seconds=args.node_seconds
                                                  if args.node_seconds is not None else 30.0))
-    if settings.node_seconds < 0:
-        raise ValueError(f"--node-seconds must be >= 0, got {settings.node_seconds:g}")
+    if not (math.isfinite(settings.node_seconds) and settings.node_seconds >= 0):
+        raise ValueError(f"--node-seconds must be a finite number >= 0, got {settings.node_seconds:g}")
     if args.blas_threads < 0:
         raise ValueError(f"--blas-threads must be >= 0, got {args.blas_threads}")
+    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        raise ValueError(f"--domain-id must be in [0, {MAX_DOMAIN_ID}], got {args.domain_id}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
     results = run_bench(settings, seed=args.seed, domain_id=args.domain_id, blas_threads=args.blas_threads,
                         progress=lambda text: print(text, file=sys.stderr, flush=True))
     print(format_report(results, settings))

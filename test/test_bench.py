@@ -89,9 +89,19 @@ def test_quick_report_prints_the_tables_and_a_verdict_per_target(quick_report):
     assert verdicts == ["PASS" if t["passed"] else "FAIL" for t in report["targets"]]
 
 
-def test_negative_node_seconds_is_a_usage_error(capsys):
-    assert main(["bench", "--quick", "--node-seconds", "-1"]) == 2
-    assert capsys.readouterr().err.strip() == "promp-predictor: error: --node-seconds must be >= 0, got -1"
+@pytest.mark.parametrize("argv, message", [
+    (["--node-seconds", "-1"], "--node-seconds must be a finite number >= 0, got -1"),
+    (["--node-seconds", "nan"], "--node-seconds must be a finite number >= 0, got nan"),
+    (["--node-seconds", "inf"], "--node-seconds must be a finite number >= 0, got inf"),
+    (["--blas-threads", "-1"], "--blas-threads must be >= 0, got -1"),
+    (["--domain-id", "233"], "--domain-id must be in [0, 232], got 233"),
+    (["--seed", "-1"], "--seed must be >= 0, got -1"),
+])
+def test_bad_arguments_exit_2_with_one_line_before_anything_runs(capsys, argv, message):
+    assert main(["bench", "--quick", *argv]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.strip() == f"promp-predictor: error: {message}"
+    assert captured.out == ""                          # nothing was measured
 
 
 def _numpy_flops(subscripts, *shapes) -> int:
