@@ -313,15 +313,17 @@ def time_peer(promp, phases, values, observation_variance, settings: BenchSettin
 
 # ------------------------------------------------------------------------- FLOPs
 def library_update_flops(n_dofs: int, n_primitives: int, n_basis: int, horizon: int) -> dict:
-    """FLOPs of the dominant matrix products and solves of one library update.
+    """FLOPs of the dominant matrix products and factorizations of one library update.
 
-    Counted from the sizes in :meth:`LibraryPredictor.update` with
-    K = M + 1 via-points (every center, the future ones as zero rows, and the
-    last observation); a product of (a, b) and (b, c) is 2abc FLOPs; applying
-    S^-1 (K x K) to r right-hand sides is 2/3 K^3 + 2 K^2 r (an LU solve, or a
-    Cholesky factorization, a triangular inverse and two products: the same
-    count); the horizon variance diag(Psi Sigma Psi^T) is Psi Sigma then a
-    row-wise dot product.
+    Counted from the sizes in :meth:`LibraryPredictor.update` at the end of a
+    movement, its most expensive update: Eq. 15 conditions on the centers
+    already reached (c_m <= t_k) and the last observation, K = M + 1 via-points
+    once every center is reached (fewer earlier). A product of (a, b) and
+    (b, c) is 2abc FLOPs; ``condition`` applies S^-1/2 (K x K) to r = M + 1
+    right-hand sides, the cross term and the residual: a Cholesky factorization
+    (K^3 / 3), the triangular inverse of the factor (dtrtri, K^3 / 3) and its
+    product with them (2 K^2 r); the horizon variance diag(Psi Sigma Psi^T) is
+    Psi Sigma then a row-wise dot product.
     Element-wise work on (N, D, M) arrays and smaller is left out.
 
     Returns

@@ -121,7 +121,8 @@ def test_flop_count_matches_an_independent_count_for_a_tiny_case():
         "blend_covariance (sum_n c_nd Sigma_nd)": _numpy_flops("nd,ndmj->dmj", (n, d), (n, d, m, m)),
         "cross (R Sigma_f)": _numpy_flops("km,dmj->dkj", (k, m), (d, m, m)),
         "innovation (R Sigma_f R^T)": _numpy_flops("dkm,jm->dkj", (d, k, m), (k, m)),
-        # LU of 5 x 5: 2/3 * 125 = 83; two triangular solves for 5 right-hand sides: 2 * 25 * 5; two DoFs.
+        # Cholesky and triangular inverse of 5 x 5: 125 / 3 + 125 / 3 = 83; the inverse factor times
+        # 5 right-hand sides: 2 * 25 * 5; two DoFs.
         "solve (S^-1 [cross, residual])": 2 * (83 + 250),
         "posterior_covariance (cross^T S^-1 cross)": _numpy_flops("dkm,dkj->dmj", (d, k, m), (d, k, m)),
         "horizon_mean (Psi_h w^T)": _numpy_flops("tm,dm->td", (t, m), (d, m)),
