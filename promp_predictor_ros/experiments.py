@@ -366,12 +366,11 @@ def _limits(axes_row, values, library):
         ax.set_ylim(low - margin, high + margin)
 
 
-def _error_panel(ax, runs, methods, key, colors=None):
-    colors = colors or {method: COLORS[method] for method in methods}
+def _error_panel(ax, runs, methods, key):
     for method in methods:
         run = runs[method][key]
-        ax.plot(run.observed[1:], run.mean_distance[1:], color=colors[method], linewidth=2.4)
-        ax.plot(run.observed[1:], run.mahalanobis[1:], color=colors[method], linewidth=0.9)
+        ax.plot(run.observed[1:], run.mean_distance[1:], color=COLORS[method], linewidth=2.4)
+        ax.plot(run.observed[1:], run.mahalanobis[1:], color=COLORS[method], linewidth=0.9)
     ax.set_yscale("log")
     ax.set_xlim(0.0, 1.0)
     ax.set_xlabel("observed fraction")
@@ -395,8 +394,30 @@ def _patch(color):
     return Patch(facecolor=color, alpha=0.35, edgecolor=color)
 
 
-def _row_label(ax, key):
-    ax.set_ylabel(f"{key}: {TRAJECTORY_KINDS[key][0]}\nvalue")
+def _prediction_row(axes_row, library, key, values, runs, methods, fractions, primitive_colors, first, last):
+    """A row of prediction panels, one per observed fraction, on a shared value range.
+
+    The top row (``first``) gets the fractions as titles, the bottom one
+    (``last``) the phase axis label; the first panel names the trajectory.
+    """
+    for ax, fraction in zip(axes_row, fractions):
+        _prediction_panel(ax, library, values, runs, methods, fraction, primitive_colors)
+        if first:
+            ax.set_title(f"{fraction:.0%} observed")
+        if last:
+            ax.set_xlabel("phase z")
+    _limits(axes_row, values, library)
+    axes_row[0].set_ylabel(f"{key}: {TRAJECTORY_KINDS[key][0]}\nvalue")
+
+
+def _common_legend_entries():
+    """The legend entries every figure ends with: the trajectory, t_k and the two error curves."""
+    return [
+        (_line(COLORS["truth"], linewidth=2.2), "trajectory (observed solid)"),
+        (_line(COLORS["now"], linewidth=0.9), "current phase t_k"),
+        (_line("0.2", linewidth=2.4), "error: mean distance"),
+        (_line("0.2", linewidth=0.9), "error: Mahalanobis (Eq. 16)"),
+    ]
 
 
 def figure_2(path, library, trajectories, runs):
@@ -404,17 +425,8 @@ def figure_2(path, library, trajectories, runs):
     keys = FIGURE_2_TRAJECTORIES
     figure, axes = _figure(len(keys), len(FIGURE_2_FRACTIONS) + 1)
     for row, key in enumerate(keys):
-        values = trajectories[key]
-        for col, fraction in enumerate(FIGURE_2_FRACTIONS):
-            ax = axes[row, col]
-            _prediction_panel(ax, library, values, {m: runs[m][key] for m in METHODS}, METHODS, fraction,
-                              PRIMITIVE_GREEN)
-            if row == 0:
-                ax.set_title(f"{fraction:.0%} observed")
-            if row == len(keys) - 1:
-                ax.set_xlabel("phase z")
-        _limits(axes[row, :-1], values, library)
-        _row_label(axes[row, 0], key)
+        _prediction_row(axes[row, :-1], library, key, trajectories[key], {m: runs[m][key] for m in METHODS},
+                        METHODS, FIGURE_2_FRACTIONS, PRIMITIVE_GREEN, row == 0, row == len(keys) - 1)
         _error_panel(axes[row, -1], runs, METHODS, key)
         if row == 0:
             axes[row, -1].set_title("prediction error")
@@ -422,10 +434,7 @@ def figure_2(path, library, trajectories, runs):
         (_patch(COLORS["library"]), METHOD_LABELS["library"]),
         (_patch(COLORS["baseline"]), METHOD_LABELS["baseline"]),
         (_patch("tab:green"), "library primitives"),
-        (_line(COLORS["truth"], linewidth=2.2), "trajectory (observed solid)"),
-        (_line(COLORS["now"], linewidth=0.9), "current phase t_k"),
-        (_line("0.2", linewidth=2.4), "error: mean distance"),
-        (_line("0.2", linewidth=0.9), "error: Mahalanobis (Eq. 16)"),
+        *_common_legend_entries(),
     ])
     figure.suptitle(f"Fig. 2 reconstruction: predictions (mean ± {BAND_SIGMAS:g} sd) on Tr1-Tr4")
     figure.savefig(path, dpi=100)
@@ -438,16 +447,9 @@ def figure_3(path, library, trajectories, runs):
     figure, axes = _figure(len(keys), n_fractions + 3)
     colors = PRIMITIVE_PURPLE_YELLOW
     for row, key in enumerate(keys):
-        values = trajectories[key]
-        for col, fraction in enumerate(FIGURE_3_FRACTIONS):
-            ax = axes[row, col]
-            _prediction_panel(ax, library, values, {m: runs[m][key] for m in METHODS}, METHODS, fraction, colors)
-            if row == 0:
-                ax.set_title(f"{fraction:.0%} observed")
-            if row == len(keys) - 1:
-                ax.set_xlabel("phase z")
-        _limits(axes[row, :n_fractions], values, library)
-        _row_label(axes[row, 0], key)
+        _prediction_row(axes[row, :n_fractions], library, key, trajectories[key],
+                        {m: runs[m][key] for m in METHODS}, METHODS, FIGURE_3_FRACTIONS, colors,
+                        row == 0, row == len(keys) - 1)
 
         run = runs["library"][key]
         phase = np.array([p.observed_phase for p in run.predictions])
@@ -478,10 +480,7 @@ def figure_3(path, library, trajectories, runs):
         (_patch(COLORS["baseline"]), METHOD_LABELS["baseline"]),
         (_patch(colors[0]), library.names[0]),
         (_patch(colors[1]), library.names[1]),
-        (_line(COLORS["truth"], linewidth=2.2), "trajectory (observed solid)"),
-        (_line(COLORS["now"], linewidth=0.9), "current phase t_k"),
-        (_line("0.2", linewidth=2.4), "error: mean distance"),
-        (_line("0.2", linewidth=0.9), "error: Mahalanobis"),
+        *_common_legend_entries(),
     ])
     figure.suptitle("Fig. 3 reconstruction: Tr5-Tr8, the library method's coefficients over time")
     figure.savefig(path, dpi=100)
@@ -500,10 +499,10 @@ def figure_4(path, library, trajectories, runs):
         values = trajectories[key]
         run = runs["library"][key]
         phase = np.linspace(0.0, 1.0, len(values))
-        for col, fraction in enumerate(FIGURE_4_FRACTIONS):
-            ax = axes[row, col]
+        _prediction_row(axes[row, :-1], library, key, values, {"library": run}, ("library",), FIGURE_4_FRACTIONS,
+                        PRIMITIVE_GREEN, row == 0, row == len(keys) - 1)
+        for ax, fraction in zip(axes[row, :-1], FIGURE_4_FRACTIONS):
             index = observed_index(len(values), fraction)
-            _prediction_panel(ax, library, values, {"library": run}, ("library",), fraction, PRIMITIVE_GREEN)
             seen = basis.centers <= phase[index]
             online = run.target_weights[index][0]
             ridge = fit_weights(basis, phase[:index + 1], values[:index + 1, None])[0]
@@ -511,24 +510,16 @@ def figure_4(path, library, trajectories, runs):
                     color=COLORS["library"])
             ax.plot(basis.centers[seen], ridge[seen], linestyle="none", marker="*", markersize=7,
                     color=COLORS["ridge"], markerfacecolor="none")
-            if row == 0:
-                ax.set_title(f"{fraction:.0%} observed")
-            if row == len(keys) - 1:
-                ax.set_xlabel("phase z")
-        _limits(axes[row, :-1], values, library)
-        _row_label(axes[row, 0], key)
         _error_panel(axes[row, -1], runs, ("library",), key)
         if row == 0:
             axes[row, -1].set_title("library method's error")
     _legend(figure, [
-        (_patch(COLORS["library"]), "library method, online target weights"),
+        (_patch(COLORS["library"]), METHOD_LABELS["library"]),
         (_line(COLORS["library"], linestyle="none", marker="*", markersize=8), "online RLS weights (Eq. 5)"),
         (_line(COLORS["ridge"], linestyle="none", marker="*", markersize=8, markerfacecolor="none"),
          f"ridge-regression weights (Eq. 1, gamma = {DEFAULT_RIDGE:g}) on data so far"),
         (_patch("tab:green"), "library primitives"),
-        (_line(COLORS["truth"], linewidth=2.2), "trajectory (observed solid)"),
-        (_line("0.2", linewidth=2.4), "error: mean distance"),
-        (_line("0.2", linewidth=0.9), "error: Mahalanobis"),
+        *_common_legend_entries(),
     ], n_cols=4)
     figure.suptitle("Fig. 4 reconstruction: target weights at the centers c_m <= t_k, online vs ridge regression")
     figure.savefig(path, dpi=100)
