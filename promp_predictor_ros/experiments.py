@@ -528,8 +528,10 @@ def figure_4(path, library, trajectories, runs):
 # --------------------------------------------------------------------------- CLI
 def cmd_experiments(args) -> int:
     """``promp-predictor experiments``: see :func:`run_experiments`."""
-    from .cli import load_params_file
+    from .cli import UsageError, load_params_file
 
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
     params = load_params_file(args.params, predictor_only=True) if args.params else {}
     report = run_experiments(args.out, seed=args.seed, params=params)
     print(error_table_text(report["errors"], report["fractions"]))

@@ -184,3 +184,9 @@ def test_experiments_bad_params_exit_2_with_one_line(tmp_path, capsys, content, 
     assert main(["experiments", "--out", str(tmp_path / "out"), "--params", str(params)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("promp-predictor: error:") and message in err and "\n" not in err
+
+
+def test_experiments_negative_seed_exits_2_with_one_line(tmp_path, capsys):
+    assert main(["experiments", "--out", str(tmp_path / "out"), "--seed", "-1"]) == 2
+    assert capsys.readouterr().err.strip() == "promp-predictor: error: --seed must be >= 0, got -1"
+    assert not (tmp_path / "out").exists()
