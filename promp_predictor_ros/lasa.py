@@ -212,6 +212,8 @@ def cmd_lasa(args) -> int:
     from .cli import UsageError, load_params_file
 
     params = load_params_file(args.params, predictor_only=True) if args.params else {}
+    if args.json and not Path(args.json).absolute().parent.is_dir():
+        raise UsageError(f"--json: folder {Path(args.json).absolute().parent} does not exist")
     try:
         report = run_benchmark(_shape_list(args.library_shapes), _shape_list(args.novel_shapes),
                                n_basis=args.n_basis, n_samples=args.samples, train_demos=args.train_demos,

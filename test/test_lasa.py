@@ -95,6 +95,9 @@ def _params(folder):
     (["--library-shapes", "NoSuchShape"], "no shape 'NoSuchShape'"),
     (["--library-shapes", "Angle", "--novel-shapes", "Angle"], "both in the library and novel"),
     (["--train-demos", "7"], "train_demos must be in [1, 6]"),
+    (["--samples", "5"], "n_samples must be at least 10, got 5"),
+    (["--library-shapes", ","], "give at least one library shape and one novel shape"),
+    (["--json", "/no/such/folder/report.json"], "--json: folder /no/such/folder does not exist"),
 ])
 def test_cli_bad_arguments_exit_2_with_one_line(capsys, argv, message):
     assert main(["benchmark", "lasa", *argv]) == 2
