@@ -82,12 +82,11 @@ def shape_names() -> tuple:
 
 def load_shape(dataset, shape: str, n_samples: int = N_SAMPLES) -> list:
     """The 7 demonstrations of ``shape``, each subsampled to ``n_samples`` samples."""
-    try:
-        data = getattr(dataset, shape)
-    except AttributeError:
-        raise ValueError(f"LASA has no shape {shape!r} (shapes: {', '.join(shape_names())})") from None
+    names = shape_names()
+    if shape not in names:
+        raise ValueError(f"LASA has no shape {shape!r} (shapes: {', '.join(names)})")
     demos = []
-    for index, demo in enumerate(data.demos):
+    for index, demo in enumerate(getattr(dataset, shape).demos):
         positions = np.asarray(demo.pos, dtype=float).T                 # (1000, 2)
         times = np.asarray(demo.t, dtype=float).reshape(-1)
         keep = np.unique(np.round(np.linspace(0, len(times) - 1, min(n_samples, len(times)))).astype(int))

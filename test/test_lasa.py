@@ -35,9 +35,11 @@ def test_load_shape_subsamples_keeping_both_ends():
     assert demo.times[-1] == raw.t[0, -1] and np.all(np.diff(demo.times) > 0)
 
 
-def test_unknown_shape_is_a_value_error_naming_it():
-    with pytest.raises(ValueError, match="no shape 'NoSuchShape'"):
-        load_shape(load_lasa(), "NoSuchShape")
+@pytest.mark.parametrize("shape", ["NoSuchShape", "__class__", "names"])
+def test_unknown_shape_is_a_value_error_naming_it(shape):
+    """Also for names that are attributes of the data set object but not shapes."""
+    with pytest.raises(ValueError, match=f"no shape '{shape}'"):
+        load_shape(load_lasa(), shape)
 
 
 def test_small_run_gives_finite_errors_for_both_methods(small_report):
