@@ -363,15 +363,15 @@ def dense_matmul_rates(n_dofs: int, n_basis: int, horizon: int, large: int = 512
     """Achieved GFLOP/s of numpy matmuls: a large square one and one of the update's size.
 
     The second is the update's largest product, the horizon basis (T, M) times
-    the D blocks (M, M) of a covariance, repeated as many times as it takes
-    about 50 ms.
+    the D blocks (M, M) of a covariance, timed in batches of about 5 MFLOP
+    (at least 10 products). Each rate is the best of 5 runs.
     """
     rng = np.random.default_rng(0)
     a, b = rng.random((large, large)), rng.random((large, large))
     large_rate = 2 * large ** 3 / _best_seconds(lambda: a @ b, 5) / 1e9
     psi, blocks = rng.random((horizon, n_basis)), rng.random((n_dofs, n_basis, n_basis))
     flops = 2 * n_dofs * horizon * n_basis * n_basis
-    repeats = max(10, int(5e7 / max(flops, 1) / 10))
+    repeats = max(10, int(5e6 / max(flops, 1)))
 
     def batch():
         for _ in range(repeats):
