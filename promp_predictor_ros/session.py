@@ -123,10 +123,22 @@ def joint_positions(names, positions, joint_names=()) -> np.ndarray:
 
 
 def check_point_axes(axes: str) -> str:
-    """Return ``axes`` if it is a non-empty selection of distinct letters of ``xyz``, else ValueError."""
-    if not axes or any(a not in "xyz" for a in axes) or len(set(axes)) != len(axes):
+    """Return ``axes`` if it is a non-empty string of distinct letters of ``xyz``, else ValueError."""
+    if (not isinstance(axes, str) or not axes or any(a not in "xyz" for a in axes)
+            or len(set(axes)) != len(axes)):
         raise ValueError(f"point_axes must be distinct letters of 'xyz' such as 'xy', got {axes!r}")
     return axes
+
+
+def check_joint_names(names) -> tuple:
+    """``names`` as a tuple if it is a sequence of distinct strings (empty: every joint), else ValueError."""
+    if (isinstance(names, str) or not isinstance(names, (list, tuple))
+            or not all(isinstance(name, str) for name in names)):
+        raise ValueError(f"joint_names must be a list of joint names, got {names!r}")
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise ValueError(f"joint_names lists {', '.join(repeated)} more than once")
+    return tuple(names)
 
 
 def point_coordinates(point, axes: str) -> np.ndarray:
@@ -204,8 +216,8 @@ class PredictionSession:
     input_type : {'joint_state', 'point'}
         What :meth:`step_message` reads.
     joint_names : sequence of str
-        For ``joint_state``: joints to pick, in this order; empty takes all, in
-        message order. When given, there must be one per library DoF.
+        For ``joint_state``: distinct joints to pick, in this order; empty takes
+        all, in message order. When given, there must be one per library DoF.
     point_axes : str
         For ``point``: the coordinates to pick, e.g. ``'xy'``; one per library DoF.
     **parameters
@@ -234,7 +246,7 @@ class PredictionSession:
         if input_type not in INPUT_TYPES:
             raise ValueError(f"input_type must be one of {', '.join(INPUT_TYPES)}, got {input_type!r}")
         self.input_type = input_type
-        self.joint_names = tuple(joint_names)
+        self.joint_names = check_joint_names(joint_names)
         self.point_axes = check_point_axes(point_axes) if input_type == "point" else point_axes
         self._check_input_fits(library)
         self.library = library

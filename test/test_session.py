@@ -167,8 +167,14 @@ def test_extraction_helpers():
 def test_input_selection_must_match_the_library(library):
     with pytest.raises(ValueError, match="joint_names selects 3 values"):
         PredictionSession(library, joint_names=["a", "b", "c"])
+    with pytest.raises(ValueError, match="joint_names lists elbow more than once"):
+        PredictionSession(library, joint_names=["elbow", "elbow"])
+    with pytest.raises(ValueError, match="joint_names must be a list of joint names, got 'elbow'"):
+        PredictionSession(library, joint_names="elbow")
     with pytest.raises(ValueError, match="point_axes"):
         PredictionSession(library, input_type="point", point_axes="xx")
+    with pytest.raises(ValueError, match="point_axes"):
+        PredictionSession(library, input_type="point", point_axes=12)
     with pytest.raises(ValueError, match="input_type"):
         PredictionSession(library, input_type="pose")
 
