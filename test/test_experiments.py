@@ -1,6 +1,7 @@
 """The reconstruction of the paper's Sec. IV and the ``experiments`` subcommand."""
 
 import json
+import struct
 
 import numpy as np
 import pytest
@@ -9,6 +10,12 @@ from promp_predictor_ros.cli import main
 from promp_predictor_ros.core import PARAMETERS, make_predictor
 from promp_predictor_ros.core.parameters import method_parameters
 from promp_predictor_ros.experiments import (
+    FIGURE_2_FRACTIONS,
+    FIGURE_2_TRAJECTORIES,
+    FIGURE_3_FRACTIONS,
+    FIGURE_3_TRAJECTORIES,
+    FIGURE_4_FRACTIONS,
+    FIGURE_4_TRAJECTORIES,
     METHODS,
     N_SAMPLES,
     PRIMITIVE_SHAPES,
@@ -135,8 +142,16 @@ def experiments_run(tmp_path_factory):
 def test_experiments_writes_figures_and_tables(experiments_run):
     status, out = experiments_run
     assert status == 0
-    for name in ("figure2.png", "figure3.png", "figure4.png"):
-        assert (out / name).read_bytes()[:8] == PNG_SIGNATURE
+    # One column per observed fraction plus the error column (Fig. 3: plus coefficients and contributions),
+    # one row per trajectory: 3 x 2.4 inches a panel (2.8 in Fig. 4) and 0.8 for the legend, at 100 dpi.
+    expected = {"figure2.png": (len(FIGURE_2_FRACTIONS) + 1, len(FIGURE_2_TRAJECTORIES), 240),
+                "figure3.png": (len(FIGURE_3_FRACTIONS) + 3, len(FIGURE_3_TRAJECTORIES), 240),
+                "figure4.png": (len(FIGURE_4_FRACTIONS) + 1, len(FIGURE_4_TRAJECTORIES), 280)}
+    for name, (columns, rows, row_height) in expected.items():
+        data = (out / name).read_bytes()
+        assert data[:8] == PNG_SIGNATURE
+        width, height = struct.unpack(">II", data[16:24])             # the IHDR chunk
+        assert (width, height) == (300 * columns, row_height * rows + 80), name
     markdown = (out / "table1.md").read_text()
     assert markdown.count("| primitive_") == 4              # two primitives x (n_d, n_m)
     table = json.loads((out / "table1.json").read_text())
