@@ -65,7 +65,7 @@ from tqdm import tqdm
 
 from .core import ProMPLibrary
 from .messages import prediction_messages
-from .session import PredictionSession, stamp_seconds
+from .session import PredictionSession, check_joint_names, stamp_seconds
 
 #: Message definitions of ROS 2 Jazzy, used for every bag read or written.
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -648,10 +648,15 @@ def _session_for(library: ProMPLibrary, bag, topic: str, msgtype: str, parameter
     parameters = dict(parameters)
     parameters.pop("library_path", None)            # the library is given explicitly
     frame_id = parameters.pop("frame_id", "world")
+    if not isinstance(frame_id, str):
+        raise BagError(f"parameter frame_id must be a string, got {frame_id!r}")
     input_type = parameters.pop("input_type", INPUT_TYPE_OF[msgtype])
     if input_type != INPUT_TYPE_OF[msgtype]:
         raise BagError(f"parameter input_type is {input_type!r} but topic '{topic}' is {msgtype}")
-    joint_names = tuple(parameters.pop("joint_names", None) or ())
+    try:
+        joint_names = check_joint_names(parameters.pop("joint_names", None) or ())
+    except ValueError as error:
+        raise BagError(str(error)) from None
     point_axes = parameters.pop("point_axes", None)
     first = _first_observation(bag, topic)
     dofs = ", ".join(library.dof_names)
@@ -670,7 +675,7 @@ def _session_for(library: ProMPLibrary, bag, topic: str, msgtype: str, parameter
         point_axes = "".join(library.dof_names) if set(library.dof_names) <= set(POINT_AXES) else "xy"
     try:
         session = PredictionSession(library, input_type=input_type, joint_names=joint_names,
-                                    point_axes=point_axes or "xy", **parameters)
+                                    point_axes="xy" if point_axes is None else point_axes, **parameters)
     except ValueError as error:
         raise BagError(f"{bag}: {error}") from None
     return session, frame_id

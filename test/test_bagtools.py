@@ -333,6 +333,22 @@ def test_cli_errors_exit_2_with_one_line(tmp_path, test_bag, library, capsys, ar
     assert err.startswith("promp-predictor: error: ") and message in err and err.count("\n") == 1
 
 
+@pytest.mark.parametrize("parameter, message", [
+    ("frame_id: 3", "frame_id must be a string, got 3"),
+    ("joint_names: shoulder", "joint_names must be a list of joint names, got 'shoulder'"),
+    ("joint_names: [shoulder, shoulder]", "joint_names lists shoulder more than once"),
+    ("horizon: -3", "parameter 'horizon' must be in"),
+    ("input_type: point", "input_type is 'point'"),
+])
+def test_cli_replay_params_file_errors_exit_2_with_one_line(tmp_path, test_bag, library, capsys, parameter, message):
+    library.save(tmp_path / "lib.npz")
+    (tmp_path / "params.yaml").write_text(f"promp_predictor:\n  ros__parameters:\n    {parameter}\n")
+    assert main(["replay", str(test_bag[0]), "--library", str(tmp_path / "lib.npz"), "--params",
+                 str(tmp_path / "params.yaml"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("promp-predictor: error: ") and message in err and err.count("\n") == 1
+
+
 # ----------------------------------------------------------------------- live
 def test_live_replay_records_what_a_running_node_publishes(tmp_path, library, test_bag):
     """The node runs as its own process, as in use: in-process it would share the GIL with the replay."""
