@@ -201,10 +201,11 @@ class PredictorNode(Node):
                 f"{self.session.drops[outcome.reason]} dropped for this reason so far",
                 throttle_duration_sec=WARNING_PERIOD)
             return
-        if outcome.ended:
-            self.get_logger().info(f"movement {self.session.counts['movements']} ended ({outcome.ended})")
+        movements = self.session.counts["movements"]
+        if outcome.ended:                          # the sample that ends a movement may start the next
+            self.get_logger().info(f"movement {movements - outcome.started} ended ({outcome.ended})")
         if outcome.started:
-            self.get_logger().info(f"movement {self.session.counts['movements']} started")
+            self.get_logger().info(f"movement {movements} started")
         if outcome.publish:
             point = message.point if self.session.input_type == "point" else None
             listened = {name for name, publisher in self._outputs.items() if publisher.get_subscription_count()}

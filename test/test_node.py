@@ -205,6 +205,16 @@ def test_reset_starts_a_new_movement(harness_factory):
     assert len(harness.received["mean"]) == 2
 
 
+def test_a_sample_that_ends_one_movement_and_starts_the_next_is_logged_for_both(harness_factory, capfd):
+    harness = harness_factory({"start_mode": "first_sample", "overrun": 0.0})
+    duration = harness.node.session.duration
+    harness.feed(joint_state(100.0))
+    harness.feed(joint_state(100.0 + 1.5 * duration))                    # past phase 1: ends and restarts
+    log = capfd.readouterr().err
+    assert "movement 1 started" in log and "movement 1 ended (overrun)" in log and "movement 2 started" in log
+    assert "movement 2 ended" not in log
+
+
 def test_reload_with_a_bad_file_keeps_the_old_library(harness_factory, tmp_path):
     library_path = tmp_path / "library.npz"
     shutil.copy(ARM_LIBRARY, library_path)
