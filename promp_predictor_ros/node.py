@@ -36,7 +36,7 @@ from visualization_msgs.msg import MarkerArray
 
 from .core import LibraryFormatError, ProMPLibrary
 from .messages import ARRAY_TOPICS, prediction_messages
-from .session import CHOICES, DROP_REASONS, INPUT_TYPES, NUMERIC_PARAMETERS, PredictionSession, check_point_axes
+from .session import CHOICES, DROP_REASONS, INPUT_TYPES, NUMERIC_PARAMETERS, PredictionSession
 
 NODE_NAME = "promp_predictor"
 PACKAGE = "promp_predictor_ros"
@@ -167,9 +167,7 @@ class PredictorNode(Node):
             self.declare_parameter(name, int(spec.default) if spec.integer else float(spec.default), _descriptor(spec))
         values = {name: self.get_parameter_or(name).value
                   for name in (*TEXT_PARAMETERS, *NUMERIC_PARAMETERS)}
-        values["joint_names"] = tuple(values["joint_names"] or ())           # unset: every joint
-        if values["input_type"] == "point":
-            check_point_axes(values["point_axes"])
+        values["joint_names"] = values["joint_names"] or ()                  # unset: every joint
         return values
 
     def _check_joint_names(self, library: ProMPLibrary) -> None:
@@ -234,6 +232,7 @@ class PredictorNode(Node):
             response.message = f"kept the old library: {error}"
             self.get_logger().error(response.message)
             return response
+        self._check_joint_names(library)
         response.success = True
         response.message = (f"loaded {path}: {len(library)} primitives ({', '.join(library.names)}) x "
                             f"{library.n_dofs} DoFs, {library.duration:.3g} s")

@@ -233,6 +233,12 @@ def test_reload_with_a_bad_file_keeps_the_old_library(harness_factory, tmp_path)
     assert harness.node.session.library is not old
 
 
+def test_reload_warns_again_when_joint_names_differ_from_the_library(harness_factory, capfd):
+    harness = harness_factory({"joint_names": JOINTS[::-1]})
+    assert harness.call(Trigger, "reload_library", Trigger.Request()).success
+    assert capfd.readouterr().err.count("differ from the library's DoF names") == 2     # start-up and reload
+
+
 # ------------------------------------------------------------------- bad input
 def test_bad_samples_are_dropped_counted_and_reported(harness_factory):
     harness = harness_factory({"joint_names": JOINTS})
