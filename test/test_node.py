@@ -257,9 +257,12 @@ def test_bad_samples_are_dropped_counted_and_reported(harness_factory):
     assert drops == {"non_finite": 2, "missing_joint": 1, "length_mismatch": 1, "dof_mismatch": 0,
                      "stamp_not_increasing": 1}
     assert harness.node.session.counts["processed"] == 2 and len(harness.received["mean"]) == 2
-    seen = len(harness.diagnostics)                                      # a status sent after every sample
-    harness.spin_until(lambda: len(harness.diagnostics) > seen, timeout=3.0)
-    values = {kv.key: kv.value for kv in harness.diagnostics[-1].values}
+    def first_status_with_every_sample():         # its window holds the last (good) sample's update
+        return next((status for status in harness.diagnostics
+                     if any(kv.key == "received" and kv.value == "7" for kv in status.values)), None)
+
+    harness.spin_until(first_status_with_every_sample, timeout=3.0)
+    values = {kv.key: kv.value for kv in first_status_with_every_sample().values}
     assert values["dropped_non_finite"] == "2" and values["dropped_missing_joint"] == "1"
     assert values["dropped_length_mismatch"] == "1" and values["dropped_stamp_not_increasing"] == "1"
     assert values["received"] == "7" and values["processed"] == "2"
