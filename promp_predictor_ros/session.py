@@ -251,6 +251,7 @@ class PredictionSession:
         self._check_input_fits(library)
         self.library = library
         self._data_scale = float(library.data_scale().max())
+        self._library_duration = library.duration      # a mean over the primitives: not once per sample
         self.parameters = {"method": "library", "start_mode": "service"}
         self.parameters.update({name: spec.default for name, spec in NUMERIC_PARAMETERS.items()})
         self.counts = {"received": 0, "processed": 0, "published": 0, "idle": 0, "movements": 0}
@@ -274,7 +275,7 @@ class PredictionSession:
     @property
     def duration(self) -> float:
         """Seconds that span phase 0 to 1."""
-        return self.parameters["duration"] or self.library.duration
+        return self.parameters["duration"] or self._library_duration
 
     @property
     def data_scale(self) -> float:
@@ -324,7 +325,7 @@ class PredictionSession:
         if rebuild:
             predictor = make_predictor(method, self.library, **core_values)
             if self._predictor is not None:
-                self._replay_history(predictor, merged["duration"] or self.library.duration)
+                self._replay_history(predictor, merged["duration"] or self._library_duration)
             self._predictor = predictor
         else:
             self._predictor.configure(**core_values)
@@ -352,6 +353,7 @@ class PredictionSession:
             raise LibraryFormatError(f"{path}: {error}") from None
         self.library, self._predictor = library, predictor
         self._data_scale = float(library.data_scale().max())
+        self._library_duration = library.duration
         self._history = _History(library.n_dofs)
         self.reset()
         return library

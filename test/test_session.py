@@ -273,3 +273,16 @@ def test_reload_with_a_valid_file_swaps_the_library_and_restarts(library, tmp_pa
     reloaded = session.reload_library(tmp_path / "same.yaml")
     assert session.library is reloaded and not session.in_movement
     assert session.step(START - 5.0, [0.0, 0.0]).started                  # reload starts afresh
+
+
+def test_phase_follows_the_duration_of_a_reloaded_library(library, tmp_path):
+    phase = np.linspace(0.0, 1.0, 51)
+    slower = ProMPLibrary.train({"up": [np.c_[np.sin(np.pi * phase), phase]] * 2}, n_basis=8,
+                                timestamps={"up": [phase * 4.0] * 2}, dof_names=["shoulder", "elbow"])
+    slower.save(tmp_path / "slower.npz")
+    session = PredictionSession(library)
+    assert session.duration == pytest.approx(DURATION)
+    session.reload_library(tmp_path / "slower.npz")
+    assert session.duration == pytest.approx(4.0)
+    session.step(START, [0.0, 0.0])
+    assert session.step(START + 1.0, [0.1, 0.1]).phase == pytest.approx(0.25)
