@@ -147,6 +147,8 @@ def open_bag(bag) -> Iterator[Reader]:
     path = Path(bag)
     if not path.exists():
         raise BagError(f"{path}: no such bag (expected a rosbag2 folder with metadata.yaml, or an .mcap file)")
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        raise BagError(f"{path}: a folder without metadata.yaml, not a rosbag2 bag")
     try:
         reader = Reader(path)
         reader.open()
@@ -357,7 +359,7 @@ def marker_segments(log_times: np.ndarray, markers: Sequence[MovementMarker]) ->
     return segments
 
 
-def movements_from_bag(bag, topic: str, marker_topic: str | None = None, rest_time: float = 0.3,
+def movements_from_bag(bag, topic: str | None = None, marker_topic: str | None = None, rest_time: float = 0.3,
                        rest_speed: float = 1e-3, primitive: str = "movement",
                        dof_names: Sequence[str] | None = None):
     """Cut a bag's observations into movements, by markers or at rests.
@@ -366,8 +368,8 @@ def movements_from_bag(bag, topic: str, marker_topic: str | None = None, rest_ti
     ----------
     bag : path
         rosbag2 folder or ``.mcap`` file.
-    topic : str
-        JointState or PointStamped topic.
+    topic : str, optional
+        JointState or PointStamped topic (default: the bag's only one).
     marker_topic : str, optional
         ``std_msgs/String`` topic of movement markers; without it movements are
         split at rests (:func:`rest_segments`) and all named ``primitive``.
@@ -384,6 +386,7 @@ def movements_from_bag(bag, topic: str, marker_topic: str | None = None, rest_ti
         In bag order.
     dof_names : list of str
     """
+    topic = topic or observation_topic(bag)
     events = list(read_events(bag, topic, marker_topic))
     observations = [e for e in events if isinstance(e, Observation)]
     if not observations:
@@ -404,7 +407,7 @@ def movements_from_bag(bag, topic: str, marker_topic: str | None = None, rest_ti
     return movements, dof_names
 
 
-def demos_from_bag(bag, topic: str, marker_topic: str | None = None, rest_time: float = 0.3,
+def demos_from_bag(bag, topic: str | None = None, marker_topic: str | None = None, rest_time: float = 0.3,
                    rest_speed: float = 1e-3, primitive: str = "movement",
                    dof_names: Sequence[str] | None = None):
     """Demonstrations for :meth:`ProMPLibrary.train` from a bag (see :func:`movements_from_bag`).

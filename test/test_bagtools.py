@@ -303,6 +303,10 @@ def test_cli_replay_and_train_from_a_bag(tmp_path, demo_bag, test_bag, library, 
     trained = ProMPLibrary.load(tmp_path / "lib.npz")
     assert trained.names == ("up", "down") and trained.dof_names == tuple(JOINTS)
     np.testing.assert_array_equal(trained.stacked_means(), library.stacked_means())
+    assert main(["train", "--bag", str(demo_bag[0]), "--marker-topic", "/markers", "--n-basis", "10",
+                 "--out", str(tmp_path / "lib_of_the_only_topic.npz")]) == 0       # no --topic: the bag's only one
+    np.testing.assert_array_equal(ProMPLibrary.load(tmp_path / "lib_of_the_only_topic.npz").stacked_means(),
+                                  library.stacked_means())
     assert main(["replay", str(test_bag[0]), "--library", str(tmp_path / "lib.npz"), "--out",
                  str(tmp_path / "out"), "--marker-topic", "/markers"]) == 0
     out = capsys.readouterr().out
@@ -311,6 +315,7 @@ def test_cli_replay_and_train_from_a_bag(tmp_path, demo_bag, test_bag, library, 
 
 @pytest.mark.parametrize("arguments, message", [
     (["replay", "{tmp}/missing", "--library", "{lib}", "--out", "{tmp}/out"], "missing: no such bag"),
+    (["replay", "{tmp}", "--library", "{lib}", "--out", "{tmp}/out"], "a folder without metadata.yaml"),
     (["replay", "{bag}", "--library", "{lib}", "--out", "{tmp}/out", "--topic", "/nope"],
      "no topic '/nope' (topics: "),
     (["replay", "{bag}", "--library", "{lib}", "--out", "{tmp}/out", "--topic", "/markers"],
