@@ -19,6 +19,9 @@ from .parameters import PARAMETERS, PHASE_UNIT, validate_parameters
 
 #: Bound on the mean diagonal of the RLS matrix P of Eq. 5 (P_0 = I) past which forgetting pauses.
 RLS_MAX_TRACE = 1e6
+#: Cap on r2 (t_k - c_m) in Eq. 15: a via-point e^40 times noisier than r1 carries no information,
+#: and the cap keeps large ``noise_growth`` from overflowing.
+MAX_NOISE_EXPONENT = 40.0
 
 
 @dataclass
@@ -301,8 +304,8 @@ class LibraryPredictor(_OnlinePredictor):
         # and on the last observation.
         rows = np.vstack([self._center_basis[past], psi[None, :]])               # (K, M)
         noise = np.empty((self.n_dofs, len(rows)))
-        noise[:, :-1] = self._noise_base_variance[:, None] * np.exp(p["noise_growth"]
-                                                                    * (phase - self._centers[past]))[None, :]
+        growth = np.minimum(p["noise_growth"] * (phase - self._centers[past]), MAX_NOISE_EXPONENT)
+        noise[:, :-1] = self._noise_base_variance[:, None] * np.exp(growth)[None, :]
         noise[:, -1] = self._observation_variance
         values = np.concatenate([target_values[:, past], y[:, None]], axis=1)
         weight_mean, weight_blocks = condition(blend_mean, blend_cov, rows, values, noise)
