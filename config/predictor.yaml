@@ -6,7 +6,7 @@ promp_predictor:
     library_path: "config/arm_library.npz"
     # read-only: message type of 'observations': joint_state or point
     input_type: "joint_state"
-    # read-only: joint_state input: joints to predict, in this order; unset or empty takes every joint of the message, in message order
+    # read-only: joint_state input: joints to predict, in this order; unset or empty takes the library's DoF names when the message has them all, else every joint of the message, in message order
     # joint_names: []
     # read-only: point input: the coordinates to predict, e.g. 'xy'
     point_axes: "xy"

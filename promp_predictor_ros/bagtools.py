@@ -644,9 +644,10 @@ def _first_observation(bag, topic: str) -> Observation:
 def _session_for(library: ProMPLibrary, bag, topic: str, msgtype: str, parameters: dict):
     """A PredictionSession configured like the node from ROS parameters, and the frame_id parameter.
 
-    Without ``joint_names`` the library's DoF names are taken when the bag's
-    joints include them all; without ``point_axes`` the library's DoF names
-    when they are coordinates (``x``, ``y``, ``z``), else the node's ``xy``.
+    Without ``joint_names`` the session takes the library's DoF names when the
+    bag's joints include them all (as the node does); without ``point_axes`` the
+    library's DoF names when they are coordinates (``x``, ``y``, ``z``), else the
+    node's ``xy``.
     """
     parameters = dict(parameters)
     parameters.pop("library_path", None)            # the library is given explicitly
@@ -664,9 +665,7 @@ def _session_for(library: ProMPLibrary, bag, topic: str, msgtype: str, parameter
     first = _first_observation(bag, topic)
     dofs = ", ".join(library.dof_names)
     if input_type == "joint_state":
-        if not joint_names and set(library.dof_names) <= set(first.names):
-            joint_names = tuple(library.dof_names)
-        selected = joint_names or first.names
+        selected = joint_names or (library.dof_names if set(library.dof_names) <= set(first.names) else first.names)
         missing = [name for name in selected if name not in first.names]
         if missing or len(selected) != library.n_dofs:
             raise BagError(f"{bag}: topic '{topic}' has joints {', '.join(first.names) or 'none'}; the library "

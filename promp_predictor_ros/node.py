@@ -75,7 +75,8 @@ TEXT_PARAMETERS = {
     "input_type": TextParameter("joint_state", f"message type of 'observations': {' or '.join(INPUT_TYPES)}",
                                 read_only=True),
     "joint_names": TextParameter(None, "joint_state input: joints to predict, in this order; unset or empty takes "
-                                       "every joint of the message, in message order", read_only=True),
+                                       "the library's DoF names when the message has them all, else every joint "
+                                       "of the message, in message order", read_only=True),
     "point_axes": TextParameter("xy", "point input: the coordinates to predict, e.g. 'xy'", read_only=True),
     "frame_id": TextParameter("world", "frame of ~/path and ~/markers when the input header has no frame_id"),
     "method": TextParameter("library", _choices_text("method")),

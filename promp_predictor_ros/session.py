@@ -217,7 +217,9 @@ class PredictionSession:
         What :meth:`step_message` reads.
     joint_names : sequence of str
         For ``joint_state``: distinct joints to pick, in this order; empty takes
-        all, in message order. When given, there must be one per library DoF.
+        the library's DoF names when a message has them all, else all of its
+        joints in message order (:meth:`default_joints`). When given, there
+        must be one per library DoF.
     point_axes : str
         For ``point``: the coordinates to pick, e.g. ``'xy'``; one per library DoF.
     **parameters
@@ -411,8 +413,15 @@ class PredictionSession:
         """
         stamp = stamp_seconds(message.header.stamp)
         if self.input_type == "joint_state":
-            return stamp, joint_positions(message.name, message.position, self.joint_names)
+            return stamp, joint_positions(message.name, message.position,
+                                          self.joint_names or self.default_joints(message.name))
         return stamp, point_coordinates(message.point, self.point_axes)
+
+    def default_joints(self, names) -> tuple:
+        """The joints picked when ``joint_names`` is empty: the library's DoFs when the message has
+        them all (extra joints such as a gripper's are left out), else every joint in message order."""
+        dofs = self.library.dof_names
+        return dofs if set(dofs) <= set(names) else ()
 
     def step_message(self, message) -> Outcome:
         """Feed one JointState or PointStamped message (see :meth:`extract` and :meth:`step`)."""

@@ -286,3 +286,21 @@ def test_phase_follows_the_duration_of_a_reloaded_library(library, tmp_path):
     assert session.duration == pytest.approx(4.0)
     session.step(START, [0.0, 0.0])
     assert session.step(START + 1.0, [0.1, 0.1]).phase == pytest.approx(0.25)
+
+
+def test_unset_joint_names_take_the_library_joints_and_leave_extra_joints_out():
+    phase = np.linspace(0, 1, 30)
+    library = ProMPLibrary.train({"m": [np.stack([phase, phase ** 2], 1) for _ in range(3)]}, n_basis=6,
+                                 dof_names=["elbow", "shoulder"])
+    session = PredictionSession(library, start_mode="first_sample")
+
+    def message(names, positions, stamp):
+        return SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(sec=stamp, nanosec=0)),
+                               name=names, position=positions)
+
+    # The library's joints, in the library's order, with a gripper joint left out.
+    _, values = session.extract(message(["gripper", "shoulder", "elbow"], [9.0, 2.0, 1.0], 1))
+    np.testing.assert_array_equal(values, [1.0, 2.0])
+    # Without the library's names, every joint in message order.
+    _, values = session.extract(message(["a", "b"], [3.0, 4.0], 2))
+    np.testing.assert_array_equal(values, [3.0, 4.0])
