@@ -8,6 +8,7 @@ line on stderr.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from pathlib import Path
@@ -15,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from . import bagtools, bench, experiments, lasa
 from .core import PARAMETERS, LibraryFormatError, ProMPLibrary, make_predictor
 from .core.datasets import DataError, load_demos, load_trajectories
 from .core.evaluation import evaluate_trajectory
@@ -76,10 +76,10 @@ def cmd_train(args) -> int:
     if (args.demos is None) == (args.bag is None):
         raise UsageError("train: give either DEMOS or --bag BAG --topic TOPIC")
     if args.bag is not None:
-        from .bagtools import demos_from_bag
-        demos, stamps, dof_names = demos_from_bag(args.bag, args.topic, marker_topic=args.marker_topic,
-                                                  rest_time=args.rest_time, rest_speed=args.rest_speed,
-                                                  primitive=args.primitive)
+        bagtools = import_subcommand_module("bagtools")
+        demos, stamps, dof_names = bagtools.demos_from_bag(args.bag, args.topic, marker_topic=args.marker_topic,
+                                                           rest_time=args.rest_time, rest_speed=args.rest_speed,
+                                                           primitive=args.primitive)
     else:
         demos, stamps, dof_names = load_demos(args.demos)
     library = ProMPLibrary.train(demos, n_basis=args.n_basis, timestamps=stamps, dof_names=dof_names)
@@ -121,8 +121,25 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
-#: Modules that add their own subcommands with ``register(subparsers)``.
-SUBCOMMAND_MODULES = (experiments, lasa, bench, bagtools)
+#: Subcommands added by their own modules with ``register(subparsers)``. They are imported when the
+#: parser is built; one whose dependencies (rclpy, rosbags, matplotlib, ...) are missing still parses,
+#: and exits 2 naming what is missing, so the core's commands work without ROS.
+SUBCOMMAND_MODULES = {"experiments": "experiments", "benchmark": "lasa", "bench": "bench", "replay": "bagtools"}
+
+
+def import_subcommand_module(name: str):
+    """The subcommand module ``name``; ImportError becomes a UsageError naming the missing package."""
+    try:
+        return importlib.import_module(f".{name}", __package__)
+    except ImportError as error:
+        raise UsageError(f"this command needs {error.name or error}, which is not installed here "
+                         "(pip install -r requirements.txt)") from None
+
+
+def _unavailable(message: str):
+    def run(args) -> int:
+        raise UsageError(message)
+    return run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -157,7 +174,14 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--json", required=True, help="where to write the errors")
     evaluate.set_defaults(func=cmd_evaluate)
 
-    for module in SUBCOMMAND_MODULES:
+    for command, name in SUBCOMMAND_MODULES.items():
+        try:
+            module = import_subcommand_module(name)
+        except UsageError as error:
+            unavailable = commands.add_parser(command, help=f"unavailable: {error}")
+            unavailable.add_argument("arguments", nargs=argparse.REMAINDER)
+            unavailable.set_defaults(func=_unavailable(f"{command}: {error}"))
+            continue
         module.register(commands)
     return parser
 

@@ -146,3 +146,26 @@ def test_console_script_exits_2_without_traceback(tmp_path):
                              "--json", str(tmp_path / "o.json")], capture_output=True, text=True)
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [f"promp-predictor: error: {tmp_path / 'x.npz'}: no such file"]
+
+
+def test_commands_whose_dependencies_are_missing_exit_2_naming_them(monkeypatch, tmp_path, capsys):
+    import importlib
+
+    real_import = importlib.import_module
+
+    def without_ros(name, package=None):
+        if name == ".bagtools":
+            raise ModuleNotFoundError("No module named 'rclpy'", name="rclpy")
+        return real_import(name, package)
+
+    monkeypatch.setattr(importlib, "import_module", without_ros)
+    code, _, err = run_cli(["replay", "bags/arm_test", "--out", tmp_path / "o"], capsys)
+    assert code == 2
+    assert err.strip() == ("promp-predictor: error: replay: this command needs rclpy, which is not installed here "
+                           "(pip install -r requirements.txt)")
+    code, _, err = run_cli(["train", "--bag", "bags/arm_demos", "--out", tmp_path / "l.npz"], capsys)
+    assert code == 2 and "this command needs rclpy" in err
+    # The core's commands are unaffected.
+    np.savez(tmp_path / "demos.npz", **{"a/0": PHASE, "a/1": PHASE ** 2})
+    code, _, err = run_cli(["train", tmp_path / "demos.npz", "--out", tmp_path / "l.npz"], capsys)
+    assert code == 0, err
