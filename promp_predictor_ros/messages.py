@@ -28,6 +28,7 @@ published together, right before the stamped trajectory/path and markers.
 from __future__ import annotations
 
 import array
+import functools
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -57,17 +58,22 @@ def duration_message(seconds: float) -> Duration:
     return Duration(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
+@functools.lru_cache(maxsize=64)
+def _layout(shape: tuple, labels: tuple) -> MultiArrayLayout:
+    """The row-major layout of ``shape``, built once per shape: messages share it (nothing mutates it)."""
+    strides = np.cumprod(shape[::-1])[::-1]
+    return MultiArrayLayout(dim=[MultiArrayDimension(label=label, size=int(size), stride=int(stride))
+                                 for label, size, stride in zip(labels, shape, strides)], data_offset=0)
+
+
 def multi_array(values: np.ndarray, labels) -> Float64MultiArray:
     """``values`` as a Float64MultiArray, one labelled dimension per axis, row-major."""
     values = np.ascontiguousarray(values, dtype=np.float64)
     if values.ndim != len(labels):
         raise ValueError(f"{values.ndim}-D values need {values.ndim} labels, got {list(labels)}")
-    strides = np.cumprod(values.shape[::-1])[::-1]
-    dims = [MultiArrayDimension(label=label, size=int(size), stride=int(stride))
-            for label, size, stride in zip(labels, values.shape, strides)]
     data = array.array("d")
     data.frombytes(values.tobytes())
-    return Float64MultiArray(layout=MultiArrayLayout(dim=dims, data_offset=0), data=data)
+    return Float64MultiArray(layout=_layout(values.shape, tuple(labels)), data=data)
 
 
 def coefficients_array(prediction) -> Float64MultiArray:
