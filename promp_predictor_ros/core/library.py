@@ -82,6 +82,10 @@ class ProMPLibrary:
         """Full weight covariances of all primitives, shape (N, D*M, D*M)."""
         return np.stack([p.covariance for p in self.primitives])
 
+    def stacked_block_covariances(self) -> np.ndarray:
+        """Per-DoF diagonal blocks of every primitive's weight covariance, shape (N, D, M, M)."""
+        return np.stack([p.block_covariances() for p in self.primitives])
+
     def data_scale(self) -> np.ndarray:
         """Per-DoF range of the primitives' mean trajectories, shape (D,).
 

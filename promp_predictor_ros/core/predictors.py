@@ -185,7 +185,7 @@ class LibraryPredictor(_OnlinePredictor):
         basis = library.basis
         self._centers = basis.centers
         self._center_basis = basis(basis.centers)                  # (M, M), row m = Psi(c_m)
-        blocks = np.stack([p.block_covariances() for p in library.primitives])
+        blocks = library.stacked_block_covariances()
         self._blocks = blocks                                      # (N, D, M, M)
         # Primitive mean and variance at every center, (N, D, M).
         means = library.stacked_means()
@@ -327,10 +327,8 @@ class BaselinePredictor(_OnlinePredictor):
     method = "baseline"
 
     def __init__(self, library: ProMPLibrary, **params):
-        covariances = library.stacked_covariances()
-        self._covariances = covariances
-        self._precisions = np.linalg.inv(covariances)               # Sigma_w^-1 per primitive
-        self._blocks = np.stack([p.block_covariances() for p in library.primitives])
+        self._precisions = np.linalg.inv(library.stacked_covariances())   # Sigma_w^-1 per primitive
+        self._blocks = library.stacked_block_covariances()
         super().__init__(library, **params)
 
     def reset(self) -> None:
