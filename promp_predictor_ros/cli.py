@@ -103,8 +103,7 @@ def cmd_evaluate(args) -> int:
                              f"{library.n_dofs} ({', '.join(library.dof_names)})")
     results = {}
     for key, values in trajectories.items():
-        scores = evaluate_trajectory(predictor, values, fractions)
-        results[key] = {"mean_distance": scores["mean_distance"], "mahalanobis": scores["mahalanobis"]}
+        results[key] = evaluate_trajectory(predictor, values, fractions)
     report = {"method": args.method, "fractions": fractions, "trajectories": results}
     out = Path(args.json)
     out.write_text(json.dumps(report, indent=2))

@@ -155,9 +155,8 @@ def run_benchmark(library_shapes: Sequence[str] = LIBRARY_SHAPES, novel_shapes: 
                 for demo in demos:
                     bar.set_postfix_str(f"{method} {demo.shape}#{demo.index}")
                     phase = (demo.times - demo.times[0]) / (demo.times[-1] - demo.times[0])
-                    result = evaluate_trajectory(predictor, demo.positions, FRACTIONS, phase=phase)
-                    scores[method][group].append({"mean_distance": result["mean_distance"],
-                                                  "mahalanobis": result["mahalanobis"]})
+                    scores[method][group].append(evaluate_trajectory(predictor, demo.positions, FRACTIONS,
+                                                                     phase=phase))
                     bar.update()
 
     per_shape = {}

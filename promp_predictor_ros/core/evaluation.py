@@ -14,7 +14,7 @@ def observed_index(n_samples: int, fraction: float) -> int:
     return int(round(fraction * (n_samples - 1)))
 
 
-def evaluate_trajectory(predictor, values, fractions: Sequence[float], phase=None, keep_predictions=False):
+def evaluate_trajectory(predictor, values, fractions: Sequence[float], phase=None) -> dict:
     """Feed ``values`` sample by sample from a reset predictor; score it at each fraction.
 
     Parameters
@@ -25,15 +25,11 @@ def evaluate_trajectory(predictor, values, fractions: Sequence[float], phase=Non
         Observed fractions of the movement at which the errors are recorded.
     phase : array_like, shape (T,), optional
         Phase of each sample (default: sample k at k / (T - 1)).
-    keep_predictions : bool
-        Also return every prediction (for plots of coefficients over time).
 
     Returns
     -------
     dict
-        ``mean_distance`` and ``mahalanobis``: one error per fraction;
-        ``at_fraction``: the Prediction at each fraction; ``predictions``: all
-        of them when ``keep_predictions``.
+        ``mean_distance`` and ``mahalanobis``: one error per fraction.
     """
     x = np.asarray(values, dtype=float)
     x = x[:, None] if x.ndim == 1 else x
@@ -48,16 +44,12 @@ def evaluate_trajectory(predictor, values, fractions: Sequence[float], phase=Non
     if last_stop >= n - 1:
         raise ValueError(f"a trajectory of {n} samples leaves nothing to predict at fraction {max(fractions)}")
     predictor.reset()
-    at_fraction, every = {}, []
-    for k in range(n if keep_predictions else last_stop + 1):
+    at_fraction = {}
+    for k in range(last_stop + 1):
         prediction = predictor.update(phase[k], x[k])
-        if keep_predictions:
-            every.append(prediction)
         for fraction in stops.get(k, ()):
             at_fraction[fraction] = prediction
     return {
         "mean_distance": [mean_distance(at_fraction[f], phase, x) for f in fractions],
         "mahalanobis": [mahalanobis_error(at_fraction[f], phase, x) for f in fractions],
-        "at_fraction": at_fraction,
-        "predictions": every,
     }
