@@ -24,7 +24,6 @@ import json
 import math
 import os
 import platform
-import signal
 import subprocess
 import sys
 import tempfile
@@ -524,6 +523,8 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from .node import interrupt
+
     node_name = "promp_predictor"
     environment = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     if blas_threads:
@@ -567,12 +568,7 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
         probe.node.destroy_node()
         rclpy.try_shutdown(context=context)
         spinner.join(timeout=5)
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+        interrupt(process, timeout=10)
         log.close()
     receipts = np.array(probe.mean_receipts, dtype=np.int64)
     processed = int(counts["processed"]) if "processed" in counts else None

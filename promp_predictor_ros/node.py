@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
+import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -320,6 +322,21 @@ def params_file_text() -> str:
         value = int(spec.default) if spec.integer else float(spec.default)
         lines += entry(name, value, f"{spec.description}; range {spec.range_text()}")
     return "\n".join(lines) + "\n"
+
+
+def interrupt(process: subprocess.Popen, timeout: float) -> int:
+    """Stop a node process as Ctrl-C would (SIGINT); kill it if it is still running after ``timeout`` s.
+
+    Returns its exit status (0 for a clean stop).
+    """
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+    return process.returncode
 
 
 def main(args=None) -> int:

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -46,6 +45,7 @@ from promp_predictor_ros.bagtools import (
 from promp_predictor_ros.cli import load_params_file
 from promp_predictor_ros.core import ProMPLibrary
 from promp_predictor_ros.core.evaluation import observed_index
+from promp_predictor_ros.node import interrupt
 
 ROOT = Path(__file__).resolve().parent.parent
 FRACTIONS = (0.25, 0.5, 0.75)
@@ -91,14 +91,7 @@ def start_node(case: Case, domain_id: int, log_path: Path) -> subprocess.Popen:
 
 def stop_node(node: subprocess.Popen, log_path: Path) -> None:
     """Ctrl-C the node and check that it stopped cleanly."""
-    if node.poll() is None:
-        node.send_signal(signal.SIGINT)
-        try:
-            node.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            node.kill()
-            node.wait()
-    if node.returncode != 0:
+    if interrupt(node, timeout=20) != 0:
         raise SystemExit(f"demo: the node exited with status {node.returncode}; its log: {log_path}")
 
 
