@@ -14,6 +14,7 @@ setup(
         ("share/" + package_name + "/config", glob("config/*")),
     ],
     install_requires=["setuptools", "numpy", "scipy", "pyyaml"],
+    extras_require={"compiled": ["numba"]},
     zip_safe=True,
     maintainer="promp_predictor_ros developers",
     maintainer_email="promp-predictor-ros@users.noreply.github.com",

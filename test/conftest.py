@@ -23,3 +23,10 @@ def ros_context():
     rclpy.init(context=context, domain_id=ros_domain_id())
     yield context
     rclpy.shutdown(context=context)
+
+
+@pytest.fixture(params=["numpy", "compiled"])
+def each_kernel(request, monkeypatch):
+    """Run the test once with each kernel of the library method (``PROMP_PREDICTOR_KERNEL``)."""
+    monkeypatch.setenv("PROMP_PREDICTOR_KERNEL", request.param)
+    return request.param

@@ -6,6 +6,9 @@ import pytest
 from promp_predictor_ros.core import ProMPLibrary, RBFBasis, blend, condition, fit_weights, make_predictor, train_promp
 from promp_predictor_ros.core.metrics import mahalanobis_error, mean_distance, novelty
 
+#: The library method's tests run with both kernels (numpy and compiled).
+pytestmark = pytest.mark.usefixtures("each_kernel")
+
 PHASE = np.linspace(0.0, 1.0, 100)
 
 

@@ -7,6 +7,9 @@ from hypothesis import strategies as st
 
 from promp_predictor_ros.core import PARAMETERS, ProMPLibrary, make_predictor, parameter_defaults
 
+#: The library method's tests run with both kernels (numpy and compiled).
+pytestmark = pytest.mark.usefixtures("each_kernel")
+
 PHASE = np.linspace(0, 1, 60)
 
 

@@ -11,7 +11,7 @@ from make_reference_predictions import OUT, predictions  # noqa: E402
 
 
 @pytest.mark.parametrize("method", ["library", "baseline"])
-def test_predictions_equal_the_pinned_reference(method):
+def test_predictions_equal_the_pinned_reference(method, each_kernel):
     with np.load(OUT, allow_pickle=False) as reference:
         expected = {key: reference[key] for key in reference.files if key.startswith(method + "/")}
     actual = predictions(method)

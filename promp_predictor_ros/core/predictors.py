@@ -7,6 +7,7 @@ Both take one observation at a time, ``update(phase, y)``, and return a
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -129,12 +130,16 @@ class _OnlinePredictor:
                              "(call reset() to start a new movement)")
         return phase, y
 
-    def _prediction(self, weight_mean, weight_blocks, contributions, scale, shift, chosen) -> Prediction:
+    def _horizon(self, weight_mean, weight_blocks) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and variance (each (T, D)) on the horizon grid of the weight distribution."""
         psi = self._horizon_basis
         variance = np.einsum("dtm,tm->td", psi @ weight_blocks, psi)          # diag(Psi Sigma_d Psi^T)
+        return psi @ weight_mean.T, np.maximum(variance, 0.0) + self._observation_variance
+
+    def _prediction(self, mean, variance, weight_mean, weight_blocks, contributions, scale, shift,
+                    chosen) -> Prediction:
         return Prediction(
-            phase=self.horizon_phase, mean=psi @ weight_mean.T,
-            variance=np.maximum(variance, 0.0) + self._observation_variance,
+            phase=self.horizon_phase, mean=mean, variance=variance,
             observed_phase=self.last_phase, n_observations=self.n_observations,
             primitive_names=self.library.names, contributions=contributions,
             scale=scale, shift=shift, chosen=chosen, weight_mean=weight_mean,
@@ -181,7 +186,8 @@ class LibraryPredictor(_OnlinePredictor):
 
     method = "library"
 
-    def __init__(self, library: ProMPLibrary, **params):
+    def __init__(self, library: ProMPLibrary, kernel: str | None = None, **params):
+        self.kernel = resolve_kernel(kernel)
         basis = library.basis
         self._centers = basis.centers
         self._center_basis = basis(basis.centers)                  # (M, M), row m = Psi(c_m)
@@ -194,13 +200,23 @@ class LibraryPredictor(_OnlinePredictor):
                                            self._center_basis)
         self._mean_moments = np.stack([means ** 2, means])         # mu^2 and mu, (2, N, D, M)
         self._means_by_dof = np.ascontiguousarray(means.transpose(1, 0, 2))          # (D, N, M)
+        if self.kernel == "compiled":
+            self._compiled = _compiled_module()
+            self._center_cross, self._center_gram = self._compiled.center_products(self._center_basis, blocks)
         super().__init__(library, **params)
+        if self.kernel == "compiled":                            # compile, or load from numba's cache, now
+            self._compiled_update(0.0, 0.0, np.zeros(self.n_dofs))
+            self.reset()
 
     def _apply_parameters(self) -> None:
         super()._apply_parameters()
         p = self.params
         self._noise_base_variance = (p["noise_base"] * self._scale) ** 2             # r1 per DoF
         self._target_variance = (p["target_noise"] * self._scale) ** 2
+        if self.kernel == "compiled":
+            self._horizon_pairs = self._compiled.basis_pair_products(self._horizon_basis)
+            self._settings = self._compiled.settings_vector(p, self.basis.variance, PHASE_UNIT, RLS_MAX_TRACE,
+                                                            MAX_NOISE_EXPONENT)
 
     def reset(self) -> None:
         """Forget the movement so far: the next update starts a new one."""
@@ -226,10 +242,32 @@ class LibraryPredictor(_OnlinePredictor):
     def update(self, phase, y) -> Prediction:
         """Feed one observation ``y`` (D,) at ``phase`` and return the new prediction."""
         phase, y = self._check_sample(phase, y)
-        p = self.params
         step = 0.0 if self.last_phase is None else phase - self.last_phase
         self.last_phase = phase
         self.n_observations += 1
+        if self.kernel == "compiled":
+            return self._compiled_update(phase, step, y)
+        return self._numpy_update(phase, step, y)
+
+    def _compiled_update(self, phase, step, y) -> Prediction:
+        n_prims, n_dofs, n_basis = self._means.shape
+        horizon = len(self.horizon_phase)
+        scale, shift = np.empty((n_prims, n_dofs)), np.empty((n_prims, n_dofs))
+        contributions = np.empty(n_prims)
+        weight_mean, weight_blocks = np.empty((n_dofs, n_basis)), np.empty((n_dofs, n_basis, n_basis))
+        mean, variance = np.empty((horizon, n_dofs)), np.empty((horizon, n_dofs))
+        self._compiled.library_step(
+            phase, step, y, self._settings, self._centers, self._center_basis, self._means, self._blocks,
+            self._center_means, self._center_variances, self._center_cross, self._center_gram,
+            self._horizon_basis, self._horizon_pairs, self._scale, self._noise_base_variance,
+            self._target_variance, self._observation_variance,
+            self._rls_covariance, self._target_weights, self._confidence_sum, self._fit_information,
+            self._fit_vector,
+            scale, shift, contributions, weight_mean, weight_blocks, mean, variance)
+        return self._prediction(mean, variance, weight_mean, weight_blocks, contributions, scale, shift, None)
+
+    def _numpy_update(self, phase, step, y) -> Prediction:
+        p = self.params
         psi = self.basis(phase)[0]                                  # (M,)
 
         # Eq. 5: RLS with forgetting for the target weights (one P for all DoFs). Forgetting
@@ -309,7 +347,8 @@ class LibraryPredictor(_OnlinePredictor):
         noise[:, -1] = self._observation_variance
         values = np.concatenate([target_values[:, past], y[:, None]], axis=1)
         weight_mean, weight_blocks = condition(blend_mean, blend_cov, rows, values, noise)
-        return self._prediction(weight_mean, weight_blocks, contributions, scale, shift, None)
+        return self._prediction(*self._horizon(weight_mean, weight_blocks), weight_mean, weight_blocks,
+                                contributions, scale, shift, None)
 
 
 class BaselinePredictor(_OnlinePredictor):
@@ -374,8 +413,8 @@ class BaselinePredictor(_OnlinePredictor):
         n_prims = len(self.library)
         contributions = np.zeros(n_prims)
         contributions[chosen] = 1.0
-        return self._prediction(weight_mean, blocks, contributions, np.ones((n_prims, n_dofs)),
-                                np.zeros((n_prims, n_dofs)), chosen)
+        return self._prediction(*self._horizon(weight_mean, blocks), weight_mean, blocks, contributions,
+                                np.ones((n_prims, n_dofs)), np.zeros((n_prims, n_dofs)), chosen)
 
 
 def blend(contributions, scale, shift, means, blocks):
@@ -473,11 +512,46 @@ def _cholesky_inverse(factor):
 
 PREDICTORS = {"library": LibraryPredictor, "baseline": BaselinePredictor}
 
+#: How the library method's update runs: "compiled" (numba, :mod:`.compiled`), "numpy", or "auto"
+#: (compiled when numba imports). ``PROMP_PREDICTOR_KERNEL`` sets the default.
+KERNELS = ("auto", "compiled", "numpy")
+KERNEL_VARIABLE = "PROMP_PREDICTOR_KERNEL"
 
-def make_predictor(method: str, library: ProMPLibrary, **params):
-    """Build the predictor for ``method`` ('library' or 'baseline') with ``params``."""
+
+def _compiled_module():
+    from . import compiled
+
+    return compiled
+
+
+def resolve_kernel(kernel: str | None = None) -> str:
+    """The kernel ``kernel`` (None: ``$PROMP_PREDICTOR_KERNEL``, else "auto") stands for: "compiled" or "numpy"."""
+    source = "kernel"
+    if kernel is None:
+        kernel, source = os.environ.get(KERNEL_VARIABLE, "auto"), KERNEL_VARIABLE
+    if kernel not in KERNELS:
+        raise ValueError(f"{source} must be one of {', '.join(KERNELS)}, got {kernel!r}")
+    if kernel == "numpy":
+        return kernel
+    try:
+        _compiled_module()
+    except ImportError as error:
+        if kernel == "compiled":
+            raise ValueError(f"{source}=compiled needs numba, which does not import: {error}") from None
+        return "numpy"
+    return "compiled"
+
+
+def make_predictor(method: str, library: ProMPLibrary, kernel: str | None = None, **params):
+    """Build the predictor for ``method`` ('library' or 'baseline') with ``params``.
+
+    ``kernel`` (see :func:`resolve_kernel`) applies to the library method; the
+    baseline always runs in numpy.
+    """
     if method not in PREDICTORS:
         raise ValueError(f"unknown method {method!r} (use one of: {', '.join(PREDICTORS)})")
+    if method == "library":
+        return LibraryPredictor(library, kernel=kernel, **params)
     return PREDICTORS[method](library, **params)
 
 
