@@ -3,9 +3,12 @@
 What it measures, on synthetic libraries trained with :meth:`ProMPLibrary.train`
 on random smooth demonstrations:
 
-1. the latency of one ``update`` of the library method and of the baseline
-   (median, p99) for every D, N, M of the grid, at several sample counts k into
-   a movement: a 2 s movement sampled at 1 kHz (k = 2000 at phase 1);
+1. the latency of one ``update`` of the library method (its compiled kernel,
+   and at the target sizes also its numpy code) and of the baseline (median,
+   p99) for every D, N, M of the grid, at several sample counts k into a
+   movement: a 2 s movement sampled at 1 kHz (k = 2000 at phase 1); and the
+   library method at one phase reached after k samples, which tells the
+   samples seen from the centers reached;
 2. the same step done with ``movement_primitives`` 0.9.1 (condition on the
    latest observation, then the mean and variance over the horizon), D = 7, M = 25;
 3. the ``promp_predictor`` node end to end: a publisher sends 7-joint
@@ -35,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .core import PARAMETERS, ProMPLibrary, make_predictor
-from .core.predictors import BaselinePredictor
+from .core.predictors import BaselinePredictor, resolve_kernel
 
 #: Samples of the synthetic movement: 2 s at 1 kHz, so sample k lies at phase k / 2000.
 MOVEMENT_DURATION = 2.0
@@ -196,13 +199,13 @@ def _window(settings: BenchSettings, k: int) -> slice:
     return slice(k - size, k)
 
 
-def time_library(library: ProMPLibrary, phases, values, settings: BenchSettings) -> dict:
-    """Per-update latency of the library method at each checkpoint.
+def time_library(library: ProMPLibrary, phases, values, settings: BenchSettings, kernel: str = "auto") -> dict:
+    """Per-update latency of the library method (with ``kernel``) at each checkpoint.
 
     Every update of ``settings.repetitions`` movements is timed (after an
     untimed warm-up) and the windows before each checkpoint are kept.
     """
-    predictor = make_predictor("library", library, horizon=settings.horizon)
+    predictor = make_predictor("library", library, kernel=kernel, horizon=settings.horizon)
     for phase, y in zip(phases[:100], values[:100]):
         predictor.update(phase, y)
     wall = np.empty((settings.repetitions, len(phases)), dtype=np.int64)
@@ -216,6 +219,34 @@ def time_library(library: ProMPLibrary, phases, values, settings: BenchSettings)
             wall[repetition, i], cpu[repetition, i] = clock() - begin, cpu_clock() - cpu_begin
     return {k: latency_stats(wall[:, _window(settings, k)].ravel(), cpu[:, _window(settings, k)].ravel())
             for k in settings.checkpoints}
+
+
+def time_library_at_phase(library: ProMPLibrary, movement, settings: BenchSettings, phase: float = 0.5) -> dict:
+    """Per-update latency of the library method at one ``phase``, reached after k samples, for each checkpoint k.
+
+    The movement is sampled so that sample k lies at ``phase``; the updates of
+    the last 10 % of those k samples (a fixed share of the phase, so the same
+    centers are reached) are timed over enough movements for 200 timings. It
+    separates what the checkpoints of :func:`time_library` mix: the samples
+    seen, and the centers reached (the via-points of Eq. 15).
+    """
+    predictor = make_predictor("library", library, horizon=settings.horizon)
+    clock = time.perf_counter_ns
+    results = {}
+    for k in settings.checkpoints:
+        phases = np.arange(1, k + 1) * (phase / k)
+        values = movement(phases)
+        window = max(1, k // 10)
+        timings = []
+        for _ in range(max(settings.repetitions, math.ceil(200 / window))):
+            predictor.reset()
+            for i, (z, y) in enumerate(zip(phases, values)):
+                begin = clock()
+                predictor.update(z, y)
+                if i >= k - window:
+                    timings.append(clock() - begin)
+        results[k] = latency_stats(timings)
+    return results
 
 
 def prime_baseline(predictor: BaselinePredictor, phases, values) -> None:
@@ -312,18 +343,19 @@ def time_peer(promp, phases, values, observation_variance, settings: BenchSettin
 
 # ------------------------------------------------------------------------- FLOPs
 def library_update_flops(n_dofs: int, n_primitives: int, n_basis: int, horizon: int) -> dict:
-    """FLOPs of the dominant matrix products and factorizations of one library update.
+    """FLOPs of one library update as the compiled kernel does it (:func:`.core.compiled.library_step`).
 
-    Counted from the sizes in :meth:`LibraryPredictor.update` at the end of a
-    movement, its most expensive update: Eq. 15 conditions on the centers
-    already reached (c_m <= t_k) and the last observation, K = M + 1 via-points
-    once every center is reached (fewer earlier). A product of (a, b) and
-    (b, c) is 2abc FLOPs; ``condition`` applies S^-1/2 (K x K) to r = M + 1
-    right-hand sides, the cross term and the residual: a Cholesky factorization
-    (K^3 / 3), the triangular inverse of the factor (dtrtri, K^3 / 3) and its
-    product with them (2 K^2 r); the horizon variance diag(Psi Sigma Psi^T) is
-    Psi Sigma then a row-wise dot product.
-    Element-wise work on (N, D, M) arrays and smaller is left out.
+    Counted from the sizes at the end of a movement, the most expensive update:
+    Eq. 15 conditions on the centers already reached (c_m <= t_k) and the last
+    observation, K = M + 1 via-points once every center is reached (fewer
+    earlier). A product of (a, b) and (b, c) is 2abc FLOPs, a multiply-add 2.
+    The via-point rows at the centers come from the precomputed Psi_c Sigma_n
+    and Psi_c Sigma_n Psi_c^T (a sum over primitives), the psi row from
+    Sigma_f; the factorization is a Cholesky (K^3 / 3) and a forward
+    substitution on the M cross columns and the residual (K^2 (M + 1)); the
+    horizon variance is the product of the (T, M (M + 1) / 2) basis-pair
+    products with the packed covariances. Element-wise work on (N, D, M)
+    arrays and smaller (the fit of Eq. 8, the likelihoods of Eq. 11) is left out.
 
     Returns
     -------
@@ -337,12 +369,12 @@ def library_update_flops(n_dofs: int, n_primitives: int, n_basis: int, horizon: 
         "rls_covariance (P - g p^T)": 2 * m * m,
         "target_values (w_hat Psi_c^T)": 2 * d * m * m,
         "blend_covariance (sum_n c_nd Sigma_nd)": 2 * n * d * m * m,
-        "cross (R Sigma_f)": 2 * d * k * m * m,
-        "innovation (R Sigma_f R^T)": 2 * d * k * k * m,
-        "solve (S^-1 [cross, residual])": d * (round(2 * k ** 3 / 3) + 2 * k * k * (m + 1)),
-        "posterior_covariance (cross^T S^-1 cross)": 2 * d * k * m * m,
+        "cross (sum_n c_nd Psi_c Sigma_nd; psi Sigma_f)": 2 * d * (n * (k - 1) * m + m * m),
+        "innovation (sum_n c_nd Psi_c Sigma_nd Psi_c^T; psi row)": 2 * d * (n * (k - 1) ** 2 + k * m),
+        "solve (Cholesky, forward substitution)": d * (round(k ** 3 / 3) + k * k * (m + 1)),
+        "posterior_covariance (A^T A)": 2 * d * k * m * m,
         "horizon_mean (Psi_h w^T)": 2 * t * m * d,
-        "horizon_variance (diag Psi_h Sigma Psi_h^T)": d * (2 * t * m * m + 2 * t * m),
+        "horizon_variance (pairs @ packed Sigma)": 2 * t * (m * (m + 1) // 2) * d,
     }
     terms["total"] = sum(terms.values())
     return terms
@@ -361,20 +393,22 @@ def _best_seconds(function, repeats: int) -> float:
 def dense_matmul_rates(n_dofs: int, n_basis: int, horizon: int, large: int = 512) -> dict:
     """Achieved GFLOP/s of numpy matmuls: a large square one and one of the update's size.
 
-    The second is the update's largest product, the horizon basis (T, M) times
-    the D blocks (M, M) of a covariance, timed in batches of about 5 MFLOP
-    (at least 10 products). Each rate is the best of 5 runs.
+    The second is the update's largest product, the (T, M (M + 1) / 2)
+    basis-pair products times the packed (M (M + 1) / 2, D) covariances of the
+    horizon variance, timed in batches of about 5 MFLOP (at least 10
+    products). Each rate is the best of 5 runs.
     """
     rng = np.random.default_rng(0)
     a, b = rng.random((large, large)), rng.random((large, large))
     large_rate = 2 * large ** 3 / _best_seconds(lambda: a @ b, 5) / 1e9
-    psi, blocks = rng.random((horizon, n_basis)), rng.random((n_dofs, n_basis, n_basis))
-    flops = 2 * n_dofs * horizon * n_basis * n_basis
+    n_pairs = n_basis * (n_basis + 1) // 2
+    pairs, packed = rng.random((horizon, n_pairs)), rng.random((n_pairs, n_dofs))
+    flops = 2 * horizon * n_pairs * n_dofs
     repeats = max(10, int(5e6 / max(flops, 1)))
 
     def batch():
         for _ in range(repeats):
-            psi @ blocks
+            pairs @ packed
 
     small_rate = repeats * flops / _best_seconds(batch, 5) / 1e9
     return {f"square_{large}": large_rate, "update_sized": small_rate}
@@ -616,6 +650,12 @@ def evaluate_targets(results: dict, settings: BenchSettings) -> list:
         add("library p99, worst k", f"{worst_p99:.0f} us", "<= 500 us", worst_p99 <= 500)
         growth = library[last]["median_us"] / library[first]["median_us"]
         add(f"library flat in k (median k={last} / k={first})", f"{growth:.2f}x", "<= 1.5x", growth <= 1.5)
+        at_phase = results.get("library_at_phase")
+        if at_phase:
+            cells = {int(k): stats for k, stats in at_phase["checkpoints"].items()}
+            growth = cells[last]["median_us"] / cells[first]["median_us"]
+            add(f"library flat in samples seen at phase {at_phase['phase']:g} (median k={last} / k={first})",
+                f"{growth:.2f}x", "<= 1.5x", growth <= 1.5)
         peer = results.get("movement_primitives")
         if peer:
             peer_median = float(np.median([s["median_us"] for s in peer["latency"].values()]))
@@ -639,8 +679,11 @@ def evaluate_targets(results: dict, settings: BenchSettings) -> list:
 
 
 def _cell(results: dict, method: str, d: int, n: int, m: int) -> dict | None:
+    """The checkpoints of ``method`` (the library method with its default kernel) at D, N, M."""
+    kernel = results["library_kernel"] if method == "library" else "numpy"
     for row in results["latency"]:
-        if (row["method"], row["n_dofs"], row["n_primitives"], row["n_basis"]) == (method, d, n, m):
+        if (row["method"], row["kernel"], row["n_dofs"], row["n_primitives"], row["n_basis"]) == (
+                method, kernel, d, n, m):
             return {int(k): stats for k, stats in row["checkpoints"].items()}
     return None
 
@@ -656,16 +699,24 @@ def format_report(results: dict, settings: BenchSettings) -> str:
     ks = settings.checkpoints
     lines += ["", f"per-update latency, median / p99 in us (horizon T={settings.horizon}; "
                   f"k samples into a {settings.movement_samples}-sample movement)",
-              f"{'method':<10}{'D':>3}{'N':>4}{'M':>4}" + "".join(f"{'k=' + str(k):>18}" for k in ks)]
+              f"{'method':<18}{'D':>3}{'N':>4}{'M':>4}" + "".join(f"{'k=' + str(k):>18}" for k in ks)]
+
+    def cells(checkpoints):
+        return "".join(f"{checkpoints[k]['median_us']:>9.0f} /{checkpoints[k]['p99_us']:>7.0f}" for k in ks)
+
     for row in results["latency"]:
-        cells = "".join(f"{row['checkpoints'][k]['median_us']:>9.0f} /{row['checkpoints'][k]['p99_us']:>7.0f}"
-                        for k in ks)
-        lines.append(f"{row['method']:<10}{row['n_dofs']:>3}{row['n_primitives']:>4}{row['n_basis']:>4}{cells}")
+        label = row["method"] if row["method"] == "baseline" else f"library ({row['kernel']})"
+        lines.append(f"{label:<18}{row['n_dofs']:>3}{row['n_primitives']:>4}{row['n_basis']:>4}"
+                     f"{cells(row['checkpoints'])}")
     peer = results.get("movement_primitives")
     if peer:
-        cells = "".join(f"{peer['latency'][k]['median_us']:>9.0f} /{peer['latency'][k]['p99_us']:>7.0f}"
-                        for k in ks)
-        lines.append(f"{'mp 0.9.1':<10}{peer['n_dofs']:>3}{'-':>4}{peer['n_basis']:>4}{cells}")
+        lines.append(f"{'mp 0.9.1':<18}{peer['n_dofs']:>3}{'-':>4}{peer['n_basis']:>4}{cells(peer['latency'])}")
+    at_phase = results.get("library_at_phase")
+    if at_phase:
+        lines += ["", f"library ({at_phase['kernel']}) at phase {at_phase['phase']:g}, reached after k samples "
+                      "(the same centers reached at every k):",
+                  f"{'':<18}{at_phase['n_dofs']:>3}{at_phase['n_primitives']:>4}{at_phase['n_basis']:>4}"
+                  f"{cells(at_phase['checkpoints'])}"]
     flops = results["flops"]
     lines += ["", f"FLOPs of one library update (D={flops['n_dofs']} N={flops['n_primitives']} M={flops['n_basis']} "
                   f"T={flops['horizon']}, K={flops['via_points']} via-points):"]
@@ -719,8 +770,9 @@ def run_bench(settings: BenchSettings, seed: int = 0, domain_id: int | None = No
 
 
 def _run_bench(settings, seed, domain_id, blas_threads, progress) -> dict:
+    kernel = resolve_kernel("auto")
     results = {"machine": machine_info(), "settings": asdict(settings), "blas_threads_limit": blas_threads,
-               "latency": []}
+               "library_kernel": kernel, "latency": []}
     observation_noise = next(s.default for s in PARAMETERS["library"] if s.name == "observation_noise")
     target_latency = None
     for d in settings.dofs:
@@ -731,14 +783,23 @@ def _run_bench(settings, seed, domain_id, blas_threads, progress) -> dict:
                 progress(f"D={d} N={n} M={m}: library ...")
                 library_latency = time_library(library, phases, values, settings)
                 progress(f"D={d} N={n} M={m}: baseline ...")
-                baseline_latency = time_baseline(library, phases, values, settings)
-                for method, latency in (("library", library_latency), ("baseline", baseline_latency)):
-                    results["latency"].append({"method": method, "n_dofs": d, "n_primitives": n, "n_basis": m,
-                                               "horizon": settings.horizon, "checkpoints": latency})
+                rows = [("library", kernel, library_latency),
+                        ("baseline", "numpy", time_baseline(library, phases, values, settings))]
                 if (d, n, m) == settings.target:
                     target_latency = library_latency
+                    if kernel == "compiled":
+                        progress(f"D={d} N={n} M={m}: library, numpy kernel ...")
+                        rows.insert(1, ("library", "numpy",
+                                        time_library(library, phases, values, settings, kernel="numpy")))
+                for method, row_kernel, latency in rows:
+                    results["latency"].append({"method": method, "kernel": row_kernel, "n_dofs": d,
+                                               "n_primitives": n, "n_basis": m, "horizon": settings.horizon,
+                                               "checkpoints": latency})
     d, n, m = settings.target
     library, demos, movement = synthetic_library(n, d, m, seed)
+    progress(f"D={d} N={n} M={m}: library at phase 0.5 after k samples ...")
+    results["library_at_phase"] = {"phase": 0.5, "kernel": kernel, "n_dofs": d, "n_primitives": n, "n_basis": m,
+                                   "checkpoints": time_library_at_phase(library, movement, settings)}
     phases, values = movement_samples(movement, settings.movement_samples)
     progress(f"movement_primitives D={d} M={m} ...")
     peer = train_peer(demos["primitive0"], m)

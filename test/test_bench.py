@@ -44,17 +44,26 @@ def test_quick_report_has_every_section_with_finite_positive_numbers(quick_repor
     assert report["machine"]["blas"], "threadpoolctl saw no BLAS"
     assert all(b["num_threads"] == 1 for b in report["machine"]["blas"] if b["user_api"] == "blas")
 
-    rows = {(r["method"], r["n_dofs"], r["n_primitives"], r["n_basis"]): r for r in report["latency"]}
-    expected = {(method, d, n, m) for method in ("library", "baseline") for d in settings.dofs
-                for n in settings.primitives for m in settings.basis_sizes}
+    assert report["library_kernel"] == "compiled"
+    rows = {(r["method"], r["kernel"], r["n_dofs"], r["n_primitives"], r["n_basis"]): r for r in report["latency"]}
+    expected = {(method, kernel, d, n, m) for method, kernel in (("library", "compiled"), ("baseline", "numpy"))
+                for d in settings.dofs for n in settings.primitives for m in settings.basis_sizes}
+    expected.add(("library", "numpy", *settings.target))      # the numpy fallback at the target sizes
     assert set(rows) == expected
     for row in rows.values():
         assert sorted(int(k) for k in row["checkpoints"]) == list(settings.checkpoints)
         for stats in row["checkpoints"].values():
             _check_stats(stats)
             assert _positive(stats["cpu_median_us"])
-    library_row = rows[("library", *settings.target)]
+    library_row = rows[("library", "compiled", *settings.target)]
     assert library_row["checkpoints"]["200"]["updates"] == settings.window * settings.repetitions
+
+    at_phase = report["library_at_phase"]
+    assert at_phase["phase"] == 0.5 and at_phase["kernel"] == "compiled"
+    assert sorted(int(k) for k in at_phase["checkpoints"]) == list(settings.checkpoints)
+    for k, stats in at_phase["checkpoints"].items():
+        _check_stats(stats)
+        assert stats["updates"] >= 200 and stats["updates"] % (int(k) // 10) == 0
 
     peer = report["movement_primitives"]
     assert peer["version"] == "0.9.1" and (peer["n_dofs"], peer["n_basis"]) == (7, 25)
@@ -78,13 +87,14 @@ def test_quick_report_has_every_section_with_finite_positive_numbers(quick_repor
     _check_stats(node["latency_mean"])
 
     names = [t["target"] for t in report["targets"]]
-    assert len(names) == 7, names
+    assert len(names) == 8, names
     assert all(isinstance(t["passed"], bool) for t in report["targets"])
 
 
 def test_quick_report_prints_the_tables_and_a_verdict_per_target(quick_report):
     report, output = quick_report
     assert "per-update latency" in output and "mp 0.9.1" in output and "GFLOP/s" in output
+    assert "library (compiled)" in output and "library (numpy)" in output and "at phase 0.5" in output
     verdicts = re.findall(r"^\s+(PASS|FAIL)\s", output, flags=re.MULTILINE)
     assert verdicts == ["PASS" if t["passed"] else "FAIL" for t in report["targets"]]
 
@@ -113,24 +123,26 @@ def _numpy_flops(subscripts, *shapes) -> int:
 def test_flop_count_matches_an_independent_count_for_a_tiny_case():
     d, n, m, t = 2, 3, 4, 5
     k = m + 1
+    pairs = m * (m + 1) // 2
     counted = bench.library_update_flops(d, n, m, t)
     independent = {
         "rls_gain (P psi)": _numpy_flops("mj,j->m", (m, m), (m,)),
         "rls_covariance (P - g p^T)": _numpy_flops("m,j->mj", (m,), (m,)) + m * m,   # outer, then subtract
         "target_values (w_hat Psi_c^T)": _numpy_flops("dm,jm->dj", (d, m), (m, m)),
         "blend_covariance (sum_n c_nd Sigma_nd)": _numpy_flops("nd,ndmj->dmj", (n, d), (n, d, m, m)),
-        "cross (R Sigma_f)": _numpy_flops("km,dmj->dkj", (k, m), (d, m, m)),
-        "innovation (R Sigma_f R^T)": _numpy_flops("dkm,jm->dkj", (d, k, m), (k, m)),
-        # Cholesky and triangular inverse of 5 x 5: 125 / 3 + 125 / 3 = 83; the inverse factor times
-        # 5 right-hand sides: 2 * 25 * 5; two DoFs.
-        "solve (S^-1 [cross, residual])": 2 * (83 + 250),
-        "posterior_covariance (cross^T S^-1 cross)": _numpy_flops("dkm,dkj->dmj", (d, k, m), (d, k, m)),
+        # K - 1 = 4 center rows summed over primitives, plus psi Sigma_f.
+        "cross (sum_n c_nd Psi_c Sigma_nd; psi Sigma_f)": (_numpy_flops("nd,ndkj->dkj", (n, d), (n, d, k - 1, m))
+                                                          + _numpy_flops("m,dmj->dj", (m,), (d, m, m))),
+        "innovation (sum_n c_nd Psi_c Sigma_nd Psi_c^T; psi row)": (
+            _numpy_flops("nd,ndkj->dkj", (n, d), (n, d, k - 1, k - 1)) + _numpy_flops("dkm,m->dk", (d, k, m), (m,))),
+        # Cholesky of 5 x 5: round(125 / 3) = 42; forward substitution of 5 columns: 25 * 5; two DoFs.
+        "solve (Cholesky, forward substitution)": 2 * (42 + 125),
+        "posterior_covariance (A^T A)": _numpy_flops("dkm,dkj->dmj", (d, k, m), (d, k, m)),
         "horizon_mean (Psi_h w^T)": _numpy_flops("tm,dm->td", (t, m), (d, m)),
-        "horizon_variance (diag Psi_h Sigma Psi_h^T)": (_numpy_flops("tm,dmj->dtj", (t, m), (d, m, m))
-                                                        + _numpy_flops("dtj,tj->dt", (d, t, m), (t, m))),
+        "horizon_variance (pairs @ packed Sigma)": _numpy_flops("tp,pd->td", (t, pairs), (pairs, d)),
     }
     assert {name: counted[name] for name in independent} == independent
-    assert counted["total"] == 2506                   # the sum of the above, by hand
+    assert counted["total"] == sum(independent.values())
     assert set(counted) == {*independent, "total"}
 
 
