@@ -157,8 +157,9 @@ class PredictorNode(Node):
         self._window_drops = dict(self.session.drops)
         self.get_logger().info(
             f"library {self._library_path}: {len(library)} primitives ({', '.join(library.names)}) x "
-            f"{library.n_dofs} DoFs, {self.session.duration:.3g} s; method {self.session.method}, "
-            f"start_mode {self.session.parameters['start_mode']}, input {self.session.input_type}")
+            f"{library.n_dofs} DoFs, {self.session.duration:.3g} s; method {self.session.method} "
+            f"({self.session.predictor.kernel} kernel), start_mode {self.session.parameters['start_mode']}, "
+            f"input {self.session.input_type}")
 
     # --------------------------------------------------------------- parameters
     def _declare_parameters(self) -> dict:
@@ -253,6 +254,7 @@ class PredictorNode(Node):
         latencies = np.array(self._latencies) * 1e3
         values = {
             "method": session.method,
+            "kernel": session.predictor.kernel,
             "start_mode": session.parameters["start_mode"],
             "library": self._library_path,
             "in_movement": str(session.in_movement),

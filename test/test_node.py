@@ -266,6 +266,7 @@ def test_bad_samples_are_dropped_counted_and_reported(harness_factory):
     assert values["dropped_non_finite"] == "2" and values["dropped_missing_joint"] == "1"
     assert values["dropped_length_mismatch"] == "1" and values["dropped_stamp_not_increasing"] == "1"
     assert values["received"] == "7" and values["processed"] == "2"
+    assert values["kernel"] == harness.node.session.predictor.kernel == "compiled"
     assert float(values["update_latency_median_ms"]) > 0.0
     assert float(values["input_rate_hz"]) > 0.0
 

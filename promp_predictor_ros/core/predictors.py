@@ -364,6 +364,8 @@ class BaselinePredictor(_OnlinePredictor):
     """
 
     method = "baseline"
+    #: The baseline has only its numpy code (its cost is the point of the comparison).
+    kernel = "numpy"
 
     def __init__(self, library: ProMPLibrary, **params):
         self._precisions = np.linalg.inv(library.stacked_covariances())   # Sigma_w^-1 per primitive
