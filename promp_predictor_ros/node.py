@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,11 +26,12 @@ from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path as PathMessage
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -39,18 +42,21 @@ from visualization_msgs.msg import MarkerArray
 from .core import LibraryFormatError, ProMPLibrary
 from .messages import ARRAY_TOPICS, prediction_messages
 from .session import CHOICES, DROP_REASONS, INPUT_TYPES, NUMERIC_PARAMETERS, PredictionSession
+from .subscription_thread import SubscriptionThread
 
 NODE_NAME = "promp_predictor"
 PACKAGE = "promp_predictor_ros"
 DEFAULT_LIBRARY = "config/arm_library.npz"
 DIAGNOSTICS_PERIOD = 1.0
+#: Seconds between two checks of which output topics have subscribers (only those are built).
+LISTENER_REFRESH = 0.1
 #: Least seconds between two warnings about dropped samples of one reason.
 WARNING_PERIOD = 2.0
 
 RCLError = rclpy_implementation.RCLError
-#: Sensor-data QoS (best effort, volatile) with a deeper queue than its default 5, so that a burst of
-#: samples while an update runs is queued rather than lost.
-INPUT_QOS = QoSProfile(history=qos_profile_sensor_data.history, depth=100,
+#: Sensor-data QoS (best effort, volatile) with a deeper queue than its default 5: 1 s of samples at
+#: 1 kHz, so that a stall (a library reload, a slow first update) is caught up rather than lost.
+INPUT_QOS = QoSProfile(history=qos_profile_sensor_data.history, depth=1000,
                        reliability=qos_profile_sensor_data.reliability,
                        durability=qos_profile_sensor_data.durability)
 
@@ -143,8 +149,6 @@ class PredictorNode(Node):
             self._outputs["trajectory"] = self.create_publisher(JointTrajectory, "~/trajectory", 10)
         self._outputs["markers"] = self.create_publisher(MarkerArray, "~/markers", 10)
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(PointStamped if point_input else JointState, "observations",
-                                 self._on_observation, INPUT_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Trigger, "~/reload_library", self._on_reload_library)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -152,9 +156,18 @@ class PredictorNode(Node):
 
         self._drop_loggers = {reason: self.get_logger().get_child(reason) for reason in DROP_REASONS}
         self._latencies = []
+        self._stamp_latencies = []
+        self._listened, self._listened_at = set(), -math.inf
         self._window_start = time.monotonic()
         self._window_counts = dict(self.session.counts)
         self._window_drops = dict(self.session.drops)
+        # The samples come in on a thread of their own (see subscription_thread); the session is shared
+        # with the executor's callbacks (services, parameters, diagnostics) under this lock.
+        self._lock = threading.Lock()
+        #: Done, with the exception, if taking samples failed (the node then does not predict any more).
+        self.input_failure = Future()
+        self._input = SubscriptionThread(self, PointStamped if point_input else JointState, "observations",
+                                         self._on_observation, INPUT_QOS, on_error=self._on_input_error)
         self.get_logger().info(
             f"library {self._library_path}: {len(library)} primitives ({', '.join(library.names)}) x "
             f"{library.n_dofs} DoFs, {self.session.duration:.3g} s; method {self.session.method} "
@@ -183,7 +196,8 @@ class PredictorNode(Node):
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         changes = {p.name: p.value for p in parameters if p.name in CHOICES or p.name in NUMERIC_PARAMETERS}
         try:
-            self.session.configure(**changes)
+            with self._lock:
+                self.session.configure(**changes)
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
         for parameter in parameters:
@@ -195,6 +209,10 @@ class PredictorNode(Node):
 
     # ------------------------------------------------------------------ samples
     def _on_observation(self, message) -> None:
+        with self._lock:
+            self._handle_observation(message)
+
+    def _handle_observation(self, message) -> None:
         begin = time.perf_counter()
         outcome = self.session.step_message(message)
         if outcome.status == "dropped":
@@ -210,16 +228,37 @@ class PredictorNode(Node):
             self.get_logger().info(f"movement {movements} started")
         if outcome.publish:
             point = message.point if self.session.input_type == "point" else None
-            listened = {name for name, publisher in self._outputs.items() if publisher.get_subscription_count()}
-            messages = prediction_messages(self.session, outcome, message.header, self._frame_id, point, listened)
+            messages = prediction_messages(self.session, outcome, message.header, self._frame_id, point,
+                                           self._listened_topics())
             for name, built in messages.items():
                 self._outputs[name].publish(built)
+            stamp = message.header.stamp
+            self._stamp_latencies.append(self.get_clock().now().nanoseconds
+                                         - (stamp.sec * 1_000_000_000 + stamp.nanosec))
         if outcome.prediction is not None:
             self._latencies.append(time.perf_counter() - begin)
 
+    def _listened_topics(self) -> set:
+        """The outputs with subscribers (checked every LISTENER_REFRESH s, not per sample)."""
+        now = time.monotonic()
+        if now - self._listened_at >= LISTENER_REFRESH:
+            self._listened = {name for name, publisher in self._outputs.items() if publisher.get_subscription_count()}
+            self._listened_at = now
+        return self._listened
+
+    def _on_input_error(self, error: Exception) -> None:
+        self.get_logger().fatal(f"taking samples failed, the node stops predicting: {type(error).__name__}: {error}")
+        self.input_failure.set_result(error)
+
+    def destroy_node(self) -> None:
+        """Stop the sample thread, then destroy the node."""
+        self._input.stop()
+        super().destroy_node()
+
     # ----------------------------------------------------------------- services
     def _on_reset(self, request, response):
-        self.session.reset()
+        with self._lock:
+            self.session.reset()
         response.success = True
         response.message = ("movement reset; the next sample starts a new one"
                             if self.session.parameters["start_mode"] != "motion"
@@ -230,7 +269,8 @@ class PredictorNode(Node):
     def _on_reload_library(self, request, response):
         path = resolve_library_path(self._library_path)
         try:
-            library = self.session.reload_library(path)
+            with self._lock:
+                library = self.session.reload_library(path)
         except LibraryFormatError as error:
             response.success = False
             response.message = f"kept the old library: {error}"
@@ -245,13 +285,18 @@ class PredictorNode(Node):
 
     # -------------------------------------------------------------- diagnostics
     def diagnostic_status(self) -> DiagnosticStatus:
-        """Counts since start-up, and input rate and update latency over the last period."""
+        """Counts since start-up, and input rate and latencies over the last period."""
+        with self._lock:
+            return self._diagnostic_status()
+
+    def _diagnostic_status(self) -> DiagnosticStatus:
         now = time.monotonic()
         elapsed = max(now - self._window_start, 1e-9)
         session = self.session
         received = session.counts["received"] - self._window_counts["received"]
         dropped = sum(session.drops.values()) - sum(self._window_drops.values())
         latencies = np.array(self._latencies) * 1e3
+        stamp_latencies = np.array(self._stamp_latencies) * 1e-6
         values = {
             "method": session.method,
             "kernel": session.predictor.kernel,
@@ -263,6 +308,7 @@ class PredictorNode(Node):
             "input_rate_hz": f"{received / elapsed:.1f}",
             "update_latency_median_ms": f"{np.median(latencies):.3f}" if latencies.size else "n/a",
             "update_latency_max_ms": f"{latencies.max():.3f}" if latencies.size else "n/a",
+            **_latency_values("stamp_to_publish", stamp_latencies),
         }
         if dropped:
             level, text = DiagnosticStatus.WARN, f"dropped {dropped} of {received} samples in the last {elapsed:.1f} s"
@@ -270,7 +316,7 @@ class PredictorNode(Node):
             level, text = DiagnosticStatus.OK, "predicting"
         else:
             level, text = DiagnosticStatus.OK, "waiting for a movement"
-        self._window_start, self._latencies = now, []
+        self._window_start, self._latencies, self._stamp_latencies = now, [], []
         self._window_counts, self._window_drops = dict(session.counts), dict(session.drops)
         return DiagnosticStatus(level=level, name=f"{self.get_name()}: prediction", message=text,
                                 hardware_id=self.get_fully_qualified_name(),
@@ -280,6 +326,15 @@ class PredictorNode(Node):
         array = DiagnosticArray(status=[self.diagnostic_status()])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics.publish(array)
+
+
+def _latency_values(name: str, milliseconds: np.ndarray) -> dict:
+    """Median, p99 and max of ``milliseconds`` as diagnostic values ``{name}_{median,p99,max}_ms``."""
+    if not milliseconds.size:
+        return {f"{name}_{statistic}_ms": "n/a" for statistic in ("median", "p99", "max")}
+    return {f"{name}_median_ms": f"{np.median(milliseconds):.3f}",
+            f"{name}_p99_ms": f"{np.percentile(milliseconds, 99):.3f}",
+            f"{name}_max_ms": f"{milliseconds.max():.3f}"}
 
 
 def usage() -> str:
@@ -360,8 +415,12 @@ def main(args=None) -> int:
     node = None
     try:
         rclpy.init(args=argv)
+        executor = SingleThreadedExecutor()           # before the node says it is up: Ctrl-C may follow at once
         node = PredictorNode()
-        rclpy.spin(node)
+        executor.add_node(node)
+        executor.spin_until_future_complete(node.input_failure)
+        if node.input_failure.done():
+            return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (LibraryFormatError, ValueError, ParameterException, RCLError) as error:

@@ -271,6 +271,36 @@ def test_bad_samples_are_dropped_counted_and_reported(harness_factory):
     assert float(values["input_rate_hz"]) > 0.0
 
 
+def test_stamp_to_publish_latency_is_reported_from_the_node_clock(harness_factory):
+    harness = harness_factory()
+    sent = []
+    for i in range(5):
+        now = harness.node.get_clock().now().nanoseconds
+        sent.append(now)
+        harness.feed(joint_state(now * 1e-9, np.add(HOME, 0.01 * i)))
+    harness.spin_until(lambda: any(kv.key == "processed" and kv.value == "5"
+                                   for status in harness.diagnostics for kv in status.values))
+    seen_by = harness.node.get_clock().now().nanoseconds
+    status = next(status for status in harness.diagnostics
+                  if any(kv.key == "processed" and kv.value == "5" for kv in status.values))
+    values = {kv.key: kv.value for kv in status.values}
+    median, p99, largest = (float(values[f"stamp_to_publish_{s}_ms"]) for s in ("median", "p99", "max"))
+    assert 0.0 < median <= p99 <= largest <= (seen_by - sent[0]) * 1e-6
+
+
+def test_a_failure_while_taking_samples_is_logged_and_ends_the_node(harness_factory, capfd):
+    harness = harness_factory()
+
+    def broken(message):
+        raise RuntimeError("the session broke")
+
+    harness.node.session.step_message = broken
+    harness.publisher.publish(joint_state(100.0))
+    harness.spin_until(harness.node.input_failure.done)
+    assert isinstance(harness.node.input_failure.result(), RuntimeError)
+    assert "taking samples failed, the node stops predicting: RuntimeError: the session broke" in capfd.readouterr().err
+
+
 # ------------------------------------------------------------------ what is sent
 def test_published_arrays_have_labelled_row_major_layouts(harness_factory):
     harness = harness_factory({"band_sigma": 3.0, "display_rate": 0.0},
