@@ -11,9 +11,10 @@ on random smooth demonstrations:
    samples seen from the centers reached;
 2. the same step done with ``movement_primitives`` 0.9.1 (condition on the
    latest observation, then the mean and variance over the horizon), D = 7, M = 25;
-3. the ``promp_predictor`` node end to end: a publisher sends 7-joint
+3. the ``promp_predictor`` node end to end: a publisher process sends 7-joint
    JointStates at 1 kHz over DDS into the node, run as a subprocess; samples
-   dropped and latency from each message's stamp to the receipt of its prediction;
+   dropped, latency from each message's stamp to the publish of its prediction
+   (measured by the node) and to its receipt here;
 4. the FLOPs of one library update, counted from the matrix sizes, and the time
    the same FLOPs take as dense numpy matmuls on this machine.
 
@@ -467,29 +468,68 @@ def default_domain_id() -> int:
     return 101 + os.getpid() % 100
 
 
-class _NodeProbe:
-    """Publisher at a fixed rate into the node and recorder of what comes back."""
+def publish_joint_states(domain_id: int, values, rate: float, seconds: float, connection) -> None:
+    """Send the rows of ``values`` (cycled) as 7-joint JointStates at ``rate`` Hz (run in a process of its own).
 
-    def __init__(self, context, n_dofs: int, node_name: str):
+    Waits until the node subscribes, sends, then sends the stamps (ns) of what
+    it published through ``connection``. Its own process: in the measuring
+    process its wake-ups would wait for the GIL behind the receipts.
+    """
+    import rclpy
+    from builtin_interfaces.msg import Time
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import JointState
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = rclpy.create_node("promp_predictor_bench_publisher", context=context)
+    try:
+        publisher = node.create_publisher(JointState, "/observations", qos_profile_sensor_data)
+        connection.send("ready")
+        if connection.recv() != "go":
+            return
+        period = 1.0 / rate
+        message = JointState(name=[f"joint{i + 1}" for i in range(values.shape[1])])
+        stamps = []
+        start = time.perf_counter()
+        for i in range(int(round(seconds * rate))):
+            delay = start + i * period - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            now = time.time_ns()
+            message.header.stamp = Time(sec=now // 1_000_000_000, nanosec=now % 1_000_000_000)
+            message.position = values[i % len(values)].tolist()
+            publisher.publish(message)
+            stamps.append(now)
+        connection.send(stamps)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+class _NodeProbe:
+    """Records what the node sends back: ~/mean receipts (a thread of their own), ~/trajectory and /diagnostics."""
+
+    def __init__(self, context, node_name: str):
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.node import Node
-        from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-        from sensor_msgs.msg import JointState
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
         from std_msgs.msg import Float64MultiArray
         from trajectory_msgs.msg import JointTrajectory
 
+        from .subscription_thread import SubscriptionThread
+
         self.node = Node("promp_predictor_bench", context=context)
-        self.joint_names = [f"joint{i + 1}" for i in range(n_dofs)]
-        self.message_type = JointState
-        self.publisher = self.node.create_publisher(JointState, "/observations", qos_profile_sensor_data)
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.mean_topic = f"/{node_name}/mean"
         self.mean_receipts = []
         self.trajectory_latencies = []
+        self.periods = []
         self.diagnostics = None
-        self.update_latencies_ms = []
-        self.node.create_subscription(Float64MultiArray, self.mean_topic,
-                                      lambda _: self.mean_receipts.append(time.time_ns()), reliable)
+        # Raw: the receipt time is all that is kept of ~/mean.
+        self.mean_thread = SubscriptionThread(self.node, Float64MultiArray, self.mean_topic,
+                                              lambda _: self.mean_receipts.append(time.time_ns()), reliable,
+                                              raw=True)
         self.node.create_subscription(JointTrajectory, f"/{node_name}/trajectory", self._on_trajectory, reliable)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, reliable)
         self.node_name = node_name
@@ -502,58 +542,53 @@ class _NodeProbe:
         for status in message.status:
             if status.hardware_id.endswith(self.node_name):
                 self.diagnostics = {pair.key: pair.value for pair in status.values}
-                if self.diagnostics.get("update_latency_median_ms", "n/a") != "n/a":
-                    self.update_latencies_ms.append(float(self.diagnostics["update_latency_median_ms"]))
+                if self.diagnostics.get("stamp_to_publish_p99_ms", "n/a") != "n/a":
+                    self.periods.append({key: float(self.diagnostics[key]) for key in PERIOD_KEYS})
 
     def connected(self) -> bool:
         return (self.node.count_subscribers("/observations") > 0
                 and self.node.count_publishers(self.mean_topic) > 0)
 
-    def publish(self, values, rate: float, seconds: float, stop: threading.Event) -> list:
-        """Send the rows of ``values`` (cycled) at ``rate`` Hz for ``seconds``; returns the stamps (ns)."""
-        from builtin_interfaces.msg import Time
+    def close(self) -> None:
+        self.mean_thread.stop()
+        self.node.destroy_node()
 
-        period = 1.0 / rate
-        count = int(round(seconds * rate))
-        stamps = []
-        message = self.message_type(name=self.joint_names)
-        start = time.perf_counter()
-        for i in range(count):
-            if stop.is_set():
-                break
-            deadline = start + i * period
-            delay = deadline - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            now = time.time_ns()
-            message.header.stamp = Time(sec=now // 1_000_000_000, nanosec=now % 1_000_000_000)
-            message.position = values[i % len(values)].tolist()
-            self.publisher.publish(message)
-            stamps.append(now)
-        return stamps
+
+#: What the bench keeps of each /diagnostics period of the node.
+PERIOD_KEYS = ("stamp_to_publish_median_ms", "stamp_to_publish_p99_ms", "stamp_to_publish_max_ms",
+               "update_latency_median_ms")
 
 
 def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_id: int,
-                 blas_threads: int = 0, rate: float = SAMPLE_RATE, start_timeout: float = 30.0) -> dict:
-    """Run the node as a subprocess and feed it JointStates at ``rate`` Hz for ``seconds``.
+                 blas_threads: int = 0, rate: float = SAMPLE_RATE, start_timeout: float = 60.0) -> dict:
+    """Run the node as a subprocess and feed it JointStates at ``rate`` Hz for ``seconds`` from another one.
 
-    The node runs with ``start_mode:=first_sample``, so one movement follows
-    the other for as long as samples come. Its ``~/mean`` messages have no
-    header: the i-th received is taken as the prediction of the i-th sample
-    sent, which is exact when every sample was processed and every prediction
-    received (``order_matched``); the stamped ``~/trajectory`` (published after
-    the arrays, at ``display_rate``) gives exact stamp-to-receipt latencies of
-    a subset. ``blas_threads`` > 0 sets ``OPENBLAS_NUM_THREADS`` of the node.
+    Three processes: the node (``start_mode:=first_sample``, so one movement
+    follows the other for as long as samples come), the publisher
+    (:func:`publish_joint_states`) and this one, which records the node's
+    /diagnostics, its ``~/mean`` (through a :class:`SubscriptionThread`) and
+    ``~/trajectory``. The node measures stamp-to-publish itself, on the clock
+    that stamped the samples, and reports median, p99 and max per second in
+    /diagnostics. ``~/mean`` has no header: the i-th received is taken as the
+    prediction of the i-th sample sent, exact when every sample was processed
+    and every prediction received (``order_matched``); it adds the delivery to
+    this process. The stamped ``~/trajectory`` (at ``display_rate``) gives exact
+    stamp-to-receipt latencies of a subset. ``blas_threads`` > 0 sets
+    ``OPENBLAS_NUM_THREADS`` of the node.
 
     Returns
     -------
     dict
         ``sent``, ``processed`` and ``received_by_node`` (from the node's last
-        /diagnostics), ``dropped`` (sent - processed), ``predictions_received``,
-        ``latency_mean`` and ``latency_trajectory`` (median/p99 in µs; the
+        /diagnostics), ``dropped`` (sent - processed), ``stamp_to_publish``
+        (the node's own: median of the per-second medians, worst per-second
+        p99, max, in ms), ``predictions_received``, ``latency_mean`` and
+        ``latency_trajectory`` (stamp to receipt here, median/p99 in µs; the
         first an upper bound when not ``order_matched``), and the median of the
-        node's own per-period ``update_latency_median_ms`` (callback time).
+        node's per-second ``update_latency_median_ms`` (its callback time).
     """
+    import multiprocessing
+
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -568,25 +603,32 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
         [sys.executable, "-m", "promp_predictor_ros.node", "--ros-args",
          "-p", f"library_path:={library_path}", "-p", "start_mode:=first_sample"],
         env=environment, stdout=log, stderr=subprocess.STDOUT)
+    connection, publisher_end = multiprocessing.get_context("spawn").Pipe()
+    publisher = multiprocessing.get_context("spawn").Process(
+        target=publish_joint_states, args=(domain_id, values, rate, seconds, publisher_end), daemon=True)
+    publisher.start()
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     executor = SingleThreadedExecutor(context=context)
-    probe = _NodeProbe(context, values.shape[1], node_name)
+    probe = _NodeProbe(context, node_name)
     executor.add_node(probe.node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
-    stop = threading.Event()
     try:
         deadline = time.monotonic() + start_timeout
-        while not probe.connected():
-            if process.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"the node did not come up (see {log.name}): {_tail(log.name)}")
+        while not (probe.connected() and connection.poll()):
+            if process.poll() is not None or not publisher.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError(f"the node or the publisher did not come up (see {log.name}): {_tail(log.name)}")
             time.sleep(0.1)
-        time.sleep(0.5)                                  # let discovery settle both ways
+        connection.recv()                                # "ready"
+        time.sleep(1.0)                                  # let discovery settle every way
         probe.mean_receipts.clear()
         probe.trajectory_latencies.clear()
-        probe.update_latencies_ms.clear()
-        stamps = probe.publish(values, rate, seconds, stop)
+        probe.periods.clear()
+        connection.send("go")
+        if not connection.poll(seconds + start_timeout):
+            raise RuntimeError("the publisher did not finish")
+        stamps = connection.recv()
         sent = len(stamps)
         settle = time.monotonic() + 5.0
         while time.monotonic() < settle:                 # the last predictions, and a fresh /diagnostics
@@ -597,9 +639,11 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
         time.sleep(1.5)
         counts = dict(probe.diagnostics or {})
     finally:
-        stop.set()
+        publisher.join(timeout=10)
+        if publisher.is_alive():
+            publisher.kill()
         executor.shutdown()
-        probe.node.destroy_node()
+        probe.close()
         rclpy.try_shutdown(context=context)
         spinner.join(timeout=5)
         interrupt(process, timeout=10)
@@ -608,18 +652,27 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
     processed = int(counts["processed"]) if "processed" in counts else None
     order_matched = processed == sent and len(receipts) == sent
     matched = min(len(receipts), sent)
+    periods = probe.periods
     report = {
         "rate_hz": rate, "seconds": seconds, "sent": sent,
         "received_by_node": int(counts["received"]) if "received" in counts else None,
         "processed": processed,
         "dropped": None if processed is None else sent - processed,
         "node_drop_counts": {key: int(value) for key, value in counts.items() if key.startswith("dropped_")},
+        "kernel": counts.get("kernel"),
+        "stamp_to_publish": {
+            "periods": len(periods),
+            "median_ms": float(np.median([p["stamp_to_publish_median_ms"] for p in periods])) if periods else None,
+            "worst_p99_ms": max(p["stamp_to_publish_p99_ms"] for p in periods) if periods else None,
+            "max_ms": max(p["stamp_to_publish_max_ms"] for p in periods) if periods else None,
+            "p99_ms_per_period": [p["stamp_to_publish_p99_ms"] for p in periods],
+        },
         "predictions_received": int(len(receipts)),
         "order_matched": order_matched,
         "latency_mean": latency_stats(receipts[:matched] - np.array(stamps[:matched])) if matched else None,
         "latency_trajectory": latency_stats(probe.trajectory_latencies) if probe.trajectory_latencies else None,
-        "node_update_latency_median_ms": (float(np.median(probe.update_latencies_ms))
-                                          if probe.update_latencies_ms else None),
+        "node_update_latency_median_ms": (float(np.median([p["update_latency_median_ms"] for p in periods]))
+                                          if periods else None),
         "node_log": log.name,
     }
     return report
@@ -667,14 +720,11 @@ def evaluate_targets(results: dict, settings: BenchSettings) -> list:
     node = results.get("node")
     if node and "error" not in node:
         add("node samples dropped at 1 kHz", str(node["dropped"]), "0", node["dropped"] == 0)
-        # ~/mean when every sample came back in order, else the exact (stamped) ~/trajectory subset.
-        source, latency = (("~/mean", node["latency_mean"]) if node["order_matched"]
-                           else ("~/trajectory", node["latency_trajectory"]))
-        if latency:
-            p99_ms = latency["p99_us"] / 1e3
-            add(f"node stamp-to-prediction p99 ({source})", f"{p99_ms:.2f} ms", "<= 5 ms", p99_ms <= 5)
+        worst_p99 = node["stamp_to_publish"]["worst_p99_ms"]
+        if worst_p99 is not None:
+            add("node stamp-to-publish p99 (worst second)", f"{worst_p99:.2f} ms", "<= 5 ms", worst_p99 <= 5)
         else:
-            add("node stamp-to-prediction p99", "no prediction received", "<= 5 ms", False)
+            add("node stamp-to-publish p99", "no prediction published", "<= 5 ms", False)
     return targets
 
 
@@ -737,6 +787,11 @@ def format_report(results: dict, settings: BenchSettings) -> str:
             lines.append(f"node at {node['rate_hz']:.0f} Hz for {node['seconds']:g} s: sent {node['sent']}, "
                          f"node received {node['received_by_node']}, processed {node['processed']}, "
                          f"dropped {node['dropped']}; predictions received {node['predictions_received']}")
+            published = node["stamp_to_publish"]
+            if published["periods"]:
+                lines.append(f"  stamp -> publish (the node's own, {published['periods']} periods of 1 s): median "
+                             f"{published['median_ms']:.2f} ms, worst p99 {published['worst_p99_ms']:.2f} ms, "
+                             f"max {published['max_ms']:.2f} ms")
             for key, label in (("latency_mean", "stamp -> ~/mean receipt"),
                                ("latency_trajectory", "stamp -> ~/trajectory receipt")):
                 if node[key]:
