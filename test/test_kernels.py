@@ -25,12 +25,16 @@ def make_library(n_dofs, n_primitives, n_basis, seed):
 
 
 def assert_same_predictions(numpy_prediction, compiled_prediction, where):
+    """Equal up to rounding: the kernels solve Eq. 15 differently (triangular inverse and products vs
+    forward substitution), so they differ by up to cond(S) * eps, and the innovation S is ill-conditioned
+    when there are fewer basis functions than via-points (M = 2: every row is [a, 1 - a])."""
     for field in FIELDS:
-        np.testing.assert_allclose(getattr(compiled_prediction, field), getattr(numpy_prediction, field),
-                                   rtol=1e-8, atol=1e-12, err_msg=f"{field} at {where}")
+        expected = getattr(numpy_prediction, field)
+        np.testing.assert_allclose(getattr(compiled_prediction, field), expected, rtol=1e-6,
+                                   atol=1e-9 * max(1.0, np.abs(expected).max()), err_msg=f"{field} at {where}")
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(n_dofs=st.integers(1, 4), n_primitives=st.integers(1, 4), n_basis=st.integers(2, 20),
        seed=st.integers(0, 2**16), n_samples=st.integers(1, 150), horizon=st.integers(2, 60),
        forgetting_factor=st.floats(0.5, 1.0), noise_growth=st.floats(0.0, 100.0),
@@ -48,7 +52,8 @@ def test_compiled_kernel_gives_the_numpy_predictions(n_dofs, n_primitives, n_bas
     values = np.sin(3.0 * phases[:, None] + np.arange(n_dofs)) + offset
     for k, (phase, y) in enumerate(zip(phases, values)):
         assert_same_predictions(reference.update(phase, y), compiled.update(phase, y), f"sample {k}")
-    np.testing.assert_allclose(compiled.target_weights, reference.target_weights, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(compiled.target_weights, reference.target_weights, rtol=1e-6,
+                               atol=1e-9 * max(1.0, np.abs(reference.target_weights).max()))
 
 
 def test_kernels_agree_through_configure_and_reset():

@@ -89,10 +89,9 @@ def library_step(phase, step, y, settings,
     psi = np.exp(psi - psi.max())
     psi /= psi.sum()
 
-    # Eq. 5: RLS with forgetting, paused while trace(P) > RLS_MAX_TRACE * M.
-    forgetting = settings[FORGETTING_FACTOR] ** (step / settings[PHASE_UNIT])
-    if np.trace(rls_covariance) > settings[RLS_MAX_TRACE] * n_basis:
-        forgetting = 1.0
+    # Eq. 5: RLS with forgetting, limited so that trace(P) stays within RLS_MAX_TRACE * M.
+    forgetting = min(1.0, max(settings[FORGETTING_FACTOR] ** (step / settings[PHASE_UNIT]),
+                              np.trace(rls_covariance) / (settings[RLS_MAX_TRACE] * n_basis)))
     p_psi = rls_covariance @ psi
     gain = p_psi / (forgetting + psi @ p_psi)
     updated = rls_covariance - np.outer(gain, p_psi)

@@ -18,7 +18,7 @@ from .basis import RBFBasis
 from .library import ProMPLibrary
 from .parameters import PARAMETERS, PHASE_UNIT, validate_parameters
 
-#: Bound on the mean diagonal of the RLS matrix P of Eq. 5 (P_0 = I) past which forgetting pauses.
+#: Bound on the mean diagonal of the RLS matrix P of Eq. 5 (P_0 = I) that forgetting never takes it past.
 RLS_MAX_TRACE = 1e6
 #: Cap on r2 (t_k - c_m) in Eq. 15: a via-point e^40 times noisier than r1 carries no information,
 #: and the cap keeps large ``noise_growth`` from overflowing.
@@ -270,12 +270,12 @@ class LibraryPredictor(_OnlinePredictor):
         p = self.params
         psi = self.basis(phase)[0]                                  # (M,)
 
-        # Eq. 5: RLS with forgetting for the target weights (one P for all DoFs). Forgetting
-        # pauses while trace(P) exceeds RLS_MAX_TRACE, so P cannot wind up in the directions
-        # of basis functions the movement has not reached yet.
-        forgetting = p["forgetting_factor"] ** (step / PHASE_UNIT)
-        if self._rls_covariance.trace() > RLS_MAX_TRACE * len(psi):
-            forgetting = 1.0
+        # Eq. 5: RLS with forgetting for the target weights (one P for all DoFs). Forgetting is
+        # limited so that trace(P) stays within RLS_MAX_TRACE * M (trace(P - g p^T) <= trace(P)):
+        # P cannot wind up in the directions of basis functions the movement has not reached yet,
+        # nor explode after a long gap between samples.
+        forgetting = min(1.0, max(p["forgetting_factor"] ** (step / PHASE_UNIT),
+                                  self._rls_covariance.trace() / (RLS_MAX_TRACE * len(psi))))
         p_psi = self._rls_covariance @ psi
         gain = p_psi / (forgetting + psi @ p_psi)
         updated = self._rls_covariance - np.outer(gain, p_psi)
