@@ -84,7 +84,7 @@ class BenchSettings:
     movement_samples: int = 2000
     checkpoints: tuple = (100, 500, 1000, 2000)
     window: int = 200
-    repetitions: int = 2
+    repetitions: int = 4
     baseline_work: int = 20000
     min_updates: int = 5
     peer_window: int = 50
@@ -227,7 +227,7 @@ def time_library_at_phase(library: ProMPLibrary, movement, settings: BenchSettin
 
     The movement is sampled so that sample k lies at ``phase``; the updates of
     the last 10 % of those k samples (a fixed share of the phase, so the same
-    centers are reached) are timed over enough movements for 200 timings. It
+    centers are reached) are timed over enough movements for 400 timings. It
     separates what the checkpoints of :func:`time_library` mix: the samples
     seen, and the centers reached (the via-points of Eq. 15).
     """
@@ -239,7 +239,7 @@ def time_library_at_phase(library: ProMPLibrary, movement, settings: BenchSettin
         values = movement(phases)
         window = max(1, k // 10)
         timings = []
-        for _ in range(max(settings.repetitions, math.ceil(200 / window))):
+        for _ in range(max(settings.repetitions, math.ceil(400 / window))):
             predictor.reset()
             for i, (z, y) in enumerate(zip(phases, values)):
                 begin = clock()

@@ -63,7 +63,7 @@ def test_quick_report_has_every_section_with_finite_positive_numbers(quick_repor
     assert sorted(int(k) for k in at_phase["checkpoints"]) == list(settings.checkpoints)
     for k, stats in at_phase["checkpoints"].items():
         _check_stats(stats)
-        assert stats["updates"] >= 200 and stats["updates"] % (int(k) // 10) == 0
+        assert stats["updates"] >= 400 and stats["updates"] % (int(k) // 10) == 0
 
     peer = report["movement_primitives"]
     assert peer["version"] == "0.9.1" and (peer["n_dofs"], peer["n_basis"]) == (7, 25)
