@@ -625,10 +625,12 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
         probe.mean_receipts.clear()
         probe.trajectory_latencies.clear()
         probe.periods.clear()
+        cpu_begin, wall_begin = process_cpu_seconds(process.pid), time.monotonic()
         connection.send("go")
         if not connection.poll(seconds + start_timeout):
             raise RuntimeError("the publisher did not finish")
         stamps = connection.recv()
+        cpu_end, wall_end = process_cpu_seconds(process.pid), time.monotonic()
         sent = len(stamps)
         settle = time.monotonic() + 5.0
         while time.monotonic() < settle:                 # the last predictions, and a fresh /diagnostics
@@ -660,6 +662,8 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
         "dropped": None if processed is None else sent - processed,
         "node_drop_counts": {key: int(value) for key, value in counts.items() if key.startswith("dropped_")},
         "kernel": counts.get("kernel"),
+        "node_cpu_percent": (100.0 * (cpu_end - cpu_begin) / (wall_end - wall_begin)
+                             if cpu_begin is not None and cpu_end is not None else None),
         "stamp_to_publish": {
             "periods": len(periods),
             "median_ms": float(np.median([p["stamp_to_publish_median_ms"] for p in periods])) if periods else None,
@@ -676,6 +680,15 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
         "node_log": log.name,
     }
     return report
+
+
+def process_cpu_seconds(pid: int) -> float | None:
+    """User + system CPU seconds of process ``pid`` so far, all its threads (Linux /proc; None elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")      # utime, stime
 
 
 def _tail(path: str, lines: int = 5) -> str:
@@ -799,6 +812,8 @@ def format_report(results: dict, settings: BenchSettings) -> str:
                             else " (samples were lost, so not order-matched: an upper bound)")
                     lines.append(f"  {label}: median {node[key]['median_us'] / 1e3:.2f} ms, "
                                  f"p99 {node[key]['p99_us'] / 1e3:.2f} ms ({node[key]['updates']} messages){note}")
+            if node["node_cpu_percent"] is not None:
+                lines.append(f"  the node process used {node['node_cpu_percent']:.0f} % of one core while it ran")
             if node["node_update_latency_median_ms"] is not None:
                 lines.append(f"  the node's own callback time (its /diagnostics): median "
                              f"{node['node_update_latency_median_ms']:.3f} ms")

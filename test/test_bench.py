@@ -85,6 +85,7 @@ def test_quick_report_has_every_section_with_finite_positive_numbers(quick_repor
     assert node["dropped"] == node["sent"] - node["processed"]
     assert node["predictions_received"] >= 1
     _check_stats(node["latency_mean"])
+    assert 0 < node["node_cpu_percent"] < 100 * report["machine"]["cores"]
     published = node["stamp_to_publish"]
     assert published["periods"] >= 1 and node["kernel"] == "compiled"
     assert 0 < published["median_ms"] <= published["worst_p99_ms"] <= published["max_ms"]
