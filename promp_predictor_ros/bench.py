@@ -227,27 +227,31 @@ def time_library_at_phase(library: ProMPLibrary, movement, settings: BenchSettin
 
     The movement is sampled so that sample k lies at ``phase``; the updates of
     the last 10 % of those k samples (a fixed share of the phase, so the same
-    centers are reached) are timed over enough movements for 400 timings. It
-    separates what the checkpoints of :func:`time_library` mix: the samples
-    seen, and the centers reached (the via-points of Eq. 15).
+    centers are reached) are timed until each k has 400 timings, the movements
+    of the different k taking turns (so that a slow spell of a shared machine
+    does not fall on one k only). It separates what the checkpoints of
+    :func:`time_library` mix: the samples seen, and the centers reached (the
+    via-points of Eq. 15).
     """
     predictor = make_predictor("library", library, horizon=settings.horizon)
     clock = time.perf_counter_ns
-    results = {}
-    for k in settings.checkpoints:
-        phases = np.arange(1, k + 1) * (phase / k)
-        values = movement(phases)
-        window = max(1, k // 10)
-        timings = []
-        for _ in range(max(settings.repetitions, math.ceil(400 / window))):
+    movements = {k: (np.arange(1, k + 1) * (phase / k), movement(np.arange(1, k + 1) * (phase / k)))
+                 for k in settings.checkpoints}
+    timings = {k: [] for k in settings.checkpoints}
+    needed = {k: max(settings.repetitions, math.ceil(400 / max(1, k // 10))) for k in settings.checkpoints}
+    rounds = max(needed.values())
+    for round_index in range(rounds):
+        for k, (phases, values) in movements.items():
+            if round_index % (rounds // needed[k]) or len(timings[k]) >= needed[k] * max(1, k // 10):
+                continue                                 # each k's movements spread evenly over the rounds
+            window = max(1, k // 10)
             predictor.reset()
             for i, (z, y) in enumerate(zip(phases, values)):
                 begin = clock()
                 predictor.update(z, y)
                 if i >= k - window:
-                    timings.append(clock() - begin)
-        results[k] = latency_stats(timings)
-    return results
+                    timings[k].append(clock() - begin)
+    return {k: latency_stats(timings[k]) for k in settings.checkpoints}
 
 
 def prime_baseline(predictor: BaselinePredictor, phases, values) -> None:
