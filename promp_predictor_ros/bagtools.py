@@ -840,7 +840,7 @@ def _wait(condition, timeout: float, period: float = 0.02) -> bool:
 
 
 def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = None, node: str = NODE_NAMESPACE,
-                rate: float = 1.0, overwrite: bool = False, discovery_timeout: float = 10.0,
+                rate: float = 1.0, overwrite: bool = False, discovery_timeout: float = 30.0,
                 settle_time: float = 1.0, start_delay: float = 0.5, sync_resets: bool = True,
                 domain_id: int | None = None) -> ReplayResult:
     """Publish a bag's observations over ROS at their recorded timing and record what a running node publishes.
@@ -872,7 +872,8 @@ def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = N
     overwrite : bool
         Replace ``out`` if it is a bag.
     discovery_timeout : float
-        Seconds to wait for the node's subscription, publishers and reset service.
+        Seconds to wait for the node's subscription, publishers and reset service
+        (a node's first start after an install compiles its kernel, about 12 s).
     settle_time : float
         After the last observation, recording stops once nothing has arrived for this long.
     start_delay : float
