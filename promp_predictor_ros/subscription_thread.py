@@ -65,15 +65,10 @@ class SubscriptionThread:
         self._callback = callback
         self._on_error = on_error
         self._stopping = threading.Event()
-        self.error = None
         # Not a daemon: the interpreter waits for it at exit, which it leaves within WAIT_TIMEOUT once the
         # context is shut down, rather than tearing the process down under a thread inside rcl.
         self._thread = threading.Thread(target=self._run, name=f"subscription {self.subscription.topic_name}")
         self._thread.start()
-
-    @property
-    def running(self) -> bool:
-        return self._thread.is_alive()
 
     def stop(self, timeout: float = 5.0) -> None:
         """Stop taking messages and wait for the thread to end."""
@@ -100,7 +95,6 @@ class SubscriptionThread:
         except Exception as error:                          # reported, not swallowed
             if self._stopping.is_set() or not context.ok():
                 return                                      # shut down under our feet: nothing was lost
-            self.error = error
             if self._on_error is not None:
                 self._on_error(error)
             else:
