@@ -40,6 +40,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from .core import LibraryFormatError, ProMPLibrary
+from .core.predictors import KERNEL_VARIABLE
 from .messages import ARRAY_TOPICS, prediction_messages
 from .session import CHOICES, DROP_REASONS, INPUT_TYPES, NUMERIC_PARAMETERS, PredictionSession
 from .subscription_thread import SubscriptionThread
@@ -341,15 +342,17 @@ def usage() -> str:
     """What ``predictor_node --help`` prints."""
     lines = [
         "Topics (relative to the node, ~ = /promp_predictor):",
-        "  in   observations        sensor_msgs/JointState or geometry_msgs/PointStamped (sensor-data QoS, depth 100)",
+        f"  in   observations        sensor_msgs/JointState or geometry_msgs/PointStamped (sensor-data QoS, "
+        f"depth {INPUT_QOS.depth})",
         "  out  ~/mean ~/lower ~/upper ~/variance   std_msgs/Float64MultiArray, dims time x dof",
         "  out  ~/phase                 std_msgs/Float64MultiArray, the horizon's phases",
         "  out  ~/coefficients          std_msgs/Float64MultiArray, primitive x [contribution, scale(D), shift(D)]",
         "  out  ~/trajectory            trajectory_msgs/JointTrajectory (joint_state input)",
         "  out  ~/path                  nav_msgs/Path (point input)",
         "  out  ~/markers               visualization_msgs/MarkerArray",
-        "  out  /diagnostics            diagnostic_msgs/DiagnosticArray, 1 Hz",
+        "  out  /diagnostics            diagnostic_msgs/DiagnosticArray, 1 Hz: counts, drops, kernel, latencies",
         "Services: ~/reset, ~/reload_library (std_srvs/Trigger)",
+        f"Environment: {KERNEL_VARIABLE}=auto|compiled|numpy chooses the library method's kernel (default auto)",
         "Parameters (set with --ros-args -p NAME:=VALUE or --params-file FILE):",
     ]
     for name, parameter in TEXT_PARAMETERS.items():
