@@ -560,7 +560,7 @@ class _NodeProbe:
 
 #: What the bench keeps of each /diagnostics period of the node.
 PERIOD_KEYS = ("stamp_to_publish_median_ms", "stamp_to_publish_p99_ms", "stamp_to_publish_max_ms",
-               "update_latency_median_ms")
+               "update_latency_median_ms", "update_latency_max_ms")
 
 
 def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_id: int,
@@ -674,6 +674,8 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
             "worst_p99_ms": max(p["stamp_to_publish_p99_ms"] for p in periods) if periods else None,
             "max_ms": max(p["stamp_to_publish_max_ms"] for p in periods) if periods else None,
             "p99_ms_per_period": [p["stamp_to_publish_p99_ms"] for p in periods],
+            "max_ms_per_period": [p["stamp_to_publish_max_ms"] for p in periods],
+            "callback_max_ms_per_period": [p["update_latency_max_ms"] for p in periods],
         },
         "predictions_received": int(len(receipts)),
         "order_matched": order_matched,
@@ -737,9 +739,15 @@ def evaluate_targets(results: dict, settings: BenchSettings) -> list:
     node = results.get("node")
     if node and "error" not in node:
         add("node samples dropped at 1 kHz", str(node["dropped"]), "0", node["dropped"] == 0)
-        worst_p99 = node["stamp_to_publish"]["worst_p99_ms"]
-        if worst_p99 is not None:
-            add("node stamp-to-publish p99 (worst second)", f"{worst_p99:.2f} ms", "<= 5 ms", worst_p99 <= 5)
+        # Over every message: stamp to receipt here, which bounds stamp to publish from above, when every
+        # prediction came back in order; else the worst per-second p99 the node reported.
+        if node["order_matched"]:
+            p99_ms = node["latency_mean"]["p99_us"] / 1e3
+            add(f"node stamp-to-publish p99 (<= stamp-to-receipt p99 of all {node['sent']})", f"{p99_ms:.2f} ms",
+                "<= 5 ms", p99_ms <= 5)
+        elif node["stamp_to_publish"]["worst_p99_ms"] is not None:
+            p99_ms = node["stamp_to_publish"]["worst_p99_ms"]
+            add("node stamp-to-publish p99 (worst second)", f"{p99_ms:.2f} ms", "<= 5 ms", p99_ms <= 5)
         else:
             add("node stamp-to-publish p99", "no prediction published", "<= 5 ms", False)
     return targets

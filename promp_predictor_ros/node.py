@@ -9,6 +9,7 @@ builds. Run ``predictor_node --help`` for the topics, services and parameters.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import signal
@@ -399,6 +400,17 @@ def interrupt(process: subprocess.Popen, timeout: float) -> int:
     return process.returncode
 
 
+def freeze_start_up_objects() -> None:
+    """Keep the garbage collector's full collections off what start-up made (numba, rclpy, the library).
+
+    A full collection of the ~126,000 objects a started node holds takes about 30 ms, a stall of 30
+    samples at 1 kHz; frozen (``gc.freeze``), they are not scanned again, and a full collection of what
+    the node allocates while it runs takes well under 1 ms.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def main(args=None) -> int:
     """Run the node until Ctrl-C; ``--help`` prints the usage without touching ROS."""
     argv = sys.argv if args is None else args
@@ -421,6 +433,7 @@ def main(args=None) -> int:
         executor = SingleThreadedExecutor()           # before the node says it is up: Ctrl-C may follow at once
         node = PredictorNode()
         executor.add_node(node)
+        freeze_start_up_objects()
         executor.spin_until_future_complete(node.input_failure)
         if node.input_failure.done():
             return 1

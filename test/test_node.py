@@ -428,6 +428,18 @@ def test_parameter_overrides_from_the_params_file_are_loaded(ros_context):
         rclpy.shutdown(context=context)
 
 
+def test_start_up_objects_are_frozen_out_of_the_garbage_collector():
+    import gc
+
+    from promp_predictor_ros.node import freeze_start_up_objects
+
+    try:
+        freeze_start_up_objects()
+        assert gc.get_freeze_count() > 1000                # what the imports made
+    finally:
+        gc.unfreeze()
+
+
 def test_params_file_holds_the_declared_defaults():
     text = (ROOT / "config" / "predictor.yaml").read_text(encoding="utf-8")
     assert text == params_file_text(), (
