@@ -235,21 +235,21 @@ def time_library_at_phase(library: ProMPLibrary, movement, settings: BenchSettin
     """
     predictor = make_predictor("library", library, horizon=settings.horizon)
     clock = time.perf_counter_ns
-    movements = {k: (np.arange(1, k + 1) * (phase / k), movement(np.arange(1, k + 1) * (phase / k)))
-                 for k in settings.checkpoints}
+    phases = {k: np.arange(1, k + 1) * (phase / k) for k in settings.checkpoints}
+    values = {k: movement(phases[k]) for k in settings.checkpoints}
+    windows = {k: max(1, k // 10) for k in settings.checkpoints}
+    needed = {k: max(settings.repetitions, math.ceil(400 / windows[k])) for k in settings.checkpoints}
     timings = {k: [] for k in settings.checkpoints}
-    needed = {k: max(settings.repetitions, math.ceil(400 / max(1, k // 10))) for k in settings.checkpoints}
     rounds = max(needed.values())
     for round_index in range(rounds):
-        for k, (phases, values) in movements.items():
-            if round_index % (rounds // needed[k]) or len(timings[k]) >= needed[k] * max(1, k // 10):
+        for k in settings.checkpoints:
+            if round_index % (rounds // needed[k]) or len(timings[k]) >= needed[k] * windows[k]:
                 continue                                 # each k's movements spread evenly over the rounds
-            window = max(1, k // 10)
             predictor.reset()
-            for i, (z, y) in enumerate(zip(phases, values)):
+            for i, (z, y) in enumerate(zip(phases[k], values[k])):
                 begin = clock()
                 predictor.update(z, y)
-                if i >= k - window:
+                if i >= k - windows[k]:
                     timings[k].append(clock() - begin)
     return {k: latency_stats(timings[k]) for k in settings.checkpoints}
 
