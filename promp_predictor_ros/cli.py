@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .core import PARAMETERS, LibraryFormatError, ProMPLibrary, make_predictor
+from .core import METHODS, PARAMETERS, LibraryFormatError, ProMPLibrary, make_predictor
 from .core.datasets import DataError, load_demos, load_trajectories
 from .core.evaluation import evaluate_trajectory
 from .core.parameters import method_parameters
@@ -167,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = commands.add_parser("evaluate", help="score a predictor on test trajectories")
     evaluate.add_argument("trajectories", help=".npz, each key a trajectory (T,) or (T, D)")
     evaluate.add_argument("--library", required=True)
-    evaluate.add_argument("--method", required=True, choices=["library", "baseline"])
+    evaluate.add_argument("--method", required=True, choices=METHODS)
     evaluate.add_argument("--fractions", default="0.25,0.5,0.75")
     evaluate.add_argument("--params", help="YAML mapping of predictor parameters")
     evaluate.add_argument("--json", required=True, help="where to write the errors")

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .core import ProMPLibrary, fit_weights, make_predictor, novelty
+from .core import METHODS, ProMPLibrary, fit_weights, make_predictor, novelty
 from .core.evaluation import observed_index
 from .core.metrics import mahalanobis_error, mean_distance
 from .core.parameters import method_parameters
@@ -131,7 +131,6 @@ def paper_setup(seed: int = 0):
 
 
 # --------------------------------------------------------------------------- running
-METHODS = ("library", "baseline")
 #: Observed fractions of the error table (errors.json) and of each figure's columns.
 ERROR_FRACTIONS = (0.25, 0.5, 0.75)
 FIGURE_2_FRACTIONS = (0.25, 0.4, 0.5, 0.6, 0.75)

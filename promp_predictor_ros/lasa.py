@@ -27,10 +27,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .core import ProMPLibrary, make_predictor
+from .core import METHODS, ProMPLibrary, make_predictor
 from .core.evaluation import evaluate_trajectory
 from .core.parameters import method_parameters
-from .experiments import METHODS
 
 #: Primitives of the library: five shapes that differ in start point, direction and curvature.
 LIBRARY_SHAPES = ("Angle", "CShape", "JShape", "Sine", "Sshape")

@@ -18,12 +18,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .core import PARAMETERS, LibraryFormatError, ParameterSpec, ProMPLibrary, make_predictor
+from .core import METHODS, PARAMETERS, LibraryFormatError, ParameterSpec, ProMPLibrary, make_predictor
 from .core.predictors import Prediction
 
 INPUT_TYPES = ("joint_state", "point")
 START_MODES = ("service", "first_sample", "motion")
-METHODS = tuple(PARAMETERS)
 
 #: Parameters with a fixed set of values, and what each value means.
 CHOICES = {

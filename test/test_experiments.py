@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from promp_predictor_ros.cli import main
-from promp_predictor_ros.core import PARAMETERS, make_predictor
+from promp_predictor_ros.core import METHODS, PARAMETERS, make_predictor
 from promp_predictor_ros.core.parameters import method_parameters
 from promp_predictor_ros.experiments import (
     FIGURE_2_FRACTIONS,
@@ -16,7 +16,6 @@ from promp_predictor_ros.experiments import (
     FIGURE_3_TRAJECTORIES,
     FIGURE_4_FRACTIONS,
     FIGURE_4_TRAJECTORIES,
-    METHODS,
     N_SAMPLES,
     PRIMITIVE_SHAPES,
     TR2_SHIFT,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from promp_predictor_ros.cli import main
-from promp_predictor_ros.experiments import METHODS
+from promp_predictor_ros.core import METHODS
 from promp_predictor_ros.lasa import FRACTIONS, LIBRARY_SHAPES, NOVEL_SHAPES, load_lasa, load_shape, run_benchmark
 
 SMALL = {"library_shapes": ("Angle",), "novel_shapes": ("Line",), "n_samples": 40, "train_demos": 5}

@@ -6,7 +6,7 @@
 from .basis import RBFBasis
 from .library import LibraryFormatError, ProMPLibrary
 from .metrics import mahalanobis_error, mean_distance, novelty
-from .parameters import PARAMETERS, ParameterSpec, validate_parameters
+from .parameters import METHODS, PARAMETERS, Method, ParameterSpec, validate_parameters
 from .predictors import (
     BaselinePredictor,
     LibraryPredictor,
@@ -21,6 +21,6 @@ from .promp import ProMP, fit_weights, train_promp
 __all__ = [
     "RBFBasis", "ProMP", "ProMPLibrary", "LibraryFormatError", "train_promp", "fit_weights",
     "LibraryPredictor", "BaselinePredictor", "Prediction", "make_predictor", "blend", "condition",
-    "PARAMETERS", "ParameterSpec", "validate_parameters", "parameter_defaults",
+    "METHODS", "Method", "PARAMETERS", "ParameterSpec", "validate_parameters", "parameter_defaults",
     "mean_distance", "mahalanobis_error", "novelty",
 ]

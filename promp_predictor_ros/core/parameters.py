@@ -4,11 +4,23 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from enum import StrEnum
 
 #: Forgetting factors are given per this much phase (1 % of the movement) so
 #: that a predictor behaves the same at 100 Hz and at 1 kHz: over a phase step
 #: dz the forgetting applied is ``factor ** (dz / PHASE_UNIT)``.
 PHASE_UNIT = 0.01
+
+
+class Method(StrEnum):
+    """The predictors: the paper's library method and the Dermy et al. baseline."""
+
+    LIBRARY = "library"
+    BASELINE = "baseline"
+
+
+#: Every method's name, in the order the tools report them.
+METHODS = tuple(Method)
 
 
 @dataclass(frozen=True)
@@ -81,9 +93,9 @@ _LIBRARY = (
                   "(sigma_w-hat of Eq. 11)"),
 )
 
-PARAMETERS: Mapping[str, tuple] = {
-    "library": _LIBRARY + _COMMON,
-    "baseline": _COMMON,
+PARAMETERS: Mapping[Method, tuple] = {
+    Method.LIBRARY: _LIBRARY + _COMMON,
+    Method.BASELINE: _COMMON,
 }
 
 

@@ -16,7 +16,7 @@ from scipy.linalg import lapack
 
 from .basis import RBFBasis
 from .library import ProMPLibrary
-from .parameters import PARAMETERS, PHASE_UNIT, validate_parameters
+from .parameters import PARAMETERS, PHASE_UNIT, Method, validate_parameters
 
 #: Bound on the mean diagonal of the RLS matrix P of Eq. 5 (P_0 = I) that forgetting never takes it past.
 RLS_MAX_TRACE = 1e6
@@ -512,7 +512,7 @@ def _cholesky_inverse(factor):
     return inverse_factor.T @ inverse_factor
 
 
-PREDICTORS = {"library": LibraryPredictor, "baseline": BaselinePredictor}
+PREDICTORS = {Method.LIBRARY: LibraryPredictor, Method.BASELINE: BaselinePredictor}
 
 #: How the library method's update runs: "compiled" (numba, :mod:`.compiled`), "numpy", or "auto"
 #: (compiled when numba imports). ``PROMP_PREDICTOR_KERNEL`` sets the default.
