@@ -1,13 +1,15 @@
 """The compiled kernel of the library method against its numpy code, and how a kernel is chosen."""
 
+import os
+import subprocess
 import sys
+import textwrap
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import promp_predictor_ros.core
 from promp_predictor_ros.core import ProMPLibrary, make_predictor
 from promp_predictor_ros.core.predictors import KERNEL_VARIABLE, resolve_kernel
 
@@ -98,11 +100,24 @@ def test_kernel_is_chosen_by_argument_then_environment(monkeypatch):
         make_predictor("library", library, kernel="gpu")
 
 
-def test_without_numba_auto_falls_back_to_numpy_and_compiled_says_why(monkeypatch):
-    monkeypatch.setitem(sys.modules, "numba", None)                    # import numba now raises ImportError
-    monkeypatch.delitem(sys.modules, "promp_predictor_ros.core.compiled", raising=False)
-    monkeypatch.delattr(promp_predictor_ros.core, "compiled", raising=False)
-    library = make_library(1, 2, 8, seed=3)
-    assert make_predictor("library", library, kernel="auto").kernel == "numpy"
-    with pytest.raises(ValueError, match=r"kernel=compiled needs numba, which does not import"):
-        make_predictor("library", library, kernel="compiled")
+def test_without_numba_auto_falls_back_to_numpy_and_compiled_says_why():
+    script = textwrap.dedent("""
+        import sys
+        sys.modules["numba"] = None                      # import numba now raises ImportError
+        import numpy as np
+        from promp_predictor_ros.core import ProMPLibrary, make_predictor
+        from promp_predictor_ros.core.library_method import KERNELS
+        phase = np.linspace(0.0, 1.0, 50)
+        library = ProMPLibrary.train({"a": [np.sin(3 * phase)[:, None] + s for s in (0.0, 0.1, 0.2)]}, n_basis=8)
+        print(*KERNELS, make_predictor("library", library, kernel="auto").kernel)
+        try:
+            make_predictor("library", library, kernel="compiled")
+        except ValueError as error:
+            print(error)
+    """)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                            env={**os.environ, "PROMP_PREDICTOR_KERNEL": "auto"})
+    assert result.returncode == 0, result.stderr
+    kernels, error = result.stdout.splitlines()
+    assert kernels == "numpy numpy"
+    assert error.startswith("kernel=compiled needs numba, which does not import: ")

@@ -42,20 +42,26 @@ class RBFBasis:
         ndarray, shape (T, M)
             Row t holds Psi(z_t); a scalar phase gives shape (1, M).
         """
-        z = np.asarray(phase, dtype=float).reshape(-1, 1)
-        # Squared distance in units of the variance; subtracting the row minimum
-        # before exponentiating keeps far-out phases from underflowing to 0/0.
-        psi = z - self.centers
-        psi *= psi
-        psi *= -0.5
-        psi /= self.variance
-        psi -= psi.max(axis=1, keepdims=True)
-        np.exp(psi, out=psi)
-        psi /= psi.sum(axis=1, keepdims=True)
-        return psi
+        return normalized_gaussians(phase, self.centers, self.variance)
 
     def __eq__(self, other) -> bool:
         return isinstance(other, RBFBasis) and other.n_basis == self.n_basis
 
     def __repr__(self) -> str:
         return f"RBFBasis(n_basis={self.n_basis})"
+
+
+def normalized_gaussians(phase, centers, variance) -> np.ndarray:
+    """Psi_m(z) = exp(-(z - c_m)^2 / 2h) / sum_k exp(-(z - c_k)^2 / 2h), shape (T, M) for T phases.
+
+    The exponents are shifted by their row maximum before exponentiating, which
+    keeps far-out phases from underflowing to 0/0.
+    """
+    psi = np.asarray(phase, dtype=float).reshape(-1, 1) - centers
+    psi *= psi
+    psi *= -0.5
+    psi /= variance
+    psi -= psi.max(axis=1, keepdims=True)
+    np.exp(psi, out=psi)
+    psi /= psi.sum(axis=1, keepdims=True)
+    return psi

@@ -7,23 +7,20 @@ Both take one observation at a time, ``update(phase, y)``, and return a
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import lapack
 
 from .basis import RBFBasis
 from .library import ProMPLibrary
-from .parameters import PARAMETERS, PHASE_UNIT, Method, validate_parameters
+from .library_method import KERNEL_VARIABLE, KERNELS, Kernel, LibraryArrays, resolve_kernel
+from .library_method.conditioning import blend, condition
+from .library_method.horizon import horizon_distribution
+from .parameters import PARAMETERS, Method, validate_parameters
 
-#: Bound on the mean diagonal of the RLS matrix P of Eq. 5 (P_0 = I) that forgetting never takes it past.
-RLS_MAX_TRACE = 1e6
-#: Cap on r2 (t_k - c_m) in Eq. 15: a via-point e^40 times noisier than r1 carries no information,
-#: and the cap keeps large ``noise_growth`` from overflowing.
-MAX_NOISE_EXPONENT = 40.0
-
+__all__ = ["Prediction", "LibraryPredictor", "BaselinePredictor", "PREDICTORS", "make_predictor",
+           "parameter_defaults", "blend", "condition", "resolve_kernel", "Kernel", "KERNEL_VARIABLE"]
 
 @dataclass
 class Prediction:
@@ -82,7 +79,7 @@ class Prediction:
 class _OnlinePredictor:
     """What both predictors share: parameters, input checks and the horizon grid."""
 
-    method = ""
+    method: Method
 
     def __init__(self, library: ProMPLibrary, **params):
         if not isinstance(library, ProMPLibrary):
@@ -132,9 +129,7 @@ class _OnlinePredictor:
 
     def _horizon(self, weight_mean, weight_blocks) -> tuple[np.ndarray, np.ndarray]:
         """Mean and variance (each (T, D)) on the horizon grid of the weight distribution."""
-        psi = self._horizon_basis
-        variance = np.einsum("dtm,tm->td", psi @ weight_blocks, psi)          # diag(Psi Sigma_d Psi^T)
-        return psi @ weight_mean.T, np.maximum(variance, 0.0) + self._observation_variance
+        return horizon_distribution(self._horizon_basis, self._observation_variance, weight_mean, weight_blocks)
 
     def _prediction(self, mean, variance, weight_mean, weight_blocks, contributions, scale, shift,
                     chosen) -> Prediction:
@@ -184,60 +179,34 @@ class LibraryPredictor(_OnlinePredictor):
     * Eq. 12 sums the evidence of the centers already reached (c_m <= t_k).
     """
 
-    method = "library"
+    method = Method.LIBRARY
 
     def __init__(self, library: ProMPLibrary, kernel: str | None = None, **params):
         self.kernel = resolve_kernel(kernel)
-        basis = library.basis
-        self._centers = basis.centers
-        self._center_basis = basis(basis.centers)                  # (M, M), row m = Psi(c_m)
-        blocks = library.stacked_block_covariances()
-        self._blocks = blocks                                      # (N, D, M, M)
-        # Primitive mean and variance at every center, (N, D, M).
-        means = library.stacked_means()
-        self._center_means = np.einsum("km,ndm->ndk", self._center_basis, means)
-        self._center_variances = np.einsum("km,ndml,kl->ndk", self._center_basis, blocks,
-                                           self._center_basis)
-        self._mean_moments = np.stack([means ** 2, means])         # mu^2 and mu, (2, N, D, M)
-        self._means_by_dof = np.ascontiguousarray(means.transpose(1, 0, 2))          # (D, N, M)
-        if self.kernel == "compiled":
-            self._compiled = _compiled_module()
-            self._center_cross, self._center_gram = self._compiled.center_products(self._center_basis, blocks)
+        self._kernel = KERNELS[self.kernel]
+        self._arrays = LibraryArrays(library)
         super().__init__(library, **params)
-        if self.kernel == "compiled":                            # compile, or load from numba's cache, now
-            self._compiled_update(0.0, 0.0, np.zeros(self.n_dofs))
+        if self.kernel == Kernel.COMPILED:                        # compile, or load from numba's cache, now
+            self._run_update(0.0, 0.0, np.zeros(self.n_dofs))
             self.reset()
 
     def _apply_parameters(self) -> None:
         super()._apply_parameters()
-        p = self.params
-        self._noise_base_variance = (p["noise_base"] * self._scale) ** 2             # r1 per DoF
-        self._target_variance = (p["target_noise"] * self._scale) ** 2
-        if self.kernel == "compiled":
-            self._horizon_pairs = self._compiled.basis_pair_products(self._horizon_basis)
-            self._settings = self._compiled.settings_vector(p, self.basis.variance, PHASE_UNIT, RLS_MAX_TRACE,
-                                                            MAX_NOISE_EXPONENT)
+        self._model_fields = tuple(self._arrays.model(self.params, self._horizon_basis,
+                                                         self._observation_variance))
+        self._settings_fields = tuple(self._arrays.settings(self.params))
 
     def reset(self) -> None:
         """Forget the movement so far: the next update starts a new one."""
-        n_prims, n_dofs, n_basis = self._means.shape
         self.last_phase = None
         self.n_observations = 0
-        self._rls_covariance = np.eye(n_basis)                      # P, Eq. 5 (P_0 = I)
-        self._target_weights = np.zeros((n_dofs, n_basis))         # w-hat, Eq. 5 (w_0 = 0)
-        self._confidence_sum = np.zeros(n_basis)                    # numerator of Eq. 6
-        # Information form of the (u, v) RLS: R theta = q, prior theta_0 = (1, 0) with information
-        # diag(range^2, 1), so that the prior weighs a unit of scale like a range of shift.
-        self._fit_information = np.zeros((n_prims, n_dofs, 2, 2))
-        self._fit_information[..., 0, 0] = self._scale ** 2
-        self._fit_information[..., 1, 1] = 1.0
-        self._fit_vector = np.zeros((n_prims, n_dofs, 2))
-        self._fit_vector[..., 0] = self._scale ** 2
+        self._state = self._arrays.new_state()
+        self._state_fields = tuple(self._state)
 
     @property
     def target_weights(self) -> np.ndarray:
         """The online estimate w-hat of the observed trajectory's weights (Eq. 5), shape (D, M)."""
-        return self._target_weights.copy()
+        return self._state.target_weights.copy()
 
     def update(self, phase, y) -> Prediction:
         """Feed one observation ``y`` (D,) at ``phase`` and return the new prediction."""
@@ -245,110 +214,14 @@ class LibraryPredictor(_OnlinePredictor):
         step = 0.0 if self.last_phase is None else phase - self.last_phase
         self.last_phase = phase
         self.n_observations += 1
-        if self.kernel == "compiled":
-            return self._compiled_update(phase, step, y)
-        return self._numpy_update(phase, step, y)
+        return self._run_update(phase, step, y)
 
-    def _compiled_update(self, phase, step, y) -> Prediction:
-        n_prims, n_dofs, n_basis = self._means.shape
-        horizon = len(self.horizon_phase)
-        scale, shift = np.empty((n_prims, n_dofs)), np.empty((n_prims, n_dofs))
-        contributions = np.empty(n_prims)
-        weight_mean, weight_blocks = np.empty((n_dofs, n_basis)), np.empty((n_dofs, n_basis, n_basis))
-        mean, variance = np.empty((horizon, n_dofs)), np.empty((horizon, n_dofs))
-        self._compiled.library_step(
-            phase, step, y, self._settings, self._centers, self._center_basis, self._means, self._blocks,
-            self._center_means, self._center_variances, self._center_cross, self._center_gram,
-            self._horizon_basis, self._horizon_pairs, self._scale, self._noise_base_variance,
-            self._target_variance, self._observation_variance,
-            self._rls_covariance, self._target_weights, self._confidence_sum, self._fit_information,
-            self._fit_vector,
-            scale, shift, contributions, weight_mean, weight_blocks, mean, variance)
-        return self._prediction(mean, variance, weight_mean, weight_blocks, contributions, scale, shift, None)
-
-    def _numpy_update(self, phase, step, y) -> Prediction:
-        p = self.params
-        psi = self.basis(phase)[0]                                  # (M,)
-
-        # Eq. 5: RLS with forgetting for the target weights (one P for all DoFs). Forgetting is
-        # limited so that trace(P) stays within RLS_MAX_TRACE * M (trace(P - g p^T) <= trace(P)):
-        # P cannot wind up in the directions of basis functions the movement has not reached yet,
-        # nor explode after a long gap between samples.
-        forgetting = min(1.0, max(p["forgetting_factor"] ** (step / PHASE_UNIT),
-                                  self._rls_covariance.trace() / (RLS_MAX_TRACE * len(psi))))
-        p_psi = self._rls_covariance @ psi
-        gain = p_psi / (forgetting + psi @ p_psi)
-        updated = self._rls_covariance - np.outer(gain, p_psi)
-        self._rls_covariance = (0.5 / forgetting) * (updated + updated.T)          # kept exactly symmetric
-        residual = y - self._target_weights @ psi
-        self._target_weights += residual[:, None] * gain            # P_k Psi^T equals the gain
-        target_weights = self._target_weights                       # (D, M)
-
-        # Eq. 6: confidence; Eq. 7: approach, decaying on both sides of t_k.
-        self._confidence_sum += psi
-        confidence = self._confidence_sum / self._confidence_sum.sum()
-        approach = confidence * np.exp(-p["approach_decay"] * np.abs(phase - self._centers))
-
-        # Eq. 8: rows b_m (u mu_m + v - w-hat_m), h1 (u E[X_n(t_k)] + v - o), h2 (u - scale_penalty_target),
-        # accumulated with forgetting into the normal equations of every (n, d).
-        means = self._means                                         # (N, D, M)
-        expected_now = means @ psi                                  # E[X_n(t_k)], (N, D)
-        b2 = approach ** 2
-        # h2 is made unit-free by the DoF's range: a unit of scale costs as much as a range of value.
-        h1, h2 = p["continuity_weight"] ** 2, (p["scale_penalty"] * self._scale) ** 2
-        squares, sums = self._mean_moments @ b2                    # sum_m b_m^2 mu_m^2, sum_m b_m^2 mu_m, (N, D)
-        products = (self._means_by_dof @ (b2 * target_weights)[..., None])[..., 0].T   # sum_m b_m^2 mu_m w-hat_m
-        continuity = h1 * expected_now
-        gram = np.empty_like(self._fit_information)
-        gram[..., 0, 0] = squares + continuity * expected_now + h2
-        gram[..., 0, 1] = gram[..., 1, 0] = sums + continuity
-        gram[..., 1, 1] = b2.sum() + h1
-        rhs = np.empty_like(self._fit_vector)
-        rhs[..., 0] = products + continuity * y + h2 * p["scale_penalty_target"]
-        rhs[..., 1] = target_weights @ b2 + h1 * y
-        fit_forgetting = p["fit_forgetting_factor"] ** (step / PHASE_UNIT)
-        weight = step / PHASE_UNIT
-        self._fit_information = fit_forgetting * self._fit_information + weight * gram
-        self._fit_vector = fit_forgetting * self._fit_vector + weight * rhs
-        scale, shift = _solve_2x2(self._fit_information, self._fit_vector)   # (N, D) each
-
-        # Eq. 9 at the centers; Eqs. 10-11: likelihood of the target values there.
-        target_values = target_weights @ self._center_basis.T       # Psi(c_m) w-hat, (D, M)
-        fitted_mean = scale[..., None] * self._center_means + shift[..., None]
-        fitted_variance = scale[..., None] ** 2 * self._center_variances + self._target_variance[:, None]
-        # The log-likelihood up to its constant -D M log(2 pi) / 2, which the normalization over n removes.
-        misfit = target_values - fitted_mean
-        misfit *= misfit
-        misfit /= fitted_variance
-        misfit += np.log(fitted_variance)
-        log_likelihood = -0.5 * misfit.sum(axis=1)
-        # Eq. 10 with the prior p(X'_n): Gaussian in (u_n - 1) and v_n over the DoFs.
-        log_prior = -0.5 * (((scale - 1.0) / p["scale_prior_std"]) ** 2
-                            + (shift / (p["shift_prior_std"] * self._scale)) ** 2).sum(axis=1)
-        log_posterior = log_likelihood + log_prior[:, None]
-        log_posterior -= log_posterior.max(axis=0, keepdims=True)
-        posterior = np.exp(log_posterior)
-        posterior /= posterior.sum(axis=0, keepdims=True)          # (N, M)
-
-        # Eq. 12: contributions, with the evidence of the centers already reached only: ahead of
-        # t_k, w-hat is the RLS extrapolation towards w_0 = 0, not an observation.
-        past = self._centers <= phase
-        contributions = posterior @ (approach * past if past.any() else approach)
-        contributions /= contributions.sum()
-
-        blend_mean, blend_cov = blend(contributions, scale, shift, means, self._blocks)
-
-        # Eq. 15: condition on the past target values at c_m <= t_k (noise r1 e^{r2 (t_k - c_m)})
-        # and on the last observation.
-        rows = np.vstack([self._center_basis[past], psi[None, :]])               # (K, M)
-        noise = np.empty((self.n_dofs, len(rows)))
-        growth = np.minimum(p["noise_growth"] * (phase - self._centers[past]), MAX_NOISE_EXPONENT)
-        noise[:, :-1] = self._noise_base_variance[:, None] * np.exp(growth)[None, :]
-        noise[:, -1] = self._observation_variance
-        values = np.concatenate([target_values[:, past], y[:, None]], axis=1)
-        weight_mean, weight_blocks = condition(blend_mean, blend_cov, rows, values, noise)
-        return self._prediction(*self._horizon(weight_mean, weight_blocks), weight_mean, weight_blocks,
-                                contributions, scale, shift, None)
+    def _run_update(self, phase, step, y) -> Prediction:
+        output = self._arrays.new_output(len(self.horizon_phase))
+        self._kernel.update_from_fields(self._model_fields, self._settings_fields, self._state_fields,
+                                        tuple(output), phase, step, y)
+        return self._prediction(output.horizon_mean, output.horizon_variance, output.weight_mean,
+                                output.weight_covariance, output.contributions, output.scale, output.shift, None)
 
 
 class BaselinePredictor(_OnlinePredictor):
@@ -363,9 +236,9 @@ class BaselinePredictor(_OnlinePredictor):
     gain form, so its cost grows with the number of samples as the original's.
     """
 
-    method = "baseline"
+    method = Method.BASELINE
     #: The baseline has only its numpy code (its cost is the point of the comparison).
-    kernel = "numpy"
+    kernel = Kernel.NUMPY
 
     def __init__(self, library: ProMPLibrary, **params):
         self._precisions = np.linalg.inv(library.stacked_covariances())   # Sigma_w^-1 per primitive
@@ -419,93 +292,6 @@ class BaselinePredictor(_OnlinePredictor):
                                 np.ones((n_prims, n_dofs)), np.zeros((n_prims, n_dofs)), chosen)
 
 
-def blend(contributions, scale, shift, means, blocks):
-    """Eqs. 13-14: the weighted sum of the scaled and shifted primitives, per DoF.
-
-    Parameters
-    ----------
-    contributions : ndarray, shape (N,)
-        d_n.
-    scale, shift : ndarray, shape (N, D)
-        u_n and v_n per DoF.
-    means : ndarray, shape (N, D, M)
-        Primitive weight means.
-    blocks : ndarray, shape (N, D, M, M)
-        Per-DoF blocks of the primitive weight covariances.
-
-    Returns
-    -------
-    mean : ndarray, shape (D, M)
-        mu_f = sum_n d_n (u_n mu_n + v_n) (a shift v in weights is a shift v in value).
-    covariance : ndarray, shape (D, M, M)
-        Sigma_f = sum_n (d_n u_n)^2 Sigma_n.
-    """
-    mean = np.einsum("n,ndm->dm", contributions, scale[..., None] * means + shift[..., None])
-    covariance = np.einsum("nd,ndmk->dmk", (contributions[:, None] * scale) ** 2, blocks)
-    return mean, covariance
-
-
-def condition(mean, covariance, rows, values, noise):
-    """Eq. 2 with several via-points, batched over DoFs.
-
-    Parameters
-    ----------
-    mean : ndarray, shape (D, M)
-    covariance : ndarray, shape (D, M, M)
-    rows : ndarray, shape (K, M)
-        Basis rows Psi of the via-points (shared by all DoFs); a zero row is
-        no observation.
-    values : ndarray, shape (D, K)
-    noise : ndarray, shape (D, K)
-        Variance of each via-point (Sigma_y diagonal).
-
-    Returns
-    -------
-    mean, covariance : the posterior, shapes (D, M) and (D, M, M).
-
-    Notes
-    -----
-    K = Sigma Psi^T (Sigma_y + Psi Sigma Psi^T)^-1, mu' = mu + K (y - Psi mu),
-    Sigma' = Sigma - K Psi Sigma, computed with the Cholesky factor L of the
-    innovation S = Sigma_y + Psi Sigma Psi^T (S is positive definite: Sigma_y is).
-    """
-    cross = rows @ covariance                                      # Psi Sigma, (D, K, M)
-    innovation = cross @ rows.T                                    # Psi Sigma Psi^T, (D, K, K)
-    innovation.reshape(len(innovation), -1)[:, ::len(rows) + 1] += noise      # + Sigma_y on the diagonals
-    # S = L L^T; with A = L^-1 Psi Sigma and a = L^-1 (y - Psi mu): mu' = mu + A^T a, Sigma' = Sigma - A^T A.
-    inverse_factor = _inverse_cholesky_factors(innovation)
-    whitened = inverse_factor @ cross                              # A, (D, K, M)
-    residual = inverse_factor @ (values - mean @ rows.T)[..., None]        # a, (D, K, 1)
-    whitened_t = np.swapaxes(whitened, 1, 2)
-    posterior_mean = mean + (whitened_t @ residual)[..., 0]
-    posterior_cov = covariance - whitened_t @ whitened
-    return posterior_mean, 0.5 * (posterior_cov + np.swapaxes(posterior_cov, 1, 2))
-
-
-def _inverse_cholesky_factors(matrices):
-    """L^-1 for each symmetric positive definite matrix S = L L^T of a stack (B, K, K).
-
-    numpy factors the whole stack in one call; LAPACK's triangular inverse
-    (dtrtri) then takes a fraction of the time of a general solve.
-    """
-    factors = np.linalg.cholesky(matrices)
-    inverses = np.empty_like(factors)
-    for i, factor in enumerate(factors):
-        inverses[i], info = lapack.dtrtri(factor, lower=1)
-        if info != 0:
-            raise np.linalg.LinAlgError(f"singular Cholesky factor (dtrtri info {info})")
-    return inverses
-
-
-def _solve_2x2(matrix, vector):
-    """Solve the stacked 2x2 systems matrix @ x = vector; returns the two components."""
-    a, b, c, d = matrix[..., 0, 0], matrix[..., 0, 1], matrix[..., 1, 0], matrix[..., 1, 1]
-    det = a * d - b * c
-    first = (d * vector[..., 0] - b * vector[..., 1]) / det
-    second = (a * vector[..., 1] - c * vector[..., 0]) / det
-    return first, second
-
-
 def _cholesky_inverse(factor):
     """Inverse of L L^T from its Cholesky factor L."""
     inverse_factor = np.linalg.solve(factor, np.eye(len(factor)))
@@ -513,36 +299,6 @@ def _cholesky_inverse(factor):
 
 
 PREDICTORS = {Method.LIBRARY: LibraryPredictor, Method.BASELINE: BaselinePredictor}
-
-#: How the library method's update runs: "compiled" (numba, :mod:`.compiled`), "numpy", or "auto"
-#: (compiled when numba imports). ``PROMP_PREDICTOR_KERNEL`` sets the default.
-KERNELS = ("auto", "compiled", "numpy")
-KERNEL_VARIABLE = "PROMP_PREDICTOR_KERNEL"
-
-
-def _compiled_module():
-    from . import compiled
-
-    return compiled
-
-
-def resolve_kernel(kernel: str | None = None) -> str:
-    """The kernel ``kernel`` (None: ``$PROMP_PREDICTOR_KERNEL``, else "auto") stands for: "compiled" or "numpy"."""
-    source = "kernel"
-    if kernel is None:
-        kernel, source = os.environ.get(KERNEL_VARIABLE, "auto"), KERNEL_VARIABLE
-    if kernel not in KERNELS:
-        raise ValueError(f"{source} must be one of {', '.join(KERNELS)}, got {kernel!r}")
-    if kernel == "numpy":
-        return kernel
-    try:
-        _compiled_module()
-    except ImportError as error:
-        if kernel == "compiled":
-            raise ValueError(f"{source}=compiled needs numba, which does not import: {error}") from None
-        return "numpy"
-    return "compiled"
-
 
 def make_predictor(method: str, library: ProMPLibrary, kernel: str | None = None, **params):
     """Build the predictor for ``method`` ('library' or 'baseline') with ``params``.
@@ -552,7 +308,7 @@ def make_predictor(method: str, library: ProMPLibrary, kernel: str | None = None
     """
     if method not in PREDICTORS:
         raise ValueError(f"unknown method {method!r} (use one of: {', '.join(PREDICTORS)})")
-    if method == "library":
+    if method == Method.LIBRARY:
         return LibraryPredictor(library, kernel=kernel, **params)
     return PREDICTORS[method](library, **params)
 

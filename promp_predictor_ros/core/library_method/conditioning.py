@@ -1,0 +1,230 @@
+"""Eqs. 13-15: the blend of the fitted primitives, conditioned on the recent target values and on y.
+
+Eqs. 13-14 blend, per DoF, mu_f = sum_n d_n (u_n mu_n + v_n) and
+Sigma_f = sum_n (d_n u_n)^2 Sigma_n. Eq. 15 conditions the blend (Eq. 2 with
+several via-points) on the target values Psi(c_m) w-hat at the centers already
+reached, each with the variance r1 e^{r2 (t_k - c_m)} that grows with its age,
+and on the last observation y with the observation noise.
+
+The compiled twin forms the rows at the centers from the precomputed
+Psi_c Sigma_n and Psi_c Sigma_n Psi_c^T, whose blends are sums over the
+primitives, and solves with a forward substitution; the numpy one inverts the
+Cholesky factors of the innovations with LAPACK's dtrtri. Both are exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import lapack
+
+from .contributions import reached_centers
+from .twins import compiled_twin
+
+
+def blend(contributions, scale, shift, means, blocks):
+    """Eqs. 13-14: the weighted sum of the scaled and shifted primitives, per DoF.
+
+    Parameters
+    ----------
+    contributions : ndarray, shape (N,)
+        d_n.
+    scale, shift : ndarray, shape (N, D)
+        u_n and v_n per DoF.
+    means : ndarray, shape (N, D, M)
+        Primitive weight means.
+    blocks : ndarray, shape (N, D, M, M)
+        Per-DoF blocks of the primitive weight covariances.
+
+    Returns
+    -------
+    mean : ndarray, shape (D, M)
+        mu_f = sum_n d_n (u_n mu_n + v_n) (a shift v in weights is a shift v in value).
+    covariance : ndarray, shape (D, M, M)
+        Sigma_f = sum_n (d_n u_n)^2 Sigma_n.
+    """
+    # Eq. 13: mu_f = sum_n d_n (u_n mu_n + v_n)
+    mean = np.einsum("n,ndm->dm", contributions, scale[..., None] * means + shift[..., None])
+    # Eq. 14: Sigma_f = sum_n (d_n u_n)^2 Sigma_n
+    covariance = np.einsum("nd,ndmk->dmk", (contributions[:, None] * scale) ** 2, blocks)
+    return mean, covariance
+
+
+def condition(mean, covariance, rows, values, noise):
+    """Eq. 2 with several via-points, batched over DoFs.
+
+    Parameters
+    ----------
+    mean : ndarray, shape (D, M)
+    covariance : ndarray, shape (D, M, M)
+    rows : ndarray, shape (K, M)
+        Basis rows Psi of the via-points (shared by all DoFs); a zero row is
+        no observation.
+    values : ndarray, shape (D, K)
+    noise : ndarray, shape (D, K)
+        Variance of each via-point (Sigma_y diagonal).
+
+    Returns
+    -------
+    mean, covariance : the posterior, shapes (D, M) and (D, M, M).
+
+    Notes
+    -----
+    K = Sigma Psi^T (Sigma_y + Psi Sigma Psi^T)^-1, mu' = mu + K (y - Psi mu),
+    Sigma' = Sigma - K Psi Sigma, computed with the Cholesky factor L of the
+    innovation S = Sigma_y + Psi Sigma Psi^T (S is positive definite: Sigma_y is).
+    """
+    cross = rows @ covariance                                      # Psi Sigma, (D, K, M)
+    # S = Sigma_y + Psi Sigma Psi^T
+    innovation = cross @ rows.T
+    innovation.reshape(len(innovation), -1)[:, ::len(rows) + 1] += noise
+    # S = L L^T; A = L^-1 Psi Sigma and a = L^-1 (y - Psi mu)
+    inverse_factor = _inverse_cholesky_factors(innovation)
+    whitened = inverse_factor @ cross                              # A, (D, K, M)
+    residual = inverse_factor @ (values - mean @ rows.T)[..., None]        # a, (D, K, 1)
+    whitened_t = np.swapaxes(whitened, 1, 2)
+    # mu' = mu + A^T a, Sigma' = Sigma - A^T A (symmetrized)
+    posterior_mean = mean + (whitened_t @ residual)[..., 0]
+    posterior_cov = covariance - whitened_t @ whitened
+    return posterior_mean, 0.5 * (posterior_cov + np.swapaxes(posterior_cov, 1, 2))
+
+
+def _inverse_cholesky_factors(matrices):
+    """L^-1 for each symmetric positive definite matrix S = L L^T of a stack (B, K, K).
+
+    numpy factors the whole stack in one call; LAPACK's triangular inverse
+    (dtrtri) then takes a fraction of the time of a general solve.
+    """
+    factors = np.linalg.cholesky(matrices)
+    inverses = np.empty_like(factors)
+    for i, factor in enumerate(factors):
+        inverses[i], info = lapack.dtrtri(factor, lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"singular Cholesky factor (dtrtri info {info})")
+    return inverses
+
+
+def blend_and_condition(model, settings, phase, psi, y, target_values, contributions, scale, shift,
+                        weight_mean, weight_covariance):
+    """Write the conditioned blend's weight mean (D, M) and covariance blocks (D, M, M)."""
+    blend_mean, blend_cov = blend(contributions, scale, shift, model.means, model.blocks)
+    past = model.centers <= phase
+    # The via-points: Psi(c_m) for c_m <= t_k, then Psi(t_k).
+    rows = np.vstack([model.center_basis[past], psi[None, :]])               # (K, M)
+    # Eq. 15: variance r1 e^{r2 (t_k - c_m)} at the centers, Sigma_y at y
+    noise = np.empty((len(y), len(rows)))
+    growth = np.minimum(settings.noise_growth * (phase - model.centers[past]), settings.max_noise_exponent)
+    noise[:, :-1] = model.noise_base_variance[:, None] * np.exp(growth)[None, :]
+    noise[:, -1] = model.observation_variance
+    values = np.concatenate([target_values[:, past], y[:, None]], axis=1)
+    weight_mean[:], weight_covariance[:] = condition(blend_mean, blend_cov, rows, values, noise)
+
+
+@compiled_twin
+def blend_and_condition_compiled(model, settings, phase, psi, y, target_values, contributions, scale, shift,
+                                 weight_mean, weight_covariance):
+    """Write the conditioned blend's weight mean (D, M) and covariance blocks (D, M, M)."""
+    n_prims, n_dofs, n_basis = model.means.shape
+    n_past = reached_centers(model.centers, phase)
+    n_rows = n_past + 1
+    # Eq. 15: r2 (t_k - c_m), capped
+    noise_growth = np.minimum(settings.noise_growth * (phase - model.centers[:n_past]),
+                              settings.max_noise_exponent)
+    # Explicit loops: numba allocates a temporary for every array expression.
+    blend_mean = np.empty(n_basis)
+    blend_cov = np.empty((n_basis, n_basis))
+    cross = np.empty((n_rows, n_basis))                             # Psi Sigma_f, then L^-1 Psi Sigma_f
+    innovation = np.empty((n_rows, n_rows))                         # Psi Sigma_f Psi^T + Sigma_y
+    residual = np.empty(n_rows)
+    factor = np.zeros((n_rows, n_rows))
+    for d in range(n_dofs):
+        blend_mean[:] = 0.0
+        blend_cov[:, :] = 0.0
+        cross[:, :] = 0.0
+        innovation[:, :] = 0.0
+        for n in range(n_prims):
+            mean_scale = contributions[n] * scale[n, d]
+            mean_shift = contributions[n] * shift[n, d]
+            coefficient = mean_scale * mean_scale
+            for m in range(n_basis):
+                # Eq. 13: mu_f = sum_n d_n (u_n mu_n + v_n)
+                blend_mean[m] += mean_scale * model.means[n, d, m] + mean_shift
+                # Eq. 14: Sigma_f = sum_n (d_n u_n)^2 Sigma_n
+                for k in range(n_basis):
+                    blend_cov[m, k] += coefficient * model.blocks[n, d, m, k]
+            # Psi_c Sigma_f and Psi_c Sigma_f Psi_c^T at the reached centers, as sums over n
+            for i in range(n_past):
+                for k in range(n_basis):
+                    cross[i, k] += coefficient * model.center_cross[n, d, i, k]
+                for j in range(n_past):
+                    innovation[i, j] += coefficient * model.center_gram[n, d, i, j]
+        # The row of y: Psi(t_k) Sigma_f and its products with every row
+        for k in range(n_basis):
+            total = 0.0
+            for m in range(n_basis):
+                total += psi[m] * blend_cov[m, k]
+            cross[n_past, k] = total
+        for i in range(n_rows):
+            total = 0.0
+            for k in range(n_basis):
+                total += cross[i, k] * psi[k]
+            innovation[i, n_past] = innovation[n_past, i] = total
+        # S = Psi Sigma_f Psi^T + Sigma_y: r1 e^{r2 (t_k - c_m)} at the centers, Sigma_y at y
+        for i in range(n_past):
+            innovation[i, i] += model.noise_base_variance[d] * np.exp(noise_growth[i])
+        innovation[n_past, n_past] += model.observation_variance[d]
+        # y - Psi mu_f
+        for i in range(n_past):
+            total = 0.0
+            for m in range(n_basis):
+                total += model.center_basis[i, m] * blend_mean[m]
+            residual[i] = target_values[d, i] - total
+        total = 0.0
+        for m in range(n_basis):
+            total += psi[m] * blend_mean[m]
+        residual[n_past] = y[d] - total
+        # S = L L^T; A = L^-1 Psi Sigma_f and a = L^-1 (y - Psi mu_f) by forward substitution
+        cholesky_factor(innovation, factor)
+        for i in range(n_rows):
+            for j in range(i):
+                coefficient = factor[i, j]
+                for k in range(n_basis):
+                    cross[i, k] -= coefficient * cross[j, k]
+                residual[i] -= coefficient * residual[j]
+            inverse_pivot = 1.0 / factor[i, i]
+            for k in range(n_basis):
+                cross[i, k] *= inverse_pivot
+            residual[i] *= inverse_pivot
+        # mu' = mu_f + A^T a
+        for m in range(n_basis):
+            total = 0.0
+            for i in range(n_rows):
+                total += residual[i] * cross[i, m]
+            weight_mean[d, m] = blend_mean[m] + total
+        # Sigma' = Sigma_f - A^T A (symmetrized)
+        explained = cross.T @ cross
+        for m in range(n_basis):
+            for k in range(m, n_basis):
+                value = 0.5 * ((blend_cov[m, k] - explained[m, k]) + (blend_cov[k, m] - explained[k, m]))
+                weight_covariance[d, m, k] = weight_covariance[d, k, m] = value
+
+
+@compiled_twin
+def cholesky_factor(matrix, factor):
+    """Write the lower Cholesky factor of the symmetric positive definite ``matrix`` into ``factor``.
+
+    Only the lower triangle of ``factor`` is written (its upper one stays as it is).
+    """
+    size = matrix.shape[0]
+    for j in range(size):
+        total = matrix[j, j]
+        for k in range(j):
+            total -= factor[j, k] * factor[j, k]
+        if not total > 0.0:
+            raise np.linalg.LinAlgError("the innovation matrix of Eq. 15 is not positive definite")
+        pivot = np.sqrt(total)
+        factor[j, j] = pivot
+        for i in range(j + 1, size):
+            total = matrix[i, j]
+            for k in range(j):
+                total -= factor[i, k] * factor[j, k]
+            factor[i, j] = total / pivot

@@ -1,0 +1,86 @@
+"""Eqs. 9-12: how much each fitted primitive explains the observed trajectory, d_n.
+
+The target values Psi(c_m) w-hat at the centers are scored under each fitted
+primitive u_n X_n + v_n (Eq. 9) with the variance of Eq. 11, the prior p(X'_n)
+of Eq. 10 is a Gaussian on (u_n - 1, v_n), the posterior is normalized over the
+primitives at each center, and Eq. 12 sums it over the centers already reached
+(c_m <= t_k; ahead of t_k w-hat is the RLS extrapolation towards w_0 = 0, not
+an observation), weighted by the approach coefficients. For D > 1 the
+log-likelihoods of the DoFs add.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .twins import compiled_twin
+
+
+def primitive_contributions(model, settings, state, phase, approach, scale, shift, target_values, contributions):
+    """Write Psi(c_m) w-hat (D, M) into ``target_values`` and d_n (N,) into ``contributions``."""
+    target_values[:] = state.target_weights @ model.center_basis.T
+    # Eq. 9 at the centers: u_n Psi(c_m) mu_n + v_n; Eq. 11: u_n^2 Psi(c_m) Sigma_n Psi(c_m)^T + sigma_w-hat^2
+    fitted_mean = scale[..., None] * model.center_means + shift[..., None]
+    fitted_variance = scale[..., None] ** 2 * model.center_variances + model.target_variance[:, None]
+    # log N(Psi(c_m) w-hat | fitted mean, fitted variance) summed over the DoFs, up to its constant
+    misfit = target_values - fitted_mean
+    misfit *= misfit
+    misfit /= fitted_variance
+    misfit += np.log(fitted_variance)
+    log_likelihood = -0.5 * misfit.sum(axis=1)
+    # Eq. 10: log p(X'_n) = -((u_n - 1) / scale_prior_std)^2 / 2 - (v_n / (shift_prior_std range))^2 / 2
+    log_prior = -0.5 * (((scale - 1.0) / settings.scale_prior_std) ** 2
+                        + (shift / (settings.shift_prior_std * model.data_scale)) ** 2).sum(axis=1)
+    # Eq. 10: p(X'_n | w-hat_m) = p(w-hat_m | X'_n) p(X'_n) / sum_j p(w-hat_m | X'_j) p(X'_j)
+    log_posterior = log_likelihood + log_prior[:, None]
+    log_posterior -= log_posterior.max(axis=0, keepdims=True)
+    posterior = np.exp(log_posterior)
+    posterior /= posterior.sum(axis=0, keepdims=True)              # (N, M)
+    # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n
+    past = model.centers <= phase
+    contributions[:] = posterior @ (approach * past if past.any() else approach)
+    contributions /= contributions.sum()
+
+
+@compiled_twin
+def primitive_contributions_compiled(model, settings, state, phase, approach, scale, shift, target_values,
+                                     contributions):
+    """Write Psi(c_m) w-hat (D, M) into ``target_values`` and d_n (N,) into ``contributions``."""
+    n_prims, n_dofs = scale.shape
+    n_basis = approach.size
+    target_values[:, :] = state.target_weights @ model.center_basis.T
+    log_posterior = np.zeros((n_prims, n_basis))
+    for n in range(n_prims):
+        log_prior = 0.0
+        for d in range(n_dofs):
+            # Eq. 10: ((u_n - 1) / scale_prior_std)^2 + (v_n / (shift_prior_std range))^2
+            scale_error = (scale[n, d] - 1.0) / settings.scale_prior_std
+            shift_error = shift[n, d] / (settings.shift_prior_std * model.data_scale[d])
+            log_prior += scale_error * scale_error + shift_error * shift_error
+            for m in range(n_basis):
+                # Eq. 11: u_n^2 Psi(c_m) Sigma_n Psi(c_m)^T + sigma_w-hat^2; Eq. 9: u_n Psi(c_m) mu_n + v_n
+                variance = scale[n, d] ** 2 * model.center_variances[n, d, m] + model.target_variance[d]
+                misfit = target_values[d, m] - (scale[n, d] * model.center_means[n, d, m] + shift[n, d])
+                log_posterior[n, m] += misfit * misfit / variance + np.log(variance)
+        log_posterior[n] = -0.5 * log_posterior[n] - 0.5 * log_prior
+    # Eq. 10: p(X'_n | w-hat_m) = p(w-hat_m | X'_n) p(X'_n) / sum_j p(w-hat_m | X'_j) p(X'_j)
+    for m in range(n_basis):
+        column = log_posterior[:, m]
+        column = np.exp(column - column.max())
+        log_posterior[:, m] = column / column.sum()                 # now the posterior, (N, M)
+    # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n (the centers are sorted)
+    n_past = reached_centers(model.centers, phase)
+    evidence = approach.copy()
+    if n_past > 0:
+        evidence[n_past:] = 0.0
+    contributions[:] = log_posterior @ evidence
+    contributions /= contributions.sum()
+
+
+@compiled_twin
+def reached_centers(centers, phase):
+    """How many of the sorted ``centers`` are at or before ``phase``."""
+    n_past = 0
+    while n_past < centers.size and centers[n_past] <= phase:
+        n_past += 1
+    return n_past

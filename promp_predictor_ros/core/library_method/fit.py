@@ -1,0 +1,86 @@
+"""Eq. 8: every primitive fitted to the observed trajectory by a scale u_n and a shift v_n per DoF.
+
+The fit is a recursive least squares in information form, R theta = q with
+theta = (u, v), over the rows b_m (u mu_m + v - w-hat_m) at the centers,
+h1 (u E[X_n(t_k)] + v - o) for continuity with the last observation o, and
+h2 (u - scale_penalty_target), the soft constraint on u. Each sample adds its
+rows weighted by the phase it covers, after forgetting the old ones per
+``phase_unit`` of phase. h2 is multiplied by the DoF's range, so that a unit
+of scale costs as much as a range of value.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .twins import compiled_twin
+
+
+def fit_scale_shift(model, settings, state, psi, approach, step, y, scale, shift):
+    """Add this sample's rows to ``state.fit_information``/``fit_vector``; write u_n, v_n (N, D)."""
+    expected_now = model.means @ psi                                # E[X_n(t_k)], (N, D)
+    squared_approach = approach ** 2
+    h1, h2 = settings.continuity_weight ** 2, (settings.scale_penalty * model.data_scale) ** 2
+    # sum_m b_m^2 mu_m^2, sum_m b_m^2 mu_m and sum_m b_m^2 mu_m w-hat_m, each (N, D)
+    squares, sums = model.mean_moments @ squared_approach
+    products = (model.means_by_dof @ (squared_approach * state.target_weights)[..., None])[..., 0].T
+    continuity = h1 * expected_now
+    # The normal equations of the rows: R_k = sum of [u-u, u-v; v-u, v-v] products, q_k likewise.
+    gram = np.empty_like(state.fit_information)
+    gram[..., 0, 0] = squares + continuity * expected_now + h2
+    gram[..., 0, 1] = gram[..., 1, 0] = sums + continuity
+    gram[..., 1, 1] = squared_approach.sum() + h1
+    rhs = np.empty_like(state.fit_vector)
+    rhs[..., 0] = products + continuity * y + h2 * settings.scale_penalty_target
+    rhs[..., 1] = state.target_weights @ squared_approach + h1 * y
+    # R <- mu R + (dz / phase_unit) R_k and q likewise, mu = fit_forgetting_factor^(dz / phase_unit)
+    fit_forgetting = settings.fit_forgetting_factor ** (step / settings.phase_unit)
+    weight = step / settings.phase_unit
+    state.fit_information[:] = fit_forgetting * state.fit_information + weight * gram
+    state.fit_vector[:] = fit_forgetting * state.fit_vector + weight * rhs
+    # (u, v) = R^-1 q, by Cramer's rule
+    information, vector = state.fit_information, state.fit_vector
+    a, b, c, d = information[..., 0, 0], information[..., 0, 1], information[..., 1, 0], information[..., 1, 1]
+    determinant = a * d - b * c
+    scale[:] = (d * vector[..., 0] - b * vector[..., 1]) / determinant
+    shift[:] = (a * vector[..., 1] - c * vector[..., 0]) / determinant
+
+
+@compiled_twin
+def fit_scale_shift_compiled(model, settings, state, psi, approach, step, y, scale, shift):
+    """Add this sample's rows to ``state.fit_information``/``fit_vector``; write u_n, v_n (N, D)."""
+    n_prims, n_dofs = scale.shape
+    squared_approach = approach * approach
+    h1 = settings.continuity_weight ** 2
+    # mu = fit_forgetting_factor^(dz / phase_unit); the rows weigh dz / phase_unit
+    fit_forgetting = settings.fit_forgetting_factor ** (step / settings.phase_unit)
+    weight = step / settings.phase_unit
+    approach_total = squared_approach.sum()
+    for d in range(n_dofs):
+        h2 = (settings.scale_penalty * model.data_scale[d]) ** 2
+        weighted_targets = squared_approach * state.target_weights[d]
+        target_sum = weighted_targets.sum()
+        for n in range(n_prims):
+            mean = model.means[n, d]
+            expected_now = mean @ psi                               # E[X_n(t_k)]
+            # sum_m b_m^2 mu_m^2, sum_m b_m^2 mu_m and sum_m b_m^2 mu_m w-hat_m
+            squares = (mean * mean) @ squared_approach
+            sums = mean @ squared_approach
+            products = mean @ weighted_targets
+            continuity = h1 * expected_now
+            information = state.fit_information[n, d]
+            vector = state.fit_vector[n, d]
+            # R <- mu R + (dz / phase_unit) R_k and q likewise
+            off_diagonal = fit_forgetting * information[0, 1] + weight * (sums + continuity)
+            information[0, 0] = fit_forgetting * information[0, 0] + weight * (
+                squares + continuity * expected_now + h2)
+            information[0, 1] = off_diagonal
+            information[1, 0] = off_diagonal
+            information[1, 1] = fit_forgetting * information[1, 1] + weight * (approach_total + h1)
+            vector[0] = fit_forgetting * vector[0] + weight * (
+                products + continuity * y[d] + h2 * settings.scale_penalty_target)
+            vector[1] = fit_forgetting * vector[1] + weight * (target_sum + h1 * y[d])
+            # (u, v) = R^-1 q, by Cramer's rule
+            determinant = information[0, 0] * information[1, 1] - information[0, 1] * information[1, 0]
+            scale[n, d] = (information[1, 1] * vector[0] - information[0, 1] * vector[1]) / determinant
+            shift[n, d] = (information[0, 0] * vector[1] - information[1, 0] * vector[0]) / determinant
