@@ -29,39 +29,34 @@ Replay
 :func:`replay_offline` feeds a bag through the node's own logic
 (:class:`SessionReplay`, a :class:`~promp_predictor_ros.session.PredictionSession`
 configured from the node's parameters) and writes every prediction on the
-node's topics and types; :func:`replay_live` publishes a bag to a running node
-at its recorded timing and records what the node publishes. Both reset the
-movement at each ``start:`` marker (offline the session, live the node's
-``~/reset`` service), so for the same bag they give the same predictions.
-``promp-predictor replay`` (:func:`register`) runs either.
+node's topics and types. :func:`~promp_predictor_ros.live_replay.replay_live`
+publishes a bag to a running node at its recorded timing and records what the
+node publishes. Both reset the movement at each ``start:`` marker (offline the
+session, live the node's ``~/reset`` service), so for the same bag they give
+the same predictions. ``promp-predictor replay``
+(:mod:`promp_predictor_ros.replay_command`) runs either.
+
+Nothing here imports rclpy: bags are read and written with rosbags, and the
+prediction messages of the offline replay are built with the ROS message
+packages (``std_msgs`` ..., which import without rclpy) and converted to
+rosbags messages (:func:`from_rclpy`).
 """
 
 from __future__ import annotations
 
-import importlib
 import shutil
-import sys
-import threading
-import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from functools import partial
 from operator import attrgetter
 from pathlib import Path
 
 import numpy as np
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Nodetype
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
-from std_srvs.srv import Trigger
-from tqdm import tqdm
 
 from .core import ProMPLibrary
 from .messages import prediction_messages
@@ -203,8 +198,8 @@ def to_observation(msgtype: str, message, log_time: int) -> Observation:
     return Observation(log_time, stamp, POINT_AXES, np.array([point.x, point.y, point.z]), header.frame_id)
 
 
-def _raw_messages(bag, topics: Sequence[str]) -> Iterator:
-    """(connection, log_time, rawdata, message) of ``topics`` in log-time order."""
+def raw_messages(bag, topics: Sequence[str]) -> Iterator:
+    """(connection, log_time, rawdata, message) of ``topics`` in log-time order, the message deserialized."""
     with open_bag(bag) as reader:
         connections = [c for c in reader.connections if c.topic in topics]
         for index, (connection, log_time, rawdata) in enumerate(reader.messages(connections=connections)):
@@ -222,7 +217,7 @@ def read_events(bag, topic: str, marker_topic: str | None = None) -> Iterator:
     _require_topic(bag, types, topic, OBSERVATION_TYPES)
     if marker_topic is not None:
         _require_topic(bag, types, marker_topic, (STRING,))
-    for connection, log_time, _, message in _raw_messages(bag, [t for t in (topic, marker_topic) if t]):
+    for connection, log_time, _, message in raw_messages(bag, [t for t in (topic, marker_topic) if t]):
         if connection.topic == topic:
             yield to_observation(connection.msgtype, message, log_time)
         else:
@@ -237,14 +232,14 @@ def read_observations(bag, topic: str) -> list:
 def read_markers(bag, topic: str) -> list:
     """Every message of a ``std_msgs/String`` topic as a :class:`MovementMarker`."""
     _require_topic(bag, topic_types(bag), topic, (STRING,))
-    return [MovementMarker(log_time, message.data) for _, log_time, _, message in _raw_messages(bag, [topic])]
+    return [MovementMarker(log_time, message.data) for _, log_time, _, message in raw_messages(bag, [topic])]
 
 
 def read_multi_arrays(bag, topic: str) -> list:
     """Every ``std_msgs/Float64MultiArray`` of ``topic`` as an ndarray shaped by its layout's dimensions."""
     _require_topic(bag, topic_types(bag), topic, ("std_msgs/msg/Float64MultiArray",))
     return [np.asarray(message.data).reshape([dim.size for dim in message.layout.dim])
-            for _, _, _, message in _raw_messages(bag, [topic])]
+            for _, _, _, message in raw_messages(bag, [topic])]
 
 
 def select_values(observation: Observation, dof_names: Sequence[str]) -> np.ndarray:
@@ -626,7 +621,8 @@ class ReplayResult:
     drops: dict
 
 
-def _check_topics(bag, topic: str | None, marker_topic: str | None) -> tuple[str, str]:
+def check_topics(bag, topic: str | None, marker_topic: str | None) -> tuple[str, str]:
+    """The observation topic to replay (default: the bag's only one) and its type; BagError naming a bad one."""
     types = topic_types(bag)
     topic = topic or observation_topic(bag)
     msgtype = _require_topic(bag, types, topic, OBSERVATION_TYPES)
@@ -636,7 +632,7 @@ def _check_topics(bag, topic: str | None, marker_topic: str | None) -> tuple[str
 
 
 def _first_observation(bag, topic: str) -> Observation:
-    for connection, log_time, _, message in _raw_messages(bag, [topic]):
+    for connection, log_time, _, message in raw_messages(bag, [topic]):
         return to_observation(connection.msgtype, message, log_time)
     raise BagError(f"{bag}: topic '{topic}' has no messages")
 
@@ -717,7 +713,7 @@ class SessionReplay:
     def __init__(self, bag, library: ProMPLibrary, topic: str | None = None, marker_topic: str | None = None,
                  parameters: dict | None = None):
         self.bag = bag
-        self.topic, msgtype = _check_topics(bag, topic, marker_topic)
+        self.topic, msgtype = check_topics(bag, topic, marker_topic)
         self.marker_topic = marker_topic
         self.session, self.frame_id = _session_for(library, bag, self.topic, msgtype, parameters or {})
         with open_bag(bag) as reader:
@@ -725,7 +721,7 @@ class SessionReplay:
 
     def __iter__(self) -> Iterator:
         topics = [t for t in (self.topic, self.marker_topic) if t]
-        for connection, log_time, rawdata, message in _raw_messages(self.bag, topics):
+        for connection, log_time, rawdata, message in raw_messages(self.bag, topics):
             if connection.topic == self.topic:
                 yield connection, log_time, rawdata, message, self.session.step_message(message)
                 continue
@@ -781,270 +777,3 @@ def replay_offline(bag, library: ProMPLibrary, out, topic: str | None = None, ma
                 progress(samples, replay.n_samples)
     return ReplayResult(Path(out), replay.topic, samples, dict(writer.counts), dict(session.counts),
                         dict(session.drops))
-
-
-def _ros_message_class(msgtype: str):
-    package, _, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), name)
-
-
-class _Recorder:
-    """Subscribes to the node's prediction topics and keeps what arrives, as ``ros2 bag record`` does."""
-
-    def __init__(self, ros_node, node: str):
-        self.received = []                 # (log_time, topic, msgtype, rawdata)
-        self._lock = threading.Lock()
-        self.subscriptions = []
-        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        for name, msgtype in PREDICTION_TOPICS.items():
-            topic = f"{node}/{name}"
-            self.subscriptions.append(ros_node.create_subscription(
-                _ros_message_class(msgtype), topic, self._callback(topic, msgtype), reliable, raw=True))
-
-    def _callback(self, topic: str, msgtype: str):
-        def keep(rawdata: bytes) -> None:
-            with self._lock:
-                self.received.append((time.time_ns(), topic, msgtype, rawdata))
-        return keep
-
-    def count(self) -> int:
-        with self._lock:
-            return len(self.received)
-
-
-class _ReceivedCount:
-    """The node's count of samples received, from its ``/diagnostics`` (about once a second)."""
-
-    def __init__(self, ros_node, node: str):
-        self.value = None
-        self._node = node
-        ros_node.create_subscription(DiagnosticArray, "/diagnostics", self._update, 10)
-
-    def _update(self, array) -> None:
-        for status in array.status:
-            if status.hardware_id == self._node:
-                self.value = next((int(item.value) for item in status.values if item.key == "received"), self.value)
-
-
-def _reached(count: _ReceivedCount, target: int) -> bool:
-    return count.value >= target
-
-
-def _wait(condition, timeout: float, period: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(period)
-    return True
-
-
-def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = None, node: str = NODE_NAMESPACE,
-                rate: float = 1.0, overwrite: bool = False, discovery_timeout: float = 30.0,
-                settle_time: float = 1.0, start_delay: float = 0.5, sync_resets: bool = True,
-                domain_id: int | None = None) -> ReplayResult:
-    """Publish a bag's observations over ROS at their recorded timing and record what a running node publishes.
-
-    Observations go out on their bag topic (remap the node's ``observations``
-    to it) with a reliable publisher, as ``ros2 bag play`` does. At a
-    ``start:`` marker the node's ``~/reset`` is called and answered before the
-    next observation goes out. The node's prediction topics are recorded as
-    they arrive (raw CDR, log time = receive time) together with the
-    published input and markers.
-
-    Samples and the reset reach the node through different queues: a node
-    that lags behind could take samples sent before the marker after the
-    reset. With ``sync_resets`` the replay therefore pauses at each ``start:``
-    marker until the node's ``/diagnostics`` report that it has received every
-    sample sent so far (up to its diagnostics period, about 1 s), then resets
-    it and goes on; the pause shifts the log times, not the header stamps the
-    node predicts from.
-
-    Parameters
-    ----------
-    bag, out : path
-    topic, marker_topic : str, optional
-        As for :func:`replay_offline`.
-    node : str
-        Fully qualified name of the running predictor node.
-    rate : float
-        Speed-up of the recorded timing (2 plays twice as fast).
-    overwrite : bool
-        Replace ``out`` if it is a bag.
-    discovery_timeout : float
-        Seconds to wait for the node's subscription, publishers and reset service
-        (a node's first start after an install compiles its kernel, about 12 s).
-    settle_time : float
-        After the last observation, recording stops once nothing has arrived for this long.
-    start_delay : float
-        Seconds between discovering the node and the first message. Discovery is
-        not symmetric: this side can see the node's subscription before the node
-        has matched this publisher, and a best-effort subscription loses what
-        arrives before (``ros2 bag play --delay`` serves the same purpose).
-    sync_resets : bool
-        Pause at each ``start:`` marker until the node has every sample sent (see above).
-    domain_id : int, optional
-        ROS domain (default: ``ROS_DOMAIN_ID``).
-
-    Returns
-    -------
-    ReplayResult
-        ``counts`` and ``drops`` are empty: they are the node's (see its /diagnostics).
-    """
-    if not rate > 0:
-        raise BagError(f"rate must be > 0, got {rate}")
-    topic, msgtype = _check_topics(bag, topic, marker_topic)
-    writer = BagWriter(out, overwrite=overwrite)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    ros_node = rclpy.create_node("promp_bag_replay", context=context, start_parameter_services=False)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(ros_node)
-    stop = threading.Event()
-
-    def spin():
-        while not stop.is_set() and context.ok():
-            executor.spin_once(timeout_sec=0.05)
-
-    spinner = threading.Thread(target=spin, name="promp_bag_replay", daemon=True)
-    try:
-        recorder = _Recorder(ros_node, node)
-        publisher = ros_node.create_publisher(_ros_message_class(msgtype), topic,
-                                              QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-        markers = reset = received = None
-        if marker_topic is not None:
-            markers = ros_node.create_publisher(_ros_message_class(STRING), marker_topic, 10)
-            reset = ros_node.create_client(Trigger, f"{node}/reset")
-            if sync_resets:
-                received = _ReceivedCount(ros_node, node)
-        spinner.start()
-        ready = _wait(lambda: publisher.get_subscription_count() > 0
-                      and recorder.subscriptions[0].get_publisher_count() > 0
-                      and (reset is None or reset.service_is_ready()), discovery_timeout)
-        if not ready:
-            raise BagError(f"no node '{node}' subscribed to '{topic}' and publishing predictions within "
-                           f"{discovery_timeout:g} s (is predictor_node running, with observations:={topic}, "
-                           f"in this ROS_DOMAIN_ID?)")
-        time.sleep(start_delay)
-        if received is not None and not _wait(lambda: received.value is not None, discovery_timeout):
-            raise BagError(f"no /diagnostics from '{node}' within {discovery_timeout:g} s to synchronize the "
-                           "resets with")
-        already = received.value if received is not None else 0
-        published = []                     # (log_time, topic, msgtype, rawdata) of what went out
-        samples, first_log_time, start = 0, None, time.monotonic()
-        for connection, log_time, rawdata, message in _raw_messages(bag, [t for t in (topic, marker_topic) if t]):
-            first_log_time = log_time if first_log_time is None else first_log_time
-            delay = start + (log_time - first_log_time) * 1e-9 / rate - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            if connection.topic == topic:
-                publisher.publish(bytes(rawdata))
-                samples += 1
-            else:
-                markers.publish(bytes(rawdata))
-                if message.data.strip().startswith(MARKER_START):
-                    paused = time.monotonic()
-                    if received is not None and not _wait(partial(_reached, received, already + samples),
-                                                          discovery_timeout):
-                        raise BagError(f"'{node}' reported {received.value - already} of the {samples} samples "
-                                       f"sent within {discovery_timeout:g} s; is it dropping input?")
-                    start += time.monotonic() - paused
-                    future = reset.call_async(Trigger.Request())
-                    if not _wait(future.done, discovery_timeout, 0.001):
-                        raise BagError(f"'{node}/reset' did not answer within {discovery_timeout:g} s")
-            published.append((time.time_ns(), connection.topic, connection.msgtype, rawdata))
-        last = (-1, time.monotonic())
-
-        def settled():
-            nonlocal last
-            count = recorder.count()
-            if count != last[0]:
-                last = (count, time.monotonic())
-            return time.monotonic() - last[1] >= settle_time
-
-        _wait(settled, 60.0 + settle_time, 0.05)
-    finally:
-        stop.set()
-        if spinner.is_alive():
-            spinner.join()
-        executor.shutdown()
-        ros_node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    with writer:
-        for log_time, name, type_name, rawdata in sorted(published + recorder.received, key=lambda r: r[0]):
-            writer.write_raw(name, type_name, rawdata, log_time)
-    return ReplayResult(Path(out), topic, samples, dict(writer.counts), {}, {})
-
-
-# ----------------------------------------------------------------------- CLI
-def _summary(result: ReplayResult, node: str) -> str:
-    predictions = result.written.get(f"{node}/mean", 0)
-    topics = ", ".join(f"{topic} ({count})" for topic, count in result.written.items())
-    return (f"wrote {result.out}: {result.samples} samples of {result.topic}, {predictions} predictions; "
-            f"messages per topic: {topics}")
-
-
-def cmd_replay(args) -> int:
-    """``promp-predictor replay``: offline through the node's logic, or live through a running node."""
-    from .cli import UsageError, load_params_file
-
-    if not args.rate > 0:
-        raise UsageError(f"--rate must be > 0, got {args.rate}")
-    if args.live:
-        if args.library or args.params:
-            raise UsageError("--library and --params are for the offline replay; with --live the running "
-                             "node's library and parameters apply")
-        result = replay_live(args.bag, args.out, topic=args.topic, marker_topic=args.marker_topic, node=args.node,
-                             rate=args.rate, overwrite=args.overwrite, sync_resets=args.sync_resets)
-        print(_summary(result, args.node))
-        return 0
-    if not args.library:
-        raise UsageError("replay: --library is required (or use --live with a running node)")
-    library = ProMPLibrary.load(args.library)
-    parameters = load_params_file(args.params) if args.params else {}
-    bars = []                              # opened with the first sample, once the inputs are checked
-
-    def progress(done, total):
-        if not bars:
-            bars.append(tqdm(total=total, unit=" samples", desc="replay", leave=False, file=sys.stderr))
-        bars[0].update(done - bars[0].n)
-
-    try:
-        result = replay_offline(args.bag, library, args.out, topic=args.topic, marker_topic=args.marker_topic,
-                                parameters=parameters, node=args.node, overwrite=args.overwrite,
-                                progress=progress)
-    finally:
-        for bar in bars:
-            bar.close()
-    dropped = ", ".join(f"{reason} {count}" for reason, count in result.drops.items() if count) or "none"
-    print(_summary(result, args.node))
-    print(f"movements {result.counts['movements']}, processed {result.counts['processed']}, "
-          f"idle {result.counts['idle']}, dropped: {dropped}")
-    return 0
-
-
-def register(subparsers) -> None:
-    """Add the ``replay`` subcommand."""
-    parser = subparsers.add_parser(
-        "replay", help="run the predictor over a bag and record its predictions in a new mcap bag",
-        description="Offline (default): feed the bag's observations through the node's logic "
-                    "(PredictionSession) and write every prediction on the node's topics and types into a "
-                    "new rosbag2 mcap bag, with the input copied. --live: publish the bag over ROS at its "
-                    "recorded timing to a running predictor node and record what it publishes.")
-    parser.add_argument("bag", help="rosbag2 folder or .mcap file")
-    parser.add_argument("--out", required=True, help="rosbag2 folder to create")
-    parser.add_argument("--library", help="library file (.npz or .yaml), offline replay")
-    parser.add_argument("--topic", help="JointState or PointStamped topic (default: the bag's only one)")
-    parser.add_argument("--marker-topic", help="std_msgs/String movement markers; each 'start:<primitive>' "
-                                               "resets the predictor as ~/reset does")
-    parser.add_argument("--params", help="node parameters (a ROS params file such as config/predictor.yaml, "
-                                         "or a plain mapping), offline replay")
-    parser.add_argument("--node", default=NODE_NAMESPACE,
-                        help=f"node name of the prediction topics (default {NODE_NAMESPACE})")
-    parser.add_argument("--live", action="store_true", help="replay over ROS into a running node")
-    parser.add_argument("--rate", type=float, default=1.0, help="--live: speed-up of the recorded timing (default 1)")
-    parser.add_argument("--no-sync-resets", dest="sync_resets", action="store_false",
-                        help="--live: call ~/reset at the markers' recorded times instead of pausing first until "
-                             "the node's /diagnostics show it has every sample sent so far")
-    parser.add_argument("--overwrite", action="store_true", help="replace --out if it is a bag")
-    parser.set_defaults(func=cmd_replay)

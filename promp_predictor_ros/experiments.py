@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from .cli_support import UsageError, load_params_file
 from .core import METHODS, ProMPLibrary, fit_weights, make_predictor, novelty
 from .core.evaluation import observed_index
 from .core.metrics import mahalanobis_error, mean_distance
@@ -527,8 +528,6 @@ def figure_4(path, library, trajectories, runs):
 # --------------------------------------------------------------------------- CLI
 def cmd_experiments(args) -> int:
     """``promp-predictor experiments``: see :func:`run_experiments`."""
-    from .cli import UsageError, load_params_file
-
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
     params = load_params_file(args.params, predictor_only=True) if args.params else {}

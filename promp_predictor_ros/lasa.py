@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from .cli_support import UsageError, load_params_file
 from .core import METHODS, ProMPLibrary, make_predictor
 from .core.evaluation import evaluate_trajectory
 from .core.parameters import method_parameters
@@ -206,8 +207,6 @@ def _shape_list(text: str) -> tuple:
 
 def cmd_lasa(args) -> int:
     """``promp-predictor benchmark lasa``: see :func:`run_benchmark`."""
-    from .cli import UsageError, load_params_file
-
     params = load_params_file(args.params, predictor_only=True) if args.params else {}
     if args.json and not Path(args.json).absolute().parent.is_dir():
         raise UsageError(f"--json: folder {Path(args.json).absolute().parent} does not exist")

@@ -7,7 +7,7 @@ For each bag (the 7-joint arm, then the pen tip) it
    starts) in a ROS domain of its own, with ``config/predictor.yaml`` and the
    bag's library;
 2. replays the test bag into it live at its recorded timing
-   (:func:`~promp_predictor_ros.bagtools.replay_live`): observations on the
+   (:func:`~promp_predictor_ros.live_replay.replay_live`): observations on the
    bag's topic, ``~/reset`` at every ``start:`` marker, and records what the
    node publishes into ``out/demo_<bag>_live`` (an mcap bag for Foxglove);
 3. checks that the node processed every sample and that its means equal an
@@ -40,11 +40,11 @@ from promp_predictor_ros.bagtools import (
     movements_from_bag,
     read_multi_arrays,
     read_observations,
-    replay_live,
 )
-from promp_predictor_ros.cli import load_params_file
+from promp_predictor_ros.cli_support import load_params_file
 from promp_predictor_ros.core import ProMPLibrary
 from promp_predictor_ros.core.evaluation import observed_index
+from promp_predictor_ros.live_replay import replay_live
 from promp_predictor_ros.node import interrupt
 
 ROOT = Path(__file__).resolve().parent.parent

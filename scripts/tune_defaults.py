@@ -32,7 +32,7 @@ import sys
 import numpy as np
 
 from promp_predictor_ros import lasa
-from promp_predictor_ros.cli import load_params_file
+from promp_predictor_ros.cli_support import load_params_file
 from promp_predictor_ros.core import ProMPLibrary, make_predictor
 from promp_predictor_ros.core.evaluation import evaluate_trajectory
 from promp_predictor_ros.experiments import paper_setup

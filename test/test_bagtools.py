@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from conftest import ros_domain_id
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import ColorRGBA, Header
@@ -30,13 +31,14 @@ from promp_predictor_ros.bagtools import (
     read_markers,
     read_multi_arrays,
     read_observations,
-    replay_live,
     replay_offline,
     string_message,
     topic_types,
 )
 from promp_predictor_ros.cli import main
+from promp_predictor_ros.cli_support import load_params_file
 from promp_predictor_ros.core import ProMPLibrary, make_predictor
+from promp_predictor_ros.live_replay import replay_live
 from promp_predictor_ros.session import stamp_seconds
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -128,7 +130,7 @@ def test_round_trip_of_observations_and_markers(tmp_path):
     # Float seconds near 1.7e9 s resolve 0.24 us; the header itself keeps the nanoseconds.
     np.testing.assert_allclose([o.stamp for o in observed],
                                [(START_NS + k * PERIOD_NS + 7) / 1e9 for k in range(20)], rtol=0, atol=5e-7)
-    headers = [m.header.stamp for _, _, _, m in bagtools._raw_messages(tmp_path / "bag", ["/js"])]
+    headers = [m.header.stamp for _, _, _, m in bagtools.raw_messages(tmp_path / "bag", ["/js"])]
     assert [h.sec * 10**9 + h.nanosec for h in headers] == [START_NS + k * PERIOD_NS + 7 for k in range(20)]
     tips = read_observations(tmp_path / "bag", "/tip")
     assert all(o.names == ("x", "y", "z") and o.frame_id == "table" for o in tips)
@@ -147,7 +149,7 @@ def test_rclpy_messages_are_written_as_rclpy_serializes_them(tmp_path):
     with BagWriter(tmp_path / "bag") as bag:
         bag.write("/trajectory", from_rclpy(trajectory), 1)
         bag.write("/markers", from_rclpy(markers), 2)
-    read = {c.topic: raw for c, _, raw, _ in bagtools._raw_messages(tmp_path / "bag", ["/trajectory", "/markers"])}
+    read = {c.topic: raw for c, _, raw, _ in bagtools.raw_messages(tmp_path / "bag", ["/trajectory", "/markers"])}
     assert deserialize_message(read["/trajectory"], JointTrajectory) == trajectory
     assert deserialize_message(read["/markers"], MarkerArray) == deserialize_message(serialize_message(markers),
                                                                                      MarkerArray)
@@ -277,7 +279,7 @@ def test_offline_replay_of_points_writes_a_path(tmp_path):
     result = replay_offline(tmp_path / "bag", library, tmp_path / "out", parameters={"display_rate": 0.0})
     assert topic_types(tmp_path / "out")["/promp_predictor/path"] == "nav_msgs/msg/Path"
     assert result.written["/promp_predictor/path"] == result.counts["processed"] == 41
-    paths = [m for _, _, _, m in bagtools._raw_messages(tmp_path / "out", ["/promp_predictor/path"])]
+    paths = [m for _, _, _, m in bagtools.raw_messages(tmp_path / "out", ["/promp_predictor/path"])]
     assert paths[0].header.frame_id == "table"
     means = read_multi_arrays(tmp_path / "out", "/promp_predictor/mean")
     assert means[-1].shape == (100, 3)     # point_axes follows the library's x, y, z
@@ -385,6 +387,86 @@ def test_live_replay_without_a_node_fails_with_a_reason(tmp_path, test_bag):
     with pytest.raises(BagError, match="no node '/nobody' subscribed to '/joints'"):
         replay_live(test_bag[0], tmp_path / "live", node="/nobody", discovery_timeout=0.5,
                     domain_id=ros_domain_id())
+
+
+# ---------------------------------------------------------------- without rclpy
+#: A sitecustomize that makes every import of rclpy fail, as in an environment without ROS 2's client library.
+WITHOUT_RCLPY = """
+import sys
+
+
+class WithoutRclpy:
+    def find_spec(self, name, path=None, target=None):
+        if name == "rclpy" or name.startswith("rclpy."):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return None
+
+
+sys.meta_path.insert(0, WithoutRclpy())
+"""
+
+
+def run_without_rclpy(tmp_path, *arguments):
+    """Run ``python *arguments`` where ``import rclpy`` fails."""
+    site = tmp_path / "without_rclpy"
+    site.mkdir(exist_ok=True)
+    (site / "sitecustomize.py").write_text(WITHOUT_RCLPY)
+    path = os.pathsep.join([str(site)] + [p for p in [os.environ.get("PYTHONPATH")] if p])
+    return subprocess.run([sys.executable, *map(str, arguments)], capture_output=True, text=True, cwd=ROOT,
+                          env={**os.environ, "PYTHONPATH": path}, timeout=300)
+
+
+def bag_contents(bag) -> list:
+    """Every message of a bag as (topic, type, log time, CDR bytes), in log-time order."""
+    return [(connection.topic, connection.msgtype, log_time, bytes(rawdata))
+            for connection, log_time, rawdata, _ in bagtools.raw_messages(bag, list(topic_types(bag)))]
+
+
+def test_without_rclpy_import_rclpy_fails(tmp_path):
+    result = run_without_rclpy(tmp_path, "-c", "import rclpy")
+    assert result.returncode == 1 and "ModuleNotFoundError: No module named 'rclpy'" in result.stderr
+
+
+@pytest.mark.parametrize("demos, test, topic, library_file, input_parameters", [
+    ("arm_demos", "arm_test", "/joint_states", "arm_library.npz", {"input_type": "joint_state"}),
+    ("point_demos", "point_test", "/tool_tip", "point_library.yaml", {"input_type": "point", "point_axes": "xyz"})])
+def test_train_from_a_bag_and_offline_replay_work_without_rclpy(tmp_path, demos, test, topic, library_file,
+                                                                input_parameters):
+    cli = ["-m", "promp_predictor_ros.cli"]
+    trained = run_without_rclpy(tmp_path, *cli, "train", "--bag", ROOT / "bags" / demos, "--topic", topic,
+                                "--marker-topic", "/movement_markers", "--out", tmp_path / "trained.npz")
+    assert trained.returncode == 0, trained.stderr
+    assert f"wrote {tmp_path / 'trained.npz'}: 3 primitives" in trained.stdout
+    library, bundled = ProMPLibrary.load(tmp_path / "trained.npz"), ProMPLibrary.load(ROOT / "config" / library_file)
+    assert library.names == bundled.names and library.dof_names == bundled.dof_names
+    np.testing.assert_allclose(library.stacked_means(), bundled.stacked_means(), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(library.stacked_covariances(), bundled.stacked_covariances(), rtol=1e-12, atol=1e-15)
+
+    # The node's params file with the input of this bag.
+    parameters = {**load_params_file(ROOT / "config/predictor.yaml"), **input_parameters}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"promp_predictor": {"ros__parameters": parameters}}))
+    bag = ROOT / "bags" / test
+    replayed = run_without_rclpy(tmp_path, *cli, "replay", bag, "--library", ROOT / "config" / library_file,
+                                 "--marker-topic", "/movement_markers", "--params", tmp_path / "params.yaml",
+                                 "--out", tmp_path / "replayed")
+    assert replayed.returncode == 0, replayed.stderr
+    expected = replay_offline(bag, bundled, tmp_path / "expected", marker_topic="/movement_markers",
+                              parameters=parameters)
+    assert replayed.stdout.splitlines()[-1] == (f"movements {expected.counts['movements']}, processed "
+                                                f"{expected.counts['processed']}, idle {expected.counts['idle']}, "
+                                                "dropped: none")
+    # Every prediction message the node's topics carry, byte for byte as the in-process replay writes them.
+    assert topic_types(tmp_path / "replayed") == topic_types(tmp_path / "expected")
+    assert bag_contents(tmp_path / "replayed") == bag_contents(tmp_path / "expected")
+
+
+def test_live_replay_without_rclpy_exits_2_with_one_line(tmp_path):
+    result = run_without_rclpy(tmp_path, "-m", "promp_predictor_ros.cli", "replay", ROOT / "bags/arm_test", "--live",
+                               "--out", tmp_path / "live")
+    assert result.returncode == 2
+    assert result.stderr.splitlines() == ["promp-predictor: error: replay --live needs rclpy, which is not installed "
+                                          "here (pip install -r requirements.txt)"]
+    assert not (tmp_path / "live").exists()
 
 
 # -------------------------------------------------------------- bundled bags

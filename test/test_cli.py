@@ -1,5 +1,6 @@
 """The promp-predictor CLI: train and evaluate, and every error path by exit code and message."""
 
+import ast
 import json
 import subprocess
 import sys
@@ -153,19 +154,42 @@ def test_commands_whose_dependencies_are_missing_exit_2_naming_them(monkeypatch,
 
     real_import = importlib.import_module
 
-    def without_ros(name, package=None):
-        if name == ".bagtools":
-            raise ModuleNotFoundError("No module named 'rclpy'", name="rclpy")
+    def without_rosbags(name, package=None):
+        if name in (".bagtools", ".replay_command"):
+            raise ModuleNotFoundError("No module named 'rosbags'", name="rosbags")
         return real_import(name, package)
 
-    monkeypatch.setattr(importlib, "import_module", without_ros)
+    monkeypatch.setattr(importlib, "import_module", without_rosbags)
     code, _, err = run_cli(["replay", "bags/arm_test", "--out", tmp_path / "o"], capsys)
     assert code == 2
-    assert err.strip() == ("promp-predictor: error: replay: this command needs rclpy, which is not installed here "
-                           "(pip install -r requirements.txt)")
+    assert err.strip() == ("promp-predictor: error: replay: this command needs rosbags, which is not installed "
+                           "here (pip install -r requirements.txt)")
     code, _, err = run_cli(["train", "--bag", "bags/arm_demos", "--out", tmp_path / "l.npz"], capsys)
-    assert code == 2 and "this command needs rclpy" in err
+    assert code == 2 and "this command needs rosbags" in err
     # The core's commands are unaffected.
     np.savez(tmp_path / "demos.npz", **{"a/0": PHASE, "a/1": PHASE ** 2})
     code, _, err = run_cli(["train", tmp_path / "demos.npz", "--out", tmp_path / "l.npz"], capsys)
     assert code == 0, err
+
+
+def imported_modules(source: Path, root: Path) -> set:
+    """Absolute names of the modules (and ``from`` targets) a source file of the package under ``root`` imports."""
+    package = list(source.relative_to(root).parent.parts)
+    names = set()
+    for node in ast.walk(ast.parse(source.read_text(), str(source))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = package[:len(package) - node.level + 1] if node.level else []
+            module = ".".join(base + ([node.module] if node.module else []))
+            names.add(module)
+            names.update(f"{module}.{alias.name}" for alias in node.names)
+    return names
+
+
+def test_no_module_of_the_package_imports_the_cli():
+    """cli.py only builds the parser and dispatches: what the commands share is in cli_support."""
+    root = Path(__file__).resolve().parent.parent
+    importers = [source.name for source in (root / "promp_predictor_ros").rglob("*.py")
+                 if "promp_predictor_ros.cli" in imported_modules(source, root)]
+    assert importers == []

@@ -1,0 +1,89 @@
+"""``promp-predictor replay``: a bag through the predictor, offline or live, its predictions recorded in a new bag.
+
+The offline replay (:func:`~promp_predictor_ros.bagtools.replay_offline`) needs
+no rclpy; ``--live`` (:mod:`promp_predictor_ros.live_replay`) does, and is
+imported only when asked for.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from tqdm import tqdm
+
+from .bagtools import NODE_NAMESPACE, ReplayResult, replay_offline
+from .cli_support import UsageError, import_command_module, load_params_file
+from .core import ProMPLibrary
+
+
+def _summary(result: ReplayResult, node: str) -> str:
+    predictions = result.written.get(f"{node}/mean", 0)
+    topics = ", ".join(f"{topic} ({count})" for topic, count in result.written.items())
+    return (f"wrote {result.out}: {result.samples} samples of {result.topic}, {predictions} predictions; "
+            f"messages per topic: {topics}")
+
+
+def cmd_replay(args) -> int:
+    """``promp-predictor replay``: offline through the node's logic, or live through a running node."""
+    if not args.rate > 0:
+        raise UsageError(f"--rate must be > 0, got {args.rate}")
+    if args.live:
+        if args.library or args.params:
+            raise UsageError("--library and --params are for the offline replay; with --live the running "
+                             "node's library and parameters apply")
+        live_replay = import_command_module("live_replay", needed_by="replay --live")
+        result = live_replay.replay_live(args.bag, args.out, topic=args.topic, marker_topic=args.marker_topic,
+                                         node=args.node, rate=args.rate, overwrite=args.overwrite,
+                                         sync_resets=args.sync_resets)
+        print(_summary(result, args.node))
+        return 0
+    if not args.library:
+        raise UsageError("replay: --library is required (or use --live with a running node)")
+    library = ProMPLibrary.load(args.library)
+    parameters = load_params_file(args.params) if args.params else {}
+    bars = []                              # opened with the first sample, once the inputs are checked
+
+    def progress(done, total):
+        if not bars:
+            bars.append(tqdm(total=total, unit=" samples", desc="replay", leave=False, file=sys.stderr))
+        bars[0].update(done - bars[0].n)
+
+    try:
+        result = replay_offline(args.bag, library, args.out, topic=args.topic, marker_topic=args.marker_topic,
+                                parameters=parameters, node=args.node, overwrite=args.overwrite,
+                                progress=progress)
+    finally:
+        for bar in bars:
+            bar.close()
+    dropped = ", ".join(f"{reason} {count}" for reason, count in result.drops.items() if count) or "none"
+    print(_summary(result, args.node))
+    print(f"movements {result.counts['movements']}, processed {result.counts['processed']}, "
+          f"idle {result.counts['idle']}, dropped: {dropped}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add the ``replay`` subcommand."""
+    parser = subparsers.add_parser(
+        "replay", help="run the predictor over a bag and record its predictions in a new mcap bag",
+        description="Offline (default): feed the bag's observations through the node's logic "
+                    "(PredictionSession) and write every prediction on the node's topics and types into a "
+                    "new rosbag2 mcap bag, with the input copied. --live: publish the bag over ROS at its "
+                    "recorded timing to a running predictor node and record what it publishes.")
+    parser.add_argument("bag", help="rosbag2 folder or .mcap file")
+    parser.add_argument("--out", required=True, help="rosbag2 folder to create")
+    parser.add_argument("--library", help="library file (.npz or .yaml), offline replay")
+    parser.add_argument("--topic", help="JointState or PointStamped topic (default: the bag's only one)")
+    parser.add_argument("--marker-topic", help="std_msgs/String movement markers; each 'start:<primitive>' "
+                                               "resets the predictor as ~/reset does")
+    parser.add_argument("--params", help="node parameters (a ROS params file such as config/predictor.yaml, "
+                                         "or a plain mapping), offline replay")
+    parser.add_argument("--node", default=NODE_NAMESPACE,
+                        help=f"node name of the prediction topics (default {NODE_NAMESPACE})")
+    parser.add_argument("--live", action="store_true", help="replay over ROS into a running node")
+    parser.add_argument("--rate", type=float, default=1.0, help="--live: speed-up of the recorded timing (default 1)")
+    parser.add_argument("--no-sync-resets", dest="sync_resets", action="store_false",
+                        help="--live: call ~/reset at the markers' recorded times instead of pausing first until "
+                             "the node's /diagnostics show it has every sample sent so far")
+    parser.add_argument("--overwrite", action="store_true", help="replace --out if it is a bag")
+    parser.set_defaults(func=cmd_replay)
