@@ -24,7 +24,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from promp_predictor_ros.bench import publish_joint_states
+from promp_predictor_ros.bench.node_harness import publish_joint_states
 from promp_predictor_ros.messages import multi_array
 from promp_predictor_ros.node import INPUT_QOS
 from promp_predictor_ros.subscription_thread import SubscriptionThread
