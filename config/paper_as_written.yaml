@@ -2,7 +2,7 @@
 # with the best values of its free constants found by the same search that chose the package
 # defaults, rounded:
 #   .venv/bin/python scripts/tune_defaults.py search --draws 200 --seed 11 --as-printed
-# For comparisons only (README, "How the defaults were chosen"):
+# For comparisons only (docs/tuning.md, "How the defaults were chosen"):
 #   promp-predictor experiments --out out/paper --params config/paper_as_written.yaml
 #   promp-predictor benchmark lasa --params config/paper_as_written.yaml
 forgetting_factor: 0.9

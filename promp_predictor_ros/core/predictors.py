@@ -168,7 +168,7 @@ class LibraryPredictor(_OnlinePredictor):
       (:meth:`ProMPLibrary.data_scale`), and the scale-penalty row of Eq. 8 is
       multiplied by that range, so one set of defaults serves radians and millimetres.
 
-    Changes to the method as printed (each measured in the README; the paper's
+    Changes to the method as printed (each measured in docs/method.md; the paper's
     version is ``scale_penalty_target=0``, ``scale_prior_std`` and
     ``shift_prior_std`` at their upper bound, which make the prior uniform):
 
