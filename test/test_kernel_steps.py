@@ -9,23 +9,13 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_kernels import make_library
 
-from promp_predictor_ros.core import ProMPLibrary
 from promp_predictor_ros.core.library_method import KERNELS, Kernel, LibraryArrays, LibraryState
 from promp_predictor_ros.core.library_method.update import STEP_NAMES
-from promp_predictor_ros.core.parameters import PARAMETERS, Method, validate_parameters
+from promp_predictor_ros.core.parameters import Method, validate_parameters
 
-SPECS = {spec.name: spec for spec in PARAMETERS[Method.LIBRARY]}
 pytestmark = pytest.mark.skipif(Kernel.COMPILED not in KERNELS, reason="numba does not import")
-
-
-def random_library(rng, n_dofs, n_primitives, n_basis):
-    phase = np.linspace(0.0, 1.0, 60)
-    demos = {f"p{n}": [np.stack([rng.uniform(0.5, 2.0) * np.sin(rng.uniform(1, 7) * phase + d)
-                                 + rng.normal(0, 0.05, phase.size) for d in range(n_dofs)], axis=1)
-                       for _ in range(3)]
-             for n in range(n_primitives)}
-    return ProMPLibrary.train(demos, n_basis=n_basis)
 
 
 def random_spd(rng, *shape):
@@ -36,7 +26,7 @@ def random_spd(rng, *shape):
 
 def random_arguments(rng, n_dofs, n_primitives, n_basis, horizon, params):
     """Every argument any step takes, by name, with shapes that fit together."""
-    library = random_library(rng, n_dofs, n_primitives, n_basis)
+    library = make_library(n_dofs, n_primitives, n_basis, seed=int(rng.integers(2**16)))
     arrays = LibraryArrays(library)
     basis = library.basis
     horizon_basis = basis(np.linspace(0.0, 1.0, horizon))
