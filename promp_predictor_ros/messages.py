@@ -38,8 +38,7 @@ from std_msgs.msg import ColorRGBA, Float64MultiArray, Header, MultiArrayDimensi
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
-ARRAY_TOPICS = ("mean", "lower", "upper", "variance", "phase", "coefficients")
-DISPLAY_TOPICS = ("trajectory", "path", "markers")
+from .node_interface import PREDICTION_TOPICS, InputType
 
 MEAN_COLOR = ColorRGBA(r=0.12, g=0.47, b=0.71, a=1.0)
 BAND_COLOR = ColorRGBA(r=0.12, g=0.47, b=0.71, a=0.35)
@@ -175,7 +174,7 @@ def joint_markers(prediction, lower, upper, header: Header, joint_names, duratio
 
 
 def prediction_messages(session, outcome, header, frame_id: str = "world", point=None, topics=None) -> dict:
-    """All messages of one published sample, keyed by topic name relative to the node.
+    """All messages of one published sample, keyed by their prediction topic (``node_interface.PREDICTION_TOPICS``).
 
     Parameters
     ----------
@@ -202,7 +201,7 @@ def prediction_messages(session, outcome, header, frame_id: str = "world", point
     """
     prediction = outcome.prediction
     lower, upper = session.band(prediction)
-    wanted = ARRAY_TOPICS + DISPLAY_TOPICS if topics is None else topics
+    wanted = PREDICTION_TOPICS if topics is None else topics
     arrays = {
         "mean": lambda: multi_array(prediction.mean, ("time", "dof")),
         "lower": lambda: multi_array(lower, ("time", "dof")),
@@ -219,7 +218,7 @@ def prediction_messages(session, outcome, header, frame_id: str = "world", point
     scale = session.data_scale
     width = 0.01 * scale
     duration = session.duration
-    if session.input_type == "joint_state":
+    if session.input_type == InputType.JOINT_STATE:
         names = session.joint_names or session.library.dof_names
         if "trajectory" in wanted:
             messages["trajectory"] = joint_trajectory(prediction, stamped, names, duration)

@@ -3,7 +3,8 @@
 It subscribes to ``observations`` (``sensor_msgs/JointState`` or
 ``geometry_msgs/PointStamped``), feeds every message to the session and
 publishes what :func:`~promp_predictor_ros.messages.prediction_messages`
-builds. Run ``predictor_node --help`` for the topics, services and parameters.
+builds. :mod:`~promp_predictor_ros.node_interface` names its topics, services
+and their types; run ``predictor_node --help`` for them and the parameters.
 """
 
 from __future__ import annotations
@@ -23,8 +24,6 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PointStamped
-from nav_msgs.msg import Path as PathMessage
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -34,19 +33,26 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory
-from visualization_msgs.msg import MarkerArray
 
-from .core import LibraryFormatError, ProMPLibrary
+from .core import LibraryFormatError, Method, ProMPLibrary
 from .core.predictors import KERNEL_VARIABLE
-from .messages import ARRAY_TOPICS, prediction_messages
-from .session import CHOICES, DROP_REASONS, INPUT_TYPES, NUMERIC_PARAMETERS, PredictionSession
-from .subscription_thread import SubscriptionThread
+from .messages import prediction_messages
+from .node_interface import (
+    DIAGNOSTICS_TOPIC,
+    DIAGNOSTICS_TYPE,
+    FULLY_QUALIFIED_NODE_NAME,
+    INPUT_MESSAGE_TYPES,
+    INPUT_TOPIC,
+    NODE_NAME,
+    PREDICTION_TOPICS,
+    SERVICES,
+    InputType,
+    message_class,
+    prediction_topics,
+)
+from .session import CHOICES, DROP_REASONS, NUMERIC_PARAMETERS, PredictionSession, StartMode, Status
+from .subscription_thread import InputPath, ThreadOrExecutorSubscription
 
-NODE_NAME = "promp_predictor"
 PACKAGE = "promp_predictor_ros"
 DEFAULT_LIBRARY = "config/arm_library.npz"
 DIAGNOSTICS_PERIOD = 1.0
@@ -68,7 +74,7 @@ def _choices_text(name: str) -> str:
 
 
 @dataclass(frozen=True)
-class TextParameter:
+class NonNumericParameter:
     """A parameter that is not a number: default (None: unset), description, whether fixed at start-up."""
 
     default: object
@@ -78,19 +84,23 @@ class TextParameter:
 
 #: The node's non-numeric parameters (the numeric ones are ``session.NUMERIC_PARAMETERS``).
 #: ``library_path`` is read-only but re-read by ``~/reload_library``.
-TEXT_PARAMETERS = {
-    "library_path": TextParameter(DEFAULT_LIBRARY, "library file (.npz or .yaml); a relative path is looked up in "
-                                                   "the working directory, then in the package's share directory",
-                                  read_only=True),
-    "input_type": TextParameter("joint_state", f"message type of 'observations': {' or '.join(INPUT_TYPES)}",
-                                read_only=True),
-    "joint_names": TextParameter(None, "joint_state input: joints to predict, in this order; unset or empty takes "
-                                       "the library's DoF names when the message has them all, else every joint "
-                                       "of the message, in message order", read_only=True),
-    "point_axes": TextParameter("xy", "point input: the coordinates to predict, e.g. 'xy'", read_only=True),
-    "frame_id": TextParameter("world", "frame of ~/path and ~/markers when the input header has no frame_id"),
-    "method": TextParameter("library", _choices_text("method")),
-    "start_mode": TextParameter("service", _choices_text("start_mode")),
+NON_NUMERIC_PARAMETERS = {
+    "library_path": NonNumericParameter(DEFAULT_LIBRARY, "library file (.npz or .yaml); a relative path is looked "
+                                                         "up in the working directory, then in the package's share "
+                                                         "directory", read_only=True),
+    "input_type": NonNumericParameter(InputType.JOINT_STATE, f"message type of '{INPUT_TOPIC}': "
+                                                             f"{' or '.join(InputType)}", read_only=True),
+    "joint_names": NonNumericParameter(None, "joint_state input: joints to predict, in this order; unset or empty "
+                                             "takes the library's DoF names when the message has them all, else "
+                                             "every joint of the message, in message order", read_only=True),
+    "point_axes": NonNumericParameter("xy", "point input: the coordinates to predict, e.g. 'xy'", read_only=True),
+    "input_thread": NonNumericParameter(True, "take the samples in a thread of their own, which costs less per "
+                                              "sample than the executor; false: the executor takes them. Without "
+                                              "the rclpy internals the thread needs, the executor takes them anyway",
+                                        read_only=True),
+    "frame_id": NonNumericParameter("world", "frame of ~/path and ~/markers when the input header has no frame_id"),
+    "method": NonNumericParameter(Method.LIBRARY, _choices_text("method")),
+    "start_mode": NonNumericParameter(StartMode.SERVICE, _choices_text("start_mode")),
 }
 
 
@@ -137,22 +147,19 @@ class PredictorNode(Node):
         values = self._declare_parameters()
         self._library_path = values.pop("library_path")
         self._frame_id = values.pop("frame_id")
+        input_thread = values.pop("input_thread")
         library = ProMPLibrary.load(resolve_library_path(self._library_path))
         self.session = PredictionSession(library, input_type=values.pop("input_type"),
                                          joint_names=values.pop("joint_names"),
                                          point_axes=values.pop("point_axes"), **values)
         self._check_joint_names(library)
 
-        point_input = self.session.input_type == "point"
-        self._outputs = {name: self.create_publisher(Float64MultiArray, f"~/{name}", 10) for name in ARRAY_TOPICS}
-        if point_input:
-            self._outputs["path"] = self.create_publisher(PathMessage, "~/path", 10)
-        else:
-            self._outputs["trajectory"] = self.create_publisher(JointTrajectory, "~/trajectory", 10)
-        self._outputs["markers"] = self.create_publisher(MarkerArray, "~/markers", 10)
-        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_service(Trigger, "~/reset", self._on_reset)
-        self.create_service(Trigger, "~/reload_library", self._on_reload_library)
+        self._outputs = {name: self.create_publisher(message_class(topic.type), f"~/{name}", 10)
+                         for name, topic in prediction_topics(self.session.input_type).items()}
+        self._diagnostics = self.create_publisher(message_class(DIAGNOSTICS_TYPE), DIAGNOSTICS_TOPIC, 10)
+        handlers = {"reset": self._on_reset, "reload_library": self._on_reload_library}
+        for name, service_type in SERVICES.items():
+            self.create_service(message_class(service_type), f"~/{name}", handlers[name])
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
 
@@ -163,35 +170,36 @@ class PredictorNode(Node):
         self._window_start = time.monotonic()
         self._window_counts = dict(self.session.counts)
         self._window_drops = dict(self.session.drops)
-        # The samples come in on a thread of their own (see subscription_thread); the session is shared
+        # The samples may come in on a thread of their own (see subscription_thread); the session is shared
         # with the executor's callbacks (services, parameters, diagnostics) under this lock.
         self._lock = threading.Lock()
         #: Done, with the exception, if taking samples failed (the node then does not predict any more).
         self.input_failure = Future()
-        self._input = SubscriptionThread(self, PointStamped if point_input else JointState, "observations",
-                                         self._on_observation, INPUT_QOS, on_error=self._on_input_error)
+        self._input = ThreadOrExecutorSubscription(
+            self, message_class(INPUT_MESSAGE_TYPES[self.session.input_type]), INPUT_TOPIC, self._on_observation,
+            INPUT_QOS, thread=input_thread, on_error=self._on_input_error, on_fallback=self._on_input_fallback)
         self.get_logger().info(
             f"library {self._library_path}: {len(library)} primitives ({', '.join(library.names)}) x "
             f"{library.n_dofs} DoFs, {self.session.duration:.3g} s; method {self.session.method} "
             f"({self.session.predictor.kernel} kernel), start_mode {self.session.parameters['start_mode']}, "
-            f"input {self.session.input_type}")
+            f"input {self.session.input_type}, taken by {self._input_path_text()}")
 
     # --------------------------------------------------------------- parameters
     def _declare_parameters(self) -> dict:
-        for name, parameter in TEXT_PARAMETERS.items():
+        for name, parameter in NON_NUMERIC_PARAMETERS.items():
             default = Parameter.Type.STRING_ARRAY if parameter.default is None else parameter.default
             self.declare_parameter(name, default, ParameterDescriptor(description=parameter.description,
                                                                       read_only=parameter.read_only))
         for name, spec in NUMERIC_PARAMETERS.items():
             self.declare_parameter(name, int(spec.default) if spec.integer else float(spec.default), _descriptor(spec))
         values = {name: self.get_parameter_or(name).value
-                  for name in (*TEXT_PARAMETERS, *NUMERIC_PARAMETERS)}
+                  for name in (*NON_NUMERIC_PARAMETERS, *NUMERIC_PARAMETERS)}
         values["joint_names"] = values["joint_names"] or ()                  # unset: every joint
         return values
 
     def _check_joint_names(self, library: ProMPLibrary) -> None:
         names = self.session.joint_names
-        if self.session.input_type == "joint_state" and names and tuple(names) != tuple(library.dof_names):
+        if self.session.input_type == InputType.JOINT_STATE and names and tuple(names) != tuple(library.dof_names):
             self.get_logger().warning(f"joint_names {list(names)} differ from the library's DoF names "
                                       f"{list(library.dof_names)}: joint i is predicted with DoF i")
 
@@ -217,7 +225,7 @@ class PredictorNode(Node):
     def _handle_observation(self, message) -> None:
         begin = time.perf_counter()
         outcome = self.session.step_message(message)
-        if outcome.status == "dropped":
+        if outcome.status == Status.DROPPED:
             self._drop_loggers[outcome.reason].warning(
                 f"dropped a sample ({DROP_REASONS[outcome.reason]}): {outcome.detail}; "
                 f"{self.session.drops[outcome.reason]} dropped for this reason so far",
@@ -229,7 +237,7 @@ class PredictorNode(Node):
         if outcome.started:
             self.get_logger().info(f"movement {movements} started")
         if outcome.publish:
-            point = message.point if self.session.input_type == "point" else None
+            point = message.point if self.session.input_type == InputType.POINT else None
             messages = prediction_messages(self.session, outcome, message.header, self._frame_id, point,
                                            self._listened_topics())
             for name, built in messages.items():
@@ -252,6 +260,20 @@ class PredictorNode(Node):
         self.get_logger().fatal(f"taking samples failed, the node stops predicting: {type(error).__name__}: {error}")
         self.input_failure.set_result(error)
 
+    def _on_input_fallback(self, reason: str) -> None:
+        self.get_logger().warning(f"input_thread is true, but the executor takes the samples (slower): {reason}")
+
+    @property
+    def input_path(self) -> InputPath:
+        """Who takes the samples: a thread of their own or the executor."""
+        return self._input.path
+
+    def _input_path_text(self) -> str:
+        if self._input.path is InputPath.THREAD:
+            return "a thread of their own"
+        return "the executor" + (" (rclpy's internals did not allow a thread)" if self._input.fallback_reason
+                                 else " (input_thread false)")
+
     def destroy_node(self) -> None:
         """Stop the sample thread, then destroy the node."""
         self._input.stop()
@@ -263,7 +285,7 @@ class PredictorNode(Node):
             self.session.reset()
         response.success = True
         response.message = ("movement reset; the next sample starts a new one"
-                            if self.session.parameters["start_mode"] != "motion"
+                            if self.session.parameters["start_mode"] != StartMode.MOTION
                             else "movement reset; the next motion after a rest starts a new one")
         self.get_logger().info(response.message)
         return response
@@ -305,6 +327,8 @@ class PredictorNode(Node):
             "start_mode": session.parameters["start_mode"],
             "library": self._library_path,
             "in_movement": str(session.in_movement),
+            "input_path": self._input.path,
+            **({"input_fallback_reason": self._input.fallback_reason} if self._input.fallback_reason else {}),
             **{name: str(count) for name, count in session.counts.items()},
             **{f"dropped_{reason}": str(count) for reason, count in session.drops.items()},
             "input_rate_hz": f"{received / elapsed:.1f}",
@@ -342,22 +366,22 @@ def _latency_values(name: str, milliseconds: np.ndarray) -> dict:
 def usage() -> str:
     """What ``predictor_node --help`` prints."""
     lines = [
-        "Topics (relative to the node, ~ = /promp_predictor):",
-        f"  in   observations        sensor_msgs/JointState or geometry_msgs/PointStamped (sensor-data QoS, "
+        f"Topics (relative to the node, ~ = {FULLY_QUALIFIED_NODE_NAME}):",
+        f"  in   {INPUT_TOPIC:<20}{' or '.join(INPUT_MESSAGE_TYPES.values())} (sensor-data QoS, "
         f"depth {INPUT_QOS.depth})",
-        "  out  ~/mean ~/lower ~/upper ~/variance   std_msgs/Float64MultiArray, dims time x dof",
-        "  out  ~/phase                 std_msgs/Float64MultiArray, the horizon's phases",
-        "  out  ~/coefficients          std_msgs/Float64MultiArray, primitive x [contribution, scale(D), shift(D)]",
-        "  out  ~/trajectory            trajectory_msgs/JointTrajectory (joint_state input)",
-        "  out  ~/path                  nav_msgs/Path (point input)",
-        "  out  ~/markers               visualization_msgs/MarkerArray",
-        "  out  /diagnostics            diagnostic_msgs/DiagnosticArray, 1 Hz: counts, drops, kernel, latencies",
-        "Services: ~/reset, ~/reload_library (std_srvs/Trigger)",
+    ]
+    for name, topic in PREDICTION_TOPICS.items():
+        only = f" ({topic.input_type} input)" if topic.input_type else ""
+        lines.append(f"  out  ~/{name:<18}{topic.type}, {topic.description}{only}")
+    lines += [
+        f"  out  {DIAGNOSTICS_TOPIC:<20}{DIAGNOSTICS_TYPE}, every {DIAGNOSTICS_PERIOD:g} s: counts, drops, "
+        "kernel, input path, latencies",
+        "Services: " + ", ".join(f"~/{name} ({service_type})" for name, service_type in SERVICES.items()),
         f"Environment: {KERNEL_VARIABLE}=auto|compiled|numpy chooses the library method's kernel (default auto)",
         "Parameters (set with --ros-args -p NAME:=VALUE or --params-file FILE):",
     ]
-    for name, parameter in TEXT_PARAMETERS.items():
-        default = "unset" if parameter.default is None else repr(parameter.default)
+    for name, parameter in NON_NUMERIC_PARAMETERS.items():
+        default = "unset" if parameter.default is None else json.dumps(parameter.default)
         lines.append(f"  {name}{' (read-only)' if parameter.read_only else ''}: {parameter.description} "
                      f"(default {default})")
     lines += [f"  {name}: {spec.description} (default {spec.default:g}, range {spec.range_text()})"
@@ -370,10 +394,10 @@ def params_file_text() -> str:
     def entry(name, value, text):
         return [f"    # {text}", f"    {name}: {json.dumps(value)}"]
 
-    lines = ["# Defaults of the promp_predictor node, written by `predictor_node --write-params FILE`.",
+    lines = [f"# Defaults of the {NODE_NAME} node, written by `predictor_node --write-params FILE`.",
              "#   ros2 run promp_predictor_ros predictor_node --ros-args --params-file config/predictor.yaml",
              f"{NODE_NAME}:", "  ros__parameters:"]
-    for name, parameter in TEXT_PARAMETERS.items():
+    for name, parameter in NON_NUMERIC_PARAMETERS.items():
         text = ("read-only: " if parameter.read_only else "") + parameter.description
         if parameter.default is None:
             lines += [f"    # {text}", f"    # {name}: []"]
@@ -403,9 +427,8 @@ def interrupt(process: subprocess.Popen, timeout: float) -> int:
 def freeze_start_up_objects() -> None:
     """Keep the garbage collector's full collections off what start-up made (numba, rclpy, the library).
 
-    A full collection of the ~126,000 objects a started node holds takes about 30 ms, a stall of 30
-    samples at 1 kHz; frozen (``gc.freeze``), they are not scanned again, and a full collection of what
-    the node allocates while it runs takes well under 1 ms.
+    Frozen (``gc.freeze``), those objects are not scanned again: a full collection while the node runs
+    scans only what it allocated since.
     """
     gc.collect()
     gc.freeze()
@@ -420,7 +443,7 @@ def main(args=None) -> int:
         description="Predict, live, how a started movement continues, with a library of ProMPs "
                     "(Oikonomou et al., ICDL 2024).",
         epilog=usage() + "\n\nExample: predictor_node --ros-args --params-file config/predictor.yaml "
-                         "-r observations:=/joint_states")
+                         f"-r {INPUT_TOPIC}:=/joint_states")
     parser.add_argument("--write-params", metavar="FILE",
                         help="write a --params-file YAML of every parameter at its default to FILE and exit")
     options = parser.parse_args(remove_ros_args(argv)[1:])

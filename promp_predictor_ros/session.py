@@ -15,27 +15,61 @@ messages decoded from a bag by mcap-ros2-support or rosbags all have.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
-from .core import METHODS, PARAMETERS, LibraryFormatError, ParameterSpec, ProMPLibrary, make_predictor
+from .core import METHODS, PARAMETERS, LibraryFormatError, Method, ParameterSpec, ProMPLibrary, make_predictor
 from .core.predictors import Prediction
+from .node_interface import InputType
 
-INPUT_TYPES = ("joint_state", "point")
-START_MODES = ("service", "first_sample", "motion")
 
-#: Parameters with a fixed set of values, and what each value means.
+class StartMode(StrEnum):
+    """When a movement starts (the ``start_mode`` parameter; :data:`CHOICES` says what each value does)."""
+
+    SERVICE = "service"
+    FIRST_SAMPLE = "first_sample"
+    MOTION = "motion"
+
+
+class EndReason(StrEnum):
+    """Why a movement ended."""
+
+    OVERRUN = "overrun"              # its phase passed 1 + overrun
+    REST = "rest"                    # rest_time below start_speed, in start mode 'motion'
+
+
+class Status(StrEnum):
+    """What became of a sample (:attr:`Outcome.status`)."""
+
+    PUBLISHED = "published"          # processed; publish its prediction
+    PROCESSED = "processed"          # processed; not published because of publish_rate
+    IDLE = "idle"                    # no movement under way
+    DROPPED = "dropped"              # not usable (see DropReason)
+
+
+class DropReason(StrEnum):
+    """Why a sample was dropped (:data:`DROP_REASONS` says what each means)."""
+
+    NON_FINITE = "non_finite"
+    MISSING_JOINT = "missing_joint"
+    LENGTH_MISMATCH = "length_mismatch"
+    DOF_MISMATCH = "dof_mismatch"
+    STAMP_NOT_INCREASING = "stamp_not_increasing"
+
+
+#: Parameters with a fixed set of values: each value (an Enum member) and what it means.
 CHOICES = {
     "method": {
-        "library": "the paper's library method (Oikonomou et al. 2024)",
-        "baseline": "classify and condition (Dermy et al. 2017)",
+        Method.LIBRARY: "the paper's library method (Oikonomou et al. 2024)",
+        Method.BASELINE: "classify and condition (Dermy et al. 2017)",
     },
     "start_mode": {
-        "service": "a movement starts at the first sample after start-up or after ~/reset; "
-                   "once it ends, samples are ignored until the next ~/reset",
-        "first_sample": "as 'service', but after a movement ends the next sample starts a new one",
-        "motion": "a movement starts when the speed exceeds start_speed after a rest (the last rest "
-                  "sample is its phase 0) and ends after rest_time below start_speed",
+        StartMode.SERVICE: "a movement starts at the first sample after start-up or after ~/reset; "
+                           "once it ends, samples are ignored until the next ~/reset",
+        StartMode.FIRST_SAMPLE: "as 'service', but after a movement ends the next sample starts a new one",
+        StartMode.MOTION: "a movement starts when the speed exceeds start_speed after a rest (the last rest "
+                          "sample is its phase 0) and ends after rest_time below start_speed",
     },
 }
 
@@ -67,11 +101,11 @@ for _method in METHODS:
 
 #: Why a sample can be dropped.
 DROP_REASONS = {
-    "non_finite": "a value or the stamp is NaN or Inf",
-    "missing_joint": "a configured joint is not in the JointState",
-    "length_mismatch": "the JointState's names and positions differ in length",
-    "dof_mismatch": "the sample has a different number of values than the library has DoFs",
-    "stamp_not_increasing": "the stamp is not later than the previous sample's",
+    DropReason.NON_FINITE: "a value or the stamp is NaN or Inf",
+    DropReason.MISSING_JOINT: "a configured joint is not in the JointState",
+    DropReason.LENGTH_MISMATCH: "the JointState's names and positions differ in length",
+    DropReason.DOF_MISMATCH: "the sample has a different number of values than the library has DoFs",
+    DropReason.STAMP_NOT_INCREASING: "the stamp is not later than the previous sample's",
 }
 
 #: Tolerance of the publish-rate test, in seconds of stamp time.
@@ -79,9 +113,9 @@ _RATE_TOLERANCE = 1e-9
 
 
 class SampleError(ValueError):
-    """A sample that cannot be used; ``reason`` is a key of :data:`DROP_REASONS`."""
+    """A sample that cannot be used, and why (``reason``)."""
 
-    def __init__(self, reason: str, detail: str):
+    def __init__(self, reason: DropReason, detail: str):
         super().__init__(detail)
         self.reason = reason
         self.detail = detail
@@ -108,7 +142,7 @@ def joint_positions(names, positions, joint_names=()) -> np.ndarray:
         ``length_mismatch`` or ``missing_joint``.
     """
     if len(names) != len(positions):
-        raise SampleError("length_mismatch", f"JointState has {len(names)} names and "
+        raise SampleError(DropReason.LENGTH_MISMATCH, f"JointState has {len(names)} names and "
                                              f"{len(positions)} positions")
     values = np.asarray(positions, dtype=float)
     if not joint_names:
@@ -116,7 +150,7 @@ def joint_positions(names, positions, joint_names=()) -> np.ndarray:
     index = {name: i for i, name in enumerate(names)}
     missing = [name for name in joint_names if name not in index]
     if missing:
-        raise SampleError("missing_joint", f"JointState lacks joint(s) {', '.join(missing)} "
+        raise SampleError(DropReason.MISSING_JOINT, f"JointState lacks joint(s) {', '.join(missing)} "
                                            f"(has {', '.join(names) or 'none'})")
     return values[[index[name] for name in joint_names]]
 
@@ -151,16 +185,15 @@ class Outcome:
 
     Attributes
     ----------
-    status : str
-        ``'published'`` (processed, publish its prediction), ``'processed'``
-        (processed, not published because of ``publish_rate``), ``'idle'``
-        (no movement under way) or ``'dropped'``.
+    status : Status
+        Published, processed (not published because of ``publish_rate``),
+        idle (no movement under way) or dropped.
     prediction : Prediction or None
         The core's prediction after this sample (processed or published).
     phase : float or None
         The sample's phase in the movement.
-    reason : str or None
-        The drop reason (a key of :data:`DROP_REASONS`) of a dropped sample.
+    reason : DropReason or None
+        Why a dropped sample was dropped.
     detail : str
         A readable account of a dropped sample.
     display : bool
@@ -168,23 +201,23 @@ class Outcome:
         (published, and ``display_rate`` allows it).
     started : bool
         This sample started a movement.
-    ended : str or None
-        Why a movement ended at this sample (``'overrun'`` or ``'rest'``); the
-        sample itself is then not part of it.
+    ended : EndReason or None
+        Why a movement ended at this sample; the sample itself is then not
+        part of it.
     """
 
-    status: str
+    status: Status
     prediction: Prediction | None = None
     phase: float | None = None
-    reason: str | None = None
+    reason: DropReason | None = None
     detail: str = ""
     display: bool = False
     started: bool = False
-    ended: str | None = None
+    ended: EndReason | None = None
 
     @property
     def publish(self) -> bool:
-        return self.status == "published"
+        return self.status == Status.PUBLISHED
 
 
 class _History:
@@ -212,7 +245,7 @@ class PredictionSession:
     Parameters
     ----------
     library : ProMPLibrary
-    input_type : {'joint_state', 'point'}
+    input_type : InputType
         What :meth:`step_message` reads.
     joint_names : sequence of str
         For ``joint_state``: distinct joints to pick, in this order; empty takes
@@ -242,18 +275,18 @@ class PredictionSession:
     predictor, published or not.
     """
 
-    def __init__(self, library: ProMPLibrary, input_type: str = "joint_state", joint_names=(),
+    def __init__(self, library: ProMPLibrary, input_type: InputType | str = InputType.JOINT_STATE, joint_names=(),
                  point_axes: str = "xy", **parameters):
-        if input_type not in INPUT_TYPES:
-            raise ValueError(f"input_type must be one of {', '.join(INPUT_TYPES)}, got {input_type!r}")
-        self.input_type = input_type
+        if input_type not in tuple(InputType):
+            raise ValueError(f"input_type must be one of {', '.join(InputType)}, got {input_type!r}")
+        self.input_type = InputType(input_type)
         self.joint_names = check_joint_names(joint_names)
-        self.point_axes = check_point_axes(point_axes) if input_type == "point" else point_axes
+        self.point_axes = check_point_axes(point_axes) if self.input_type == InputType.POINT else point_axes
         self._check_input_fits(library)
         self.library = library
         self._data_scale = float(library.data_scale().max())
         self._library_duration = library.duration      # a mean over the primitives: not once per sample
-        self.parameters = {"method": "library", "start_mode": "service"}
+        self.parameters = {"method": Method.LIBRARY, "start_mode": StartMode.SERVICE}
         self.parameters.update({name: spec.default for name, spec in NUMERIC_PARAMETERS.items()})
         self.counts = {"received": 0, "processed": 0, "published": 0, "idle": 0, "movements": 0}
         self.drops = dict.fromkeys(DROP_REASONS, 0)
@@ -265,7 +298,7 @@ class PredictionSession:
 
     # ------------------------------------------------------------------ queries
     @property
-    def method(self) -> str:
+    def method(self) -> Method:
         return self.parameters["method"]
 
     @property
@@ -292,7 +325,7 @@ class PredictionSession:
         half_width = self.parameters["band_sigma"] * np.sqrt(prediction.variance)
         return prediction.mean - half_width, prediction.mean + half_width
 
-    def predictor_parameters(self, method: str | None = None) -> dict:
+    def predictor_parameters(self, method: Method | str | None = None) -> dict:
         """The current values of the parameters of ``method`` (default: the method in use)."""
         return {spec.name: self.parameters[spec.name] for spec in PARAMETERS[method or self.method]}
 
@@ -311,9 +344,10 @@ class PredictionSession:
         merged = dict(self.parameters)
         for name, value in changes.items():
             if name in CHOICES:
-                if value not in CHOICES[name]:
-                    raise ValueError(f"parameter '{name}' must be one of {', '.join(CHOICES[name])}, got {value!r}")
-                merged[name] = value
+                choices = tuple(CHOICES[name])
+                if value not in choices:
+                    raise ValueError(f"parameter '{name}' must be one of {', '.join(choices)}, got {value!r}")
+                merged[name] = choices[choices.index(value)]
             elif name in NUMERIC_PARAMETERS:
                 merged[name] = NUMERIC_PARAMETERS[name].validate(value)
             else:
@@ -331,7 +365,7 @@ class PredictionSession:
         else:
             self._predictor.configure(**core_values)
         self.parameters = merged
-        if not self.in_movement and merged["start_mode"] == "first_sample":
+        if not self.in_movement and merged["start_mode"] == StartMode.FIRST_SAMPLE:
             self._armed = True
 
     def reload_library(self, path) -> ProMPLibrary:
@@ -360,9 +394,9 @@ class PredictionSession:
         return library
 
     def _check_input_fits(self, library: ProMPLibrary) -> None:
-        selected = self.joint_names if self.input_type == "joint_state" else self.point_axes
+        selected = self.joint_names if self.input_type == InputType.JOINT_STATE else self.point_axes
         if selected and len(selected) != library.n_dofs:
-            what = "joint_names" if self.input_type == "joint_state" else "point_axes"
+            what = "joint_names" if self.input_type == InputType.JOINT_STATE else "point_axes"
             raise ValueError(f"{what} selects {len(selected)} values ({', '.join(selected)}), the library has "
                              f"{library.n_dofs} DoFs ({', '.join(library.dof_names)})")
 
@@ -400,7 +434,7 @@ class PredictionSession:
 
     def _end_movement(self) -> None:
         self.movement_start = None
-        self._armed = self.parameters["start_mode"] == "first_sample"
+        self._armed = self.parameters["start_mode"] == StartMode.FIRST_SAMPLE
 
     # ------------------------------------------------------------------ samples
     def extract(self, message) -> tuple[float, np.ndarray]:
@@ -411,7 +445,7 @@ class PredictionSession:
         SampleError
         """
         stamp = stamp_seconds(message.header.stamp)
-        if self.input_type == "joint_state":
+        if self.input_type == InputType.JOINT_STATE:
             return stamp, joint_positions(message.name, message.position,
                                           self.joint_names or self.default_joints(message.name))
         return stamp, point_coordinates(message.point, self.point_axes)
@@ -435,9 +469,9 @@ class PredictionSession:
         self.counts["received"] += 1
         return self._drop(error.reason, error.detail)
 
-    def _drop(self, reason: str, detail: str) -> Outcome:
+    def _drop(self, reason: DropReason, detail: str) -> Outcome:
         self.drops[reason] += 1
-        return Outcome("dropped", reason=reason, detail=detail)
+        return Outcome(Status.DROPPED, reason=reason, detail=detail)
 
     def step(self, stamp: float, values) -> Outcome:
         """Feed one sample: ``values`` (D,) at ``stamp`` seconds.
@@ -450,28 +484,31 @@ class PredictionSession:
         self.counts["received"] += 1
         values = np.asarray(values, dtype=float).reshape(-1)
         if values.size != self.library.n_dofs:
-            return self._drop("dof_mismatch", f"sample has {values.size} values, the library has "
-                                              f"{self.library.n_dofs} DoFs ({', '.join(self.library.dof_names)})")
+            return self._drop(DropReason.DOF_MISMATCH,
+                              f"sample has {values.size} values, the library has {self.library.n_dofs} DoFs "
+                              f"({', '.join(self.library.dof_names)})")
         if not (np.isfinite(stamp) and np.all(np.isfinite(values))):
-            return self._drop("non_finite", f"sample at stamp {stamp!r} contains NaN or Inf: {values.tolist()}")
+            return self._drop(DropReason.NON_FINITE,
+                              f"sample at stamp {stamp!r} contains NaN or Inf: {values.tolist()}")
         if self._last_stamp is not None and stamp <= self._last_stamp:
-            return self._drop("stamp_not_increasing", f"stamp {stamp:.9f} s is not after the previous "
-                                                      f"{self._last_stamp:.9f} s (call ~/reset after a restart)")
+            return self._drop(DropReason.STAMP_NOT_INCREASING,
+                              f"stamp {stamp:.9f} s is not after the previous {self._last_stamp:.9f} s "
+                              "(call ~/reset after a restart)")
         previous_stamp, previous_values, previous_speed = self._last_stamp, self._last_values, self._last_speed
         speed = (None if previous_stamp is None
                  else float(np.linalg.norm(values - previous_values)) / (stamp - previous_stamp))
         self._last_stamp, self._last_values, self._last_speed = stamp, values, speed
 
-        motion = self.parameters["start_mode"] == "motion"
+        motion = self.parameters["start_mode"] == StartMode.MOTION
         start_speed = self.parameters["start_speed"]
         ended = None
         if self.in_movement:
             if speed is not None and speed > start_speed:
                 self._last_moving = stamp
             if (stamp - self.movement_start) / self.duration > 1.0 + self.parameters["overrun"]:
-                ended = "overrun"
+                ended = EndReason.OVERRUN
             elif motion and stamp - self._last_moving >= self.parameters["rest_time"]:
-                ended = "rest"
+                ended = EndReason.REST
             if ended:
                 self._end_movement()
 
@@ -481,26 +518,26 @@ class PredictionSession:
                 rested = previous_speed is not None and previous_speed <= start_speed
                 if not (rested and speed > start_speed):
                     self.counts["idle"] += 1
-                    return Outcome("idle", ended=ended)
+                    return Outcome(Status.IDLE, ended=ended)
                 self._start_movement(previous_stamp)
                 self._feed(previous_stamp, previous_values)
             elif self._armed:
                 self._start_movement(stamp)
             else:
                 self.counts["idle"] += 1
-                return Outcome("idle", ended=ended)
+                return Outcome(Status.IDLE, ended=ended)
             started = True
 
         phase, prediction = self._feed(stamp, values)
         self.counts["processed"] += 1
         if _too_soon(stamp, self._last_publish, self.parameters["publish_rate"]):
-            return Outcome("processed", prediction, phase, started=started, ended=ended)
+            return Outcome(Status.PROCESSED, prediction, phase, started=started, ended=ended)
         self._last_publish = stamp
         self.counts["published"] += 1
         display = not _too_soon(stamp, self._last_display, self.parameters["display_rate"])
         if display:
             self._last_display = stamp
-        return Outcome("published", prediction, phase, display=display, started=started, ended=ended)
+        return Outcome(Status.PUBLISHED, prediction, phase, display=display, started=started, ended=ended)
 
     def _feed(self, stamp: float, values: np.ndarray) -> tuple[float, Prediction]:
         phase = (stamp - self.movement_start) / self.duration

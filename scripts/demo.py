@@ -46,11 +46,18 @@ from promp_predictor_ros.cli import load_params_file
 from promp_predictor_ros.core import ProMPLibrary
 from promp_predictor_ros.core.evaluation import observed_index
 from promp_predictor_ros.node import interrupt
+from promp_predictor_ros.node_interface import (
+    FULLY_QUALIFIED_NODE_NAME,
+    INPUT_TOPIC,
+    LIVE_ONLY_PARAMETERS,
+    NODE_NAME,
+    InputType,
+    prediction_topic,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 FRACTIONS = (0.25, 0.5, 0.75)
 MARKER_TOPIC = "/movement_markers"
-NODE = "/promp_predictor"
 PARAMS_FILE = ROOT / "config/predictor.yaml"
 #: Differences between the node's means and the offline ones that count as equal.
 EQUAL = 1e-12
@@ -71,9 +78,9 @@ class Case:
 
 CASES = {
     "arm": Case("arm", ROOT / "bags/arm_test", ROOT / "config/arm_library.npz", "/joint_states",
-                {"input_type": "joint_state"}, "reach_and_wave", "rad"),
+                {"input_type": InputType.JOINT_STATE}, "reach_and_wave", "rad"),
     "point": Case("point", ROOT / "bags/point_test", ROOT / "config/point_library.yaml", "/tool_tip",
-                  {"input_type": "point", "point_axes": "xyz"}, "circle_large", "m"),
+                  {"input_type": InputType.POINT, "point_axes": "xyz"}, "circle_large", "m"),
 }
 
 
@@ -81,7 +88,7 @@ def start_node(case: Case, domain_id: int, log_path: Path) -> subprocess.Popen:
     """The predictor node as its own process, on ``case.topic``, in ``domain_id``."""
     arguments = [sys.executable, "-m", "promp_predictor_ros.node", "--ros-args",
                  "--params-file", str(PARAMS_FILE),
-                 "-p", f"library_path:={case.library}", "-r", f"observations:={case.topic}"]
+                 "-p", f"library_path:={case.library}", "-r", f"{INPUT_TOPIC}:={case.topic}"]
     for name, value in case.parameters.items():
         arguments += ["-p", f"{name}:={value}"]
     with open(log_path, "w") as log:
@@ -98,9 +105,12 @@ def stop_node(node: subprocess.Popen, log_path: Path) -> None:
 def offline_predictions(case: Case, library: ProMPLibrary, method: str | None = None) -> tuple[list, float]:
     """(observation index, prediction, movement start) of every published outcome, in order, and the duration.
 
-    The session gets the node's parameters: the params file and the case's (and ``method`` when given).
+    The session gets the node's parameters: the params file's but those of the live node only, and the
+    case's (and ``method`` when given).
     """
-    parameters = {**load_params_file(PARAMS_FILE), **case.parameters, **({"method": method} if method else {})}
+    parameters = {name: value for name, value in load_params_file(PARAMS_FILE).items()
+                  if name not in LIVE_ONLY_PARAMETERS}
+    parameters.update(case.parameters, **({"method": method} if method else {}))
     replay = SessionReplay(case.bag, library, case.topic, MARKER_TOPIC, parameters)
     out, index = [], -1
     for _, _, _, _, outcome in replay:
@@ -132,14 +142,14 @@ def run_case(case: Case, out: Path, domain_id: int, rate: float) -> dict:
           f"{', '.join(library.names)} over {library.n_dofs} DoFs), recorded in {live_bag}")
     node = start_node(case, domain_id, log_path)
     try:
-        result = replay_live(case.bag, live_bag, topic=case.topic, marker_topic=MARKER_TOPIC, node=NODE, rate=rate,
-                             overwrite=True, discovery_timeout=30.0)
+        result = replay_live(case.bag, live_bag, topic=case.topic, marker_topic=MARKER_TOPIC,
+                             node=FULLY_QUALIFIED_NODE_NAME, rate=rate, overwrite=True, discovery_timeout=30.0)
     except BagError as error:
         stop_node(node, log_path)
         raise SystemExit(f"demo: {error}; node log: {log_path}") from None
     stop_node(node, log_path)
 
-    means, variances, lower, upper, horizon = (read_multi_arrays(live_bag, f"{NODE}/{name}")
+    means, variances, lower, upper, horizon = (read_multi_arrays(live_bag, prediction_topic(name))
                                                for name in ("mean", "variance", "lower", "upper", "phase"))
     offline, duration = offline_predictions(case, library)
     baseline, _ = offline_predictions(case, library, method="baseline")
@@ -248,7 +258,7 @@ def plot(results, path: Path) -> None:
         axes[0, -1].legend(fontsize=7, loc="best")
     for ax in axes.flat:
         ax.tick_params(labelsize=7)
-    figure.suptitle("promp_predictor node, live on the bundled test bags: predicted band vs. truth", fontsize=11)
+    figure.suptitle(f"{NODE_NAME} node, live on the bundled test bags: predicted band vs. truth", fontsize=11)
     figure.savefig(path, dpi=110)
 
 

@@ -8,15 +8,13 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import rclpy
 import yaml
 from conftest import ros_domain_id
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped
-from nav_msgs.msg import Path as PathMessage
 from rcl_interfaces.msg import Parameter as ParameterMessage
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
@@ -25,16 +23,28 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory
-from visualization_msgs.msg import MarkerArray
 
+from promp_predictor_ros import subscription_thread
 from promp_predictor_ros.bagtools import open_bag, read_markers
 from promp_predictor_ros.core import PARAMETERS, ProMPLibrary
 from promp_predictor_ros.messages import time_message
 from promp_predictor_ros.node import INPUT_QOS, PredictorNode, main, params_file_text
+from promp_predictor_ros.node_interface import (
+    ARRAY_TOPICS,
+    DIAGNOSTICS_TOPIC,
+    DIAGNOSTICS_TYPE,
+    INPUT_MESSAGE_TYPES,
+    INPUT_TOPIC,
+    NODE_NAME,
+    PREDICTION_TOPICS,
+    SERVICES,
+    InputType,
+    message_class,
+    prediction_topics,
+)
 from promp_predictor_ros.session import NUMERIC_PARAMETERS, PredictionSession
+from promp_predictor_ros.subscription_thread import InputPath
 
 ROOT = Path(__file__).resolve().parent.parent
 ARM_LIBRARY = ROOT / "config" / "arm_library.npz"
@@ -47,9 +57,12 @@ _namespaces = itertools.count()
 
 
 class Harness:
-    """A PredictorNode and a probe node that feeds it and records what it publishes, on one executor."""
+    """A PredictorNode and a probe node that feeds it and records what it publishes, on one executor.
 
-    def __init__(self, context, overrides: dict, message_type=JointState, extra_topics=()):
+    The probe subscribes to the array topics and to ``extra_topics`` (names of other prediction topics).
+    """
+
+    def __init__(self, context, overrides: dict, extra_topics=()):
         namespace = f"/test_node_{next(_namespaces)}"
         self.node = PredictorNode(context=context, namespace=namespace,
                                   parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
@@ -57,20 +70,19 @@ class Harness:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
-        self.publisher = self.probe.create_publisher(message_type, "observations", INPUT_QOS)
+        message_type = message_class(INPUT_MESSAGE_TYPES[self.node.session.input_type])
+        self.publisher = self.probe.create_publisher(message_type, INPUT_TOPIC, INPUT_QOS)
         self.received = {}
         reliable = QoSProfile(depth=10000)
-        topics = {"mean": Float64MultiArray, "lower": Float64MultiArray, "upper": Float64MultiArray,
-                  "variance": Float64MultiArray, "phase": Float64MultiArray,
-                  "coefficients": Float64MultiArray, **dict(extra_topics)}
-        for topic, kind in topics.items():
+        topics = (*ARRAY_TOPICS, *extra_topics)
+        for topic in topics:
             self.received[topic] = []
-            self.probe.create_subscription(kind, f"promp_predictor/{topic}",
+            self.probe.create_subscription(message_class(PREDICTION_TOPICS[topic].type), f"{NODE_NAME}/{topic}",
                                            self.received[topic].append, reliable)
         self.diagnostics = []
-        self.probe.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        self.probe.create_subscription(message_class(DIAGNOSTICS_TYPE), DIAGNOSTICS_TOPIC, self._on_diagnostics, 10)
         self.spin_until(lambda: self.publisher.get_subscription_count() > 0
-                        and all(self.node.count_subscribers(f"{namespace}/promp_predictor/{t}") > 0 for t in topics))
+                        and all(self.node.count_subscribers(f"{namespace}/{NODE_NAME}/{t}") > 0 for t in topics))
 
     def _on_diagnostics(self, array):
         self.diagnostics += [s for s in array.status if s.hardware_id == self.node.get_fully_qualified_name()]
@@ -80,6 +92,11 @@ class Harness:
         while not condition():
             if time.monotonic() > deadline:
                 raise AssertionError("timed out waiting for the node")
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def spin_for(self, seconds):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.01)
 
     def feed(self, *messages):
@@ -96,7 +113,7 @@ class Harness:
                             and len(self.received["mean"]) == self.node.session.counts["published"])
 
     def call(self, service_type, name, request):
-        client = self.probe.create_client(service_type, f"promp_predictor/{name}")
+        client = self.probe.create_client(service_type, f"{NODE_NAME}/{name}")
         assert client.wait_for_service(timeout_sec=TIMEOUT)
         future = client.call_async(request)
         self.spin_until(future.done)
@@ -136,7 +153,7 @@ def joint_state(stamp: float, positions=HOME, names=JOINTS) -> JointState:
     return message
 
 
-def unpack(array_message: Float64MultiArray) -> np.ndarray:
+def unpack(array_message) -> np.ndarray:
     """A Float64MultiArray as an ndarray, read through its layout."""
     shape = [dim.size for dim in array_message.layout.dim]
     return np.asarray(array_message.data)[array_message.layout.data_offset:].reshape(shape)
@@ -166,6 +183,7 @@ OPEN_LOW = next(spec for spec in NUMERIC_PARAMETERS.values() if spec.low_open an
     ("start_mode", "never", "service"),
     ("library_path", "/elsewhere.npz", "read-only"),
     ("band_sigma", "wide", "type"),
+    ("input_thread", False, "read-only"),
 ])
 def test_bad_parameter_values_are_refused_with_a_reason_and_the_old_value_stays(harness_factory, name, value, reason):
     harness = harness_factory()
@@ -288,10 +306,13 @@ def test_stamp_to_publish_latency_is_reported_from_the_node_clock(harness_factor
     assert 0.0 < median <= p99 <= largest <= (seen_by - sent[0]) * 1e-6
 
 
-def test_a_failure_while_taking_samples_is_logged_and_ends_the_node(harness_factory, capfd):
-    harness = harness_factory()
+@pytest.mark.parametrize("input_thread", [True, False])
+def test_a_failure_while_taking_samples_is_logged_and_ends_the_node(harness_factory, capfd, input_thread):
+    harness = harness_factory({"input_thread": input_thread})
+    calls = []
 
     def broken(message):
+        calls.append(message)
         raise RuntimeError("the session broke")
 
     harness.node.session.step_message = broken
@@ -299,12 +320,141 @@ def test_a_failure_while_taking_samples_is_logged_and_ends_the_node(harness_fact
     harness.spin_until(harness.node.input_failure.done)
     assert isinstance(harness.node.input_failure.result(), RuntimeError)
     assert "taking samples failed, the node stops predicting: RuntimeError: the session broke" in capfd.readouterr().err
+    harness.publisher.publish(joint_state(101.0))
+    harness.spin_for(0.3)
+    assert len(calls) == 1                                               # no sample reaches the session after it
+
+
+# ------------------------------------------------------------------ input path
+def test_the_pinned_rclpy_has_the_internals_the_sample_thread_needs():
+    assert subscription_thread.missing_internals() is None
+
+
+@pytest.mark.parametrize("input_thread, path, logged", [
+    (True, "thread", "taken by a thread of their own"),
+    (False, "executor", "taken by the executor (input_thread false)"),
+])
+def test_the_input_path_is_logged_at_start_up_and_reported_in_diagnostics(harness_factory, capfd, input_thread,
+                                                                          path, logged):
+    harness = harness_factory({"input_thread": input_thread})
+    log = capfd.readouterr().err
+    assert logged in log and "executor takes the samples (slower)" not in log
+    harness.spin_until(lambda: harness.diagnostics, timeout=3.0)
+    values = {kv.key: kv.value for kv in harness.diagnostics[-1].values}
+    assert values["input_path"] == path and "input_fallback_reason" not in values
+
+
+class _RefusingWaitSet:
+    """A wait set whose constructor takes other arguments, as pybind11 refuses a changed signature."""
+
+    def __init__(self, *args):
+        raise TypeError("__init__(): incompatible constructor arguments")
+
+    def clear_entities(self):
+        """Never reached."""
+
+    add_subscription = wait = clear_entities
+
+
+def _without_wait_set():
+    real = subscription_thread.rclpy_implementation
+    return SimpleNamespace(Subscription=real.Subscription, Context=real.Context)
+
+
+def _with_refusing_wait_set():
+    return SimpleNamespace(**vars(_without_wait_set()), WaitSet=_RefusingWaitSet)
+
+
+def a_movement(n=30, start=100.0):
+    return [joint_state(start + 0.02 * k, np.add(HOME, 0.004 * k)) for k in range(n)]
+
+
+def offline_means(session, messages):
+    """The means an offline session like ``session`` gives for ``messages``, in order."""
+    offline = PredictionSession(session.library, start_mode=session.parameters["start_mode"])
+    return [outcome.prediction.mean for outcome in map(offline.step_message, messages) if outcome.publish]
+
+
+@pytest.mark.parametrize("internals, reason", [
+    (_without_wait_set, "rclpy's C extension has no WaitSet"),
+    (_with_refusing_wait_set, "rclpy's wait set refused the subscription: TypeError: __init__(): incompatible"),
+])
+def test_without_usable_rclpy_internals_the_executor_takes_the_samples(harness_factory, capfd, monkeypatch,
+                                                                       internals, reason):
+    monkeypatch.setattr(subscription_thread, "rclpy_implementation", internals())
+    harness = harness_factory()
+    node = harness.node
+    assert node.input_path == InputPath.EXECUTOR
+    log = capfd.readouterr().err
+    assert log.count("input_thread is true, but the executor takes the samples (slower)") == 1 and reason in log
+    assert "taken by the executor (rclpy's internals did not allow a thread)" in log
+    assert [s.topic_name for s in node.subscriptions].count(f"{node.get_namespace()}/{INPUT_TOPIC}") == 1
+    messages = a_movement()
+    harness.feed(*messages)
+    for message, mean in zip(harness.received["mean"], offline_means(node.session, messages), strict=True):
+        np.testing.assert_allclose(unpack(message), mean, rtol=1e-12, atol=1e-12)
+    harness.spin_until(lambda: harness.diagnostics, timeout=3.0)
+    values = {kv.key: kv.value for kv in harness.diagnostics[-1].values}
+    assert values["input_path"] == "executor" and reason in values["input_fallback_reason"]
+
+
+def test_when_take_message_misbehaves_while_running_the_executor_takes_over(harness_factory, capfd, monkeypatch):
+    real = subscription_thread.rclpy_implementation
+
+    class TakesBareMessages:
+        """take_message returns the message alone instead of (message, info)."""
+
+        __enter__, __exit__ = real.Subscription.__enter__, real.Subscription.__exit__
+
+        @staticmethod
+        def take_message(handle, message_type, raw):
+            taken = real.Subscription.take_message(handle, message_type, raw)
+            return None if taken is None else taken[0]
+
+    monkeypatch.setattr(subscription_thread, "rclpy_implementation",
+                        SimpleNamespace(WaitSet=real.WaitSet, Context=real.Context, Subscription=TakesBareMessages))
+    harness = harness_factory({"start_mode": "first_sample"})
+    node = harness.node
+    assert node.input_path == InputPath.THREAD
+    harness.publisher.publish(joint_state(90.0))                         # taken by the thread, which stops
+    harness.spin_until(lambda: node.input_path == InputPath.EXECUTOR)
+    log = capfd.readouterr().err
+    assert log.count("input_thread is true, but the executor takes the samples (slower): take_message returned a "
+                     "JointState, not a tuple of a JointState and its info") == 1
+    assert not node.input_failure.done() and node.session.counts["received"] == 0
+    # A new publisher matches only the executor's subscription: nothing is sent before it listens.
+    harness.publisher = harness.probe.create_publisher(JointState, INPUT_TOPIC, INPUT_QOS)
+    harness.spin_until(lambda: harness.publisher.get_subscription_count() == 1)
+    messages = a_movement()
+    harness.feed(*messages)
+    assert node.session.counts["received"] == len(messages)
+    for message, mean in zip(harness.received["mean"], offline_means(node.session, messages), strict=True):
+        np.testing.assert_allclose(unpack(message), mean, rtol=1e-12, atol=1e-12)
+
+
+def test_the_node_publishes_subscribes_and_serves_the_interface_names_and_types(harness_factory):
+    node = harness_factory().node
+    namespace = node.get_namespace()
+
+    def by_node(query):
+        return {name: types for name, types in query(NODE_NAME, namespace)}
+
+    expected = {f"{namespace}/{NODE_NAME}/{name}": [topic.type]
+                for name, topic in prediction_topics(InputType.JOINT_STATE).items()}
+    published = by_node(node.get_publisher_names_and_types_by_node)
+    assert {name: types for name, types in published.items() if name.startswith(f"{namespace}/")} == expected
+    assert published[DIAGNOSTICS_TOPIC] == [DIAGNOSTICS_TYPE]
+    assert by_node(node.get_subscriber_names_and_types_by_node)[f"{namespace}/{INPUT_TOPIC}"] == [
+        INPUT_MESSAGE_TYPES[InputType.JOINT_STATE]]
+    services = by_node(node.get_service_names_and_types_by_node)
+    assert {name: services[f"{namespace}/{NODE_NAME}/{name}"] for name in SERVICES} == {
+        name: [service_type] for name, service_type in SERVICES.items()}
 
 
 # ------------------------------------------------------------------ what is sent
 def test_published_arrays_have_labelled_row_major_layouts(harness_factory):
     harness = harness_factory({"band_sigma": 3.0, "display_rate": 0.0},
-                              extra_topics={"trajectory": JointTrajectory, "markers": MarkerArray})
+                              extra_topics=("trajectory", "markers"))
     harness.feed(joint_state(100.0))
     harness.feed(joint_state(100.5, np.add(HOME, 0.05)))
     harness.spin_until(lambda: len(harness.received["markers"]) == 2 and len(harness.received["trajectory"]) == 2)
@@ -345,8 +495,8 @@ def test_point_input_publishes_a_path_and_markers_in_the_input_frame(harness_fac
     planar.save(tmp_path / "planar.npz")
     harness = harness_factory({"library_path": str(tmp_path / "planar.npz"), "input_type": "point",
                                "point_axes": "xy", "display_rate": 0.0},
-                              message_type=PointStamped, extra_topics={"path": PathMessage, "markers": MarkerArray})
-    message = PointStamped()
+                              extra_topics=("path", "markers"))
+    message = message_class(INPUT_MESSAGE_TYPES[InputType.POINT])()
     message.header.stamp, message.header.frame_id = time_message(7.25), "table"
     message.point.x, message.point.y, message.point.z = 0.0, 0.0, 0.3
     harness.feed(message)
@@ -373,32 +523,34 @@ def bag_messages(bag: Path, topic: str, message_type) -> list:
 
 
 BAGS = {
-    "arm": dict(bag="arm_test", topic="/joint_states", type="sensor_msgs/msg/JointState",
-                overrides={"library_path": str(ROOT / "config" / "arm_library.npz"), "input_type": "joint_state"},
-                published="trajectory"),
-    "point": dict(bag="point_test", topic="/tool_tip", type="geometry_msgs/msg/PointStamped",
-                  overrides={"library_path": str(ROOT / "config" / "point_library.yaml"), "input_type": "point",
-                             "point_axes": "xyz"},
-                  published="path"),
+    "arm": dict(bag="arm_test", topic="/joint_states",
+                overrides={"library_path": str(ROOT / "config" / "arm_library.npz"),
+                           "input_type": InputType.JOINT_STATE}),
+    "point": dict(bag="point_test", topic="/tool_tip",
+                  overrides={"library_path": str(ROOT / "config" / "point_library.yaml"), "input_type": InputType.POINT,
+                             "point_axes": "xyz"}),
 }
 
 
+@pytest.mark.parametrize("input_thread", [True, False])
 @pytest.mark.parametrize("name", sorted(BAGS))
-def test_bag_replay_through_the_node_equals_the_offline_session(harness_factory, name):
+def test_bag_replay_through_the_node_equals_the_offline_session(harness_factory, name, input_thread):
     case = BAGS[name]
-    message_type = JointState if case["type"].endswith("JointState") else PointStamped
+    input_type = case["overrides"]["input_type"]
     bag = ROOT / "bags" / case["bag"]
-    messages = bag_messages(bag, case["topic"], message_type)
-    overrides = {**case["overrides"], "start_mode": "motion"}
-    stamped_type = JointTrajectory if case["published"] == "trajectory" else PathMessage
-    harness = harness_factory(overrides, message_type=message_type, extra_topics={case["published"]: stamped_type})
+    messages = bag_messages(bag, case["topic"], message_class(INPUT_MESSAGE_TYPES[input_type]))
+    overrides = {**case["overrides"], "start_mode": "motion", "input_thread": input_thread}
+    (stamped,) = (topic_name for topic_name, topic in prediction_topics(input_type).items()
+                  if topic.input_type is not None)                       # trajectory or path
+    harness = harness_factory(overrides, extra_topics=(stamped,))
+    assert harness.node.input_path == (InputPath.THREAD if input_thread else InputPath.EXECUTOR)
 
-    offline = PredictionSession(harness.node.session.library, input_type=overrides["input_type"],
+    offline = PredictionSession(harness.node.session.library, input_type=input_type,
                                 point_axes=overrides.get("point_axes", "xy"), start_mode="motion")
     outcomes = [offline.step_message(message) for message in messages]
     harness.feed(*messages)
     displayed = [(m.header.stamp.sec, m.header.stamp.nanosec) for m, o in zip(messages, outcomes) if o.display]
-    harness.spin_until(lambda: len(harness.received[case["published"]]) == len(displayed))
+    harness.spin_until(lambda: len(harness.received[stamped]) == len(displayed))
 
     session = harness.node.session
     assert session.counts["received"] == len(messages)
@@ -407,7 +559,7 @@ def test_bag_replay_through_the_node_equals_the_offline_session(harness_factory,
     n_movements = sum(m.text.startswith("start:") for m in read_markers(bag, "/movement_markers"))
     assert session.counts["movements"] == n_movements
     assert session.counts["published"] == session.counts["processed"] == len(harness.received["mean"])
-    assert [(m.header.stamp.sec, m.header.stamp.nanosec) for m in harness.received[case["published"]]] == displayed
+    assert [(m.header.stamp.sec, m.header.stamp.nanosec) for m in harness.received[stamped]] == displayed
     expected = [o.prediction.mean for o in outcomes if o.publish]
     for message, mean in zip(harness.received["mean"], expected, strict=True):
         np.testing.assert_allclose(unpack(message), mean, rtol=1e-12, atol=1e-12)
@@ -445,7 +597,7 @@ def test_params_file_holds_the_declared_defaults():
     assert text == params_file_text(), (
         "config/predictor.yaml is not the defaults the node declares; regenerate it: "
         ".venv/bin/python -m promp_predictor_ros.node --write-params config/predictor.yaml")
-    values = yaml.safe_load(text)["promp_predictor"]["ros__parameters"]
+    values = yaml.safe_load(text)[NODE_NAME]["ros__parameters"]
     assert {name: values[name] for name in NUMERIC_PARAMETERS} == {n: s.default for n, s in NUMERIC_PARAMETERS.items()}
     assert (values["method"], values["start_mode"], values["input_type"]) == ("library", "service", "joint_state")
 

@@ -5,11 +5,17 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from promp_predictor_ros.core import PARAMETERS, LibraryFormatError, ProMPLibrary, make_predictor
+from promp_predictor_ros.core import PARAMETERS, LibraryFormatError, Method, ProMPLibrary, make_predictor
+from promp_predictor_ros.node_interface import InputType
 from promp_predictor_ros.session import (
+    CHOICES,
     DROP_REASONS,
+    DropReason,
+    EndReason,
     PredictionSession,
     SampleError,
+    StartMode,
+    Status,
     joint_positions,
     point_coordinates,
     stamp_seconds,
@@ -304,3 +310,25 @@ def test_unset_joint_names_take_the_library_joints_and_leave_extra_joints_out():
     # Without the library's names, every joint in message order.
     _, values = session.extract(message(["a", "b"], [3.0, 4.0], 2))
     np.testing.assert_array_equal(values, [3.0, 4.0])
+
+
+def test_choices_statuses_and_reasons_are_enum_members_equal_to_their_strings(library):
+    session = PredictionSession(library, input_type="joint_state", method="baseline", start_mode="first_sample",
+                                overrun=0.0)
+    assert session.input_type is InputType.JOINT_STATE
+    assert session.parameters["method"] is Method.BASELINE and session.method == "baseline"
+    assert session.parameters["start_mode"] is StartMode.FIRST_SAMPLE
+    session.configure(method="library")                                   # a ROS string parameter
+    assert session.parameters["method"] is Method.LIBRARY
+    assert session.step(START, [0.0, 0.0]).status is Status.PUBLISHED
+    ended = session.step(START + 1.5 * DURATION, [0.0, 0.0])
+    assert ended.ended is EndReason.OVERRUN and ended.ended == "overrun" and f"{ended.ended}" == "overrun"
+    dropped = session.step(START + 2.0 * DURATION, [np.nan, 0.0])
+    assert (dropped.status, dropped.reason) == (Status.DROPPED, DropReason.NON_FINITE)
+    assert set(DROP_REASONS) == set(DropReason)
+    assert (set(CHOICES["method"]), set(CHOICES["start_mode"])) == (set(Method), set(StartMode))
+    with pytest.raises(ValueError, match="parameter 'start_mode' must be one of service, first_sample, motion, "
+                                         "got 'never'"):
+        session.configure(start_mode="never")
+    with pytest.raises(ValueError, match="parameter 'method' must be one of library, baseline, got \\['library'\\]"):
+        session.configure(method=["library"])
