@@ -10,6 +10,8 @@ promp_predictor:
     # joint_names: []
     # read-only: point input: the coordinates to predict, e.g. 'xy'
     point_axes: "xy"
+    # read-only: take the samples in a thread of their own, which costs less per sample than the executor; false: the executor takes them. Without the rclpy internals the thread needs, the executor takes them anyway
+    input_thread: true
     # frame of ~/path and ~/markers when the input header has no frame_id
     frame_id: "world"
     # 'library': the paper's library method (Oikonomou et al. 2024); 'baseline': classify and condition (Dermy et al. 2017)
