@@ -60,6 +60,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from .core import ProMPLibrary
 from .messages import prediction_messages
+from .node_interface import LIVE_ONLY_PARAMETERS
 from .session import PredictionSession, check_joint_names, stamp_seconds
 
 #: Message definitions of ROS 2 Jazzy, used for every bag read or written.
@@ -647,6 +648,8 @@ def _session_for(library: ProMPLibrary, bag, topic: str, msgtype: str, parameter
     """
     parameters = dict(parameters)
     parameters.pop("library_path", None)            # the library is given explicitly
+    for name in LIVE_ONLY_PARAMETERS:                # how the live node takes its samples
+        parameters.pop(name, None)
     frame_id = parameters.pop("frame_id", "world")
     if not isinstance(frame_id, str):
         raise BagError(f"parameter frame_id must be a string, got {frame_id!r}")

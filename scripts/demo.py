@@ -49,7 +49,6 @@ from promp_predictor_ros.node import interrupt
 from promp_predictor_ros.node_interface import (
     FULLY_QUALIFIED_NODE_NAME,
     INPUT_TOPIC,
-    LIVE_ONLY_PARAMETERS,
     NODE_NAME,
     InputType,
     prediction_topic,
@@ -105,11 +104,9 @@ def stop_node(node: subprocess.Popen, log_path: Path) -> None:
 def offline_predictions(case: Case, library: ProMPLibrary, method: str | None = None) -> tuple[list, float]:
     """(observation index, prediction, movement start) of every published outcome, in order, and the duration.
 
-    The session gets the node's parameters: the params file's but those of the live node only, and the
-    case's (and ``method`` when given).
+    The session gets the node's parameters: the params file's and the case's (and ``method`` when given).
     """
-    parameters = {name: value for name, value in load_params_file(PARAMS_FILE).items()
-                  if name not in LIVE_ONLY_PARAMETERS}
+    parameters = load_params_file(PARAMS_FILE)
     parameters.update(case.parameters, **({"method": method} if method else {}))
     replay = SessionReplay(case.bag, library, case.topic, MARKER_TOPIC, parameters)
     out, index = [], -1

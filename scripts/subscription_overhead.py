@@ -27,6 +27,7 @@ from std_msgs.msg import Float64MultiArray
 from promp_predictor_ros.bench.node_harness import publish_joint_states
 from promp_predictor_ros.messages import multi_array
 from promp_predictor_ros.node import INPUT_QOS
+from promp_predictor_ros.node_interface import INPUT_TOPIC
 from promp_predictor_ros.subscription_thread import SubscriptionThread
 
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -46,14 +47,14 @@ def receive(domain_id: int, seconds: float, threaded: bool) -> tuple[int, float]
     executor.add_node(node)
     received = []
     if threaded:
-        taker = SubscriptionThread(node, JointState, "/observations", received.append, INPUT_QOS)
+        taker = SubscriptionThread(node, JointState, f"/{INPUT_TOPIC}", received.append, INPUT_QOS)
     else:
-        node.create_subscription(JointState, "/observations", received.append, INPUT_QOS)
+        node.create_subscription(JointState, f"/{INPUT_TOPIC}", received.append, INPUT_QOS)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     try:
         connection.recv()                                     # "ready"
-        while node.count_publishers("/observations") == 0:
+        while node.count_publishers(f"/{INPUT_TOPIC}") == 0:
             time.sleep(0.05)
         time.sleep(1.0)
         received.clear()

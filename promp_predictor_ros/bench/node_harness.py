@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..node_interface import DIAGNOSTICS_TOPIC, INPUT_TOPIC, NODE_NAME, prediction_topic
+from ..session import StartMode
 from .core_timing import latency_stats
 from .settings import SAMPLE_RATE
 
@@ -41,7 +43,7 @@ def publish_joint_states(domain_id: int, values, rate: float, seconds: float, co
     rclpy.init(context=context, domain_id=domain_id)
     node = rclpy.create_node("promp_predictor_bench_publisher", context=context)
     try:
-        publisher = node.create_publisher(JointState, "/observations", qos_profile_sensor_data)
+        publisher = node.create_publisher(JointState, f"/{INPUT_TOPIC}", qos_profile_sensor_data)
         connection.send("ready")
         if connection.recv() != "go":
             return
@@ -78,7 +80,7 @@ class _NodeProbe:
 
         self.node = Node("promp_predictor_bench", context=context)
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self.mean_topic = f"/{node_name}/mean"
+        self.mean_topic = prediction_topic("mean", f"/{node_name}")
         self.mean_receipts = []
         self.trajectory_latencies = []
         self.periods = []
@@ -87,8 +89,9 @@ class _NodeProbe:
         self.mean_thread = SubscriptionThread(self.node, Float64MultiArray, self.mean_topic,
                                               lambda _: self.mean_receipts.append(time.time_ns()), reliable,
                                               raw=True)
-        self.node.create_subscription(JointTrajectory, f"/{node_name}/trajectory", self._on_trajectory, reliable)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, reliable)
+        self.node.create_subscription(JointTrajectory, prediction_topic("trajectory", f"/{node_name}"),
+                                      self._on_trajectory, reliable)
+        self.node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, reliable)
         self.node_name = node_name
 
     def _on_trajectory(self, message) -> None:
@@ -103,7 +106,7 @@ class _NodeProbe:
                     self.periods.append({key: float(self.diagnostics[key]) for key in PERIOD_KEYS})
 
     def connected(self) -> bool:
-        return (self.node.count_subscribers("/observations") > 0
+        return (self.node.count_subscribers(f"/{INPUT_TOPIC}") > 0
                 and self.node.count_publishers(self.mean_topic) > 0)
 
     def close(self) -> None:
@@ -149,7 +152,7 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from ..node import NODE_NAME, interrupt
+    from ..node import interrupt
 
     environment = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     if blas_threads:
@@ -157,7 +160,7 @@ def measure_node(library_path: Path, values: np.ndarray, seconds: float, domain_
     log = tempfile.NamedTemporaryFile("w+", prefix="promp_bench_node_", suffix=".log", delete=False)
     process = subprocess.Popen(
         [sys.executable, "-m", "promp_predictor_ros.node", "--ros-args",
-         "-p", f"library_path:={library_path}", "-p", "start_mode:=first_sample"],
+         "-p", f"library_path:={library_path}", "-p", f"start_mode:={StartMode.FIRST_SAMPLE}"],
         env=environment, stdout=log, stderr=subprocess.STDOUT)
     connection, publisher_end = multiprocessing.get_context("spawn").Pipe()
     publisher = multiprocessing.get_context("spawn").Process(
