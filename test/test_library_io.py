@@ -1,10 +1,16 @@
-"""Library files: exact npz <-> yaml round trip and clear errors for bad files."""
+"""Library files: exact npz <-> yaml round trip, clear errors for bad files, atomic writes."""
+
+import builtins
+import errno
+import os
+import stat
 
 import numpy as np
 import pytest
 import yaml
 
 from promp_predictor_ros.core import LibraryFormatError, ProMPLibrary
+from promp_predictor_ros.core import library as library_module
 
 PHASE = np.linspace(0, 1, 80)
 
@@ -112,3 +118,103 @@ def test_pickled_npz_is_refused(library, tmp_path):
     np.savez(tmp_path / "lib.npz", **content)
     with pytest.raises(LibraryFormatError, match="not a readable .npz file"):
         ProMPLibrary.load(tmp_path / "lib.npz")
+
+
+def test_npz_written_otherwise_by_numpy_still_loads(library, tmp_path):
+    """Compressed, big-endian, Fortran-ordered, float32 or integral-float members are legitimate."""
+    content = {k: np.asarray(v) for k, v in library.to_dict().items()}
+    np.savez_compressed(tmp_path / "compressed.npz", **content)
+    assert_same(library, ProMPLibrary.load(tmp_path / "compressed.npz"))
+    variants = dict(content, covariances=np.asfortranarray(content["covariances"].astype(">f8")),
+                    means=content["means"].astype(np.float32), n_basis=np.float64(9.0),
+                    n_demos=content["n_demos"].astype(np.uint8), durations=content["durations"].astype(">f4"))
+    np.savez(tmp_path / "variants.npz", **variants)
+    loaded = ProMPLibrary.load(tmp_path / "variants.npz")
+    np.testing.assert_array_equal(loaded.stacked_covariances(), library.stacked_covariances())
+    np.testing.assert_array_equal(loaded.stacked_means(), library.stacked_means().astype(np.float32))
+    assert loaded.basis.n_basis == 9 and [p.n_demos for p in loaded.primitives] == [5, 4]
+
+# ------------------------------------------------------------------ atomic writes
+class FullDisk:
+    """A binary file that takes ``room`` bytes and then fails the way a full disk does."""
+
+    def __init__(self, stream, room: int):
+        self.stream, self.room = stream, room
+
+    def write(self, data) -> int:
+        if len(data) > self.room:
+            self.stream.write(bytes(data[:self.room]))
+            self.room = 0
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        self.room -= len(data)
+        return self.stream.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stream.close()
+
+
+def fill_the_disk(monkeypatch, room: int = 200):
+    """From now on the library module's files take ``room`` bytes, then fail with ENOSPC."""
+    monkeypatch.setattr(library_module, "open", lambda *a, **k: FullDisk(builtins.open(*a, **k), room),
+                        raising=False)
+
+
+@pytest.mark.parametrize("name", ["lib.npz", "lib.yaml"])
+def test_a_full_disk_leaves_the_old_library_and_no_partial_file(library, tmp_path, name, monkeypatch):
+    path = tmp_path / name
+    ProMPLibrary.train({"flat": [np.zeros(20), np.ones(20)]}, n_basis=4).save(path)
+    before = path.read_bytes()
+    fill_the_disk(monkeypatch)
+    with pytest.raises(OSError) as error:
+        library.save(path)
+    assert error.value.errno == errno.ENOSPC and error.value.filename == str(path)
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == [name]
+    fresh = tmp_path / f"new_{name}"
+    with pytest.raises(OSError, match="No space left on device"):
+        library.save(fresh)
+    assert not fresh.exists() and sorted(p.name for p in tmp_path.iterdir()) == [name]
+
+
+def test_train_on_a_full_disk_exits_2_naming_the_file_and_keeps_the_old_one(library, tmp_path, capsys,
+                                                                           monkeypatch):
+    from promp_predictor_ros.cli import main
+
+    demos = tmp_path / "demos.npz"
+    np.savez(demos, **{f"up/{i}": np.c_[PHASE, PHASE ** 2] + 0.01 * i for i in range(3)})
+    out = tmp_path / "old.yaml"
+    library.save(out)
+    before = out.read_bytes()
+    fill_the_disk(monkeypatch)
+    assert main(["train", str(demos), "--out", str(out), "--n-basis", "6"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"promp-predictor: error: {out}: No space left on device\n"
+    assert out.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["demos.npz", "old.yaml"]
+
+
+def test_save_replaces_atomically_keeping_permissions(library, tmp_path):
+    path = tmp_path / "lib.npz"
+    library.save(path)
+    os.chmod(path, 0o640)
+    inode = path.stat().st_ino
+    library.save(path)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o640 and path.stat().st_ino != inode
+    umask = os.umask(0o022)
+    try:
+        library.save(tmp_path / "fresh.yaml")
+    finally:
+        os.umask(umask)
+    assert stat.S_IMODE((tmp_path / "fresh.yaml").stat().st_mode) == 0o644
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fresh.yaml", "lib.npz"]
+    assert_same(library, ProMPLibrary.load(path))
+
+
+def test_save_into_a_missing_folder_names_the_file(library, tmp_path):
+    with pytest.raises(OSError) as error:
+        library.save(tmp_path / "missing" / "lib.npz")
+    assert error.value.filename == str(tmp_path / "missing" / "lib.npz") and error.value.errno == errno.ENOENT

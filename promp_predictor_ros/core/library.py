@@ -1,13 +1,28 @@
-"""A library of ProMPs on one shared basis, stored as ``.npz`` or ``.yaml``."""
+"""A library of ProMPs on one shared basis, stored as ``.npz`` or ``.yaml``.
+
+Reading a file refuses before it allocates: the counts and sizes a file declares are checked
+against the bounds below before the arrays they size are read, and every refusal is a
+:class:`LibraryFormatError` naming the file and the field. Writing is atomic: a temporary file
+beside the target, renamed over it once complete.
+"""
 
 from __future__ import annotations
 
+import math
+import os
+import secrets
+import stat
+import struct
 import zipfile
+import zlib
+from collections import Counter
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import yaml
+from numpy.lib import format as npy_format
 
 from .basis import RBFBasis
 from .promp import DEFAULT_RIDGE, ProMP, train_promp
@@ -15,6 +30,40 @@ from .promp import DEFAULT_RIDGE, ProMP, train_promp
 FORMAT_NAME = "promp_predictor_ros/library"
 FORMAT_VERSION = 1
 
+# Bounds of a library file; a file outside them is refused (README, "Library files").
+#: Primitives in one library.
+MAX_PRIMITIVES = 1000
+#: DoFs of a library.
+MAX_DOFS = 256
+#: Basis functions per DoF (the basis needs at least 2).
+MAX_N_BASIS = 1000
+#: Weights of one primitive, DoFs x basis functions; its covariance is the square of this.
+MAX_WEIGHTS = 4096
+#: The library's arrays (durations, demo counts, means, covariances) as float64.
+MAX_ARRAY_BYTES = 256 * 2**20
+#: Characters of one primitive or DoF name (printable characters only).
+MAX_NAME_LENGTH = 256
+#: Demonstrations behind one primitive (at least 1).
+MAX_DEMOS = 10**9
+#: Primitive durations in seconds.
+MIN_DURATION, MAX_DURATION = 1e-3, 1e5
+#: Largest absolute value of a weight mean or a weight covariance entry.
+MAX_MAGNITUDE = 1e12
+#: Tolerances of the covariance symmetry check (numpy.allclose of Sigma and Sigma^T).
+SYMMETRY_RTOL, SYMMETRY_ATOL = 1e-10, 1e-12
+#: Size of a .yaml library, and how deeply its lists and mappings may nest.
+MAX_YAML_BYTES = 16 * 2**20
+MAX_YAML_DEPTH = 10
+#: Values (numbers, names, lists, mappings) in a .yaml library, and characters in one value.
+MAX_YAML_NODES = 300_000
+MAX_YAML_SCALAR_LENGTH = 1024
+#: Entries and size of an .npz file's zip directory.
+MAX_NPZ_MEMBERS = 64
+MAX_NPZ_DIRECTORY_BYTES = 64 * 2**10
+#: Uncompressed size of an .npz member holding a scalar or a name list.
+MAX_NPZ_SMALL_MEMBER_BYTES = 2 * 2**20
+#: Room for an .npy header in front of an array's data in an .npz member.
+NPY_HEADER_BYTES = 64 * 2**10
 
 class LibraryFormatError(ValueError):
     """A library file that cannot be read; the message names the file and the field."""
@@ -113,6 +162,7 @@ class ProMPLibrary:
             raise ValueError("no demonstrations to train from")
         return cls(primitives, basis)
 
+
     # ---------------------------------------------------------------------- I/O
     def to_dict(self) -> dict:
         """The library as plain arrays: the content of both file formats."""
@@ -129,14 +179,29 @@ class ProMPLibrary:
         }
 
     def save(self, path) -> Path:
-        """Write the library; the suffix (``.npz`` or ``.yaml``/``.yml``) picks the format."""
+        """Write the library atomically; the suffix (``.npz`` or ``.yaml``/``.yml``) picks the format.
+
+        A library that :meth:`load` would refuse (outside the file bounds) raises
+        :class:`LibraryFormatError` and nothing is written. The file is written to a temporary
+        name beside ``path`` and renamed over it when complete, so a failure (a full disk) leaves
+        an existing ``path`` as it was and no partial file; its OSError names ``path``.
+        """
         path = Path(path)
-        content = self.to_dict()
         suffix = path.suffix.lower()
+        if suffix not in (".npz", ".yaml", ".yml"):
+            raise ValueError(f"{path}: unknown library format {path.suffix!r} (use .npz or .yaml)")
+        content = self.to_dict()
+        try:
+            _assemble(_layout(FORMAT_NAME, FORMAT_VERSION, content["n_basis"], content["names"],
+                              content["dof_names"]),
+                      {key: np.asarray(content[key], dtype=np.float64) for key in _ARRAY_FIELDS})
+        except LibraryFormatError as error:
+            raise LibraryFormatError(f"{path}: not written, outside the bounds of a library file: "
+                                     f"{error}") from None
         if suffix == ".npz":
-            with open(path, "wb") as stream:
-                np.savez(stream, **{key: np.asarray(value) for key, value in content.items()})
-        elif suffix in (".yaml", ".yml"):
+            arrays = {key: np.asarray(value) for key, value in content.items()}
+            _write_atomically(path, lambda stream: np.savez(stream, **arrays))
+        else:
             document = {
                 "format": FORMAT_NAME,
                 "format_version": FORMAT_VERSION,
@@ -148,15 +213,20 @@ class ProMPLibrary:
                      "mean": p.mean.tolist(), "covariance": p.covariance.tolist()}
                     for p in self.primitives],
             }
-            with open(path, "w", encoding="utf-8") as stream:
-                yaml.safe_dump(document, stream, sort_keys=False, width=120)
-        else:
-            raise ValueError(f"{path}: unknown library format {path.suffix!r} (use .npz or .yaml)")
+            _write_atomically(path, lambda stream: yaml.safe_dump(document, stream, sort_keys=False, width=120,
+                                                                  encoding="utf-8"))
         return path
 
     @classmethod
     def load(cls, path) -> ProMPLibrary:
-        """Read and validate a library file; a bad file raises :class:`LibraryFormatError`."""
+        """Read and validate a library file; a bad file raises :class:`LibraryFormatError`.
+
+        Sizes are checked against the module's bounds (``MAX_*``) before the data they size is
+        read: an .npz member is read only under its expected name, after its declared size and
+        its .npy header (shape, dtype) passed; a .yaml file is refused if it is larger than
+        ``MAX_YAML_BYTES``, uses anchors, aliases or non-standard tags, or nests deeper than
+        ``MAX_YAML_DEPTH``.
+        """
         path = Path(path)
         suffix = path.suffix.lower()
         if suffix not in (".npz", ".yaml", ".yml"):
@@ -164,64 +234,73 @@ class ProMPLibrary:
         if not path.is_file():
             raise LibraryFormatError(f"{path}: no such file")
         try:
-            content = _read_npz(path) if suffix == ".npz" else _read_yaml(path)
-            return _from_content(content)
+            layout, arrays = _read_npz(path) if suffix == ".npz" else _read_yaml(path)
+            return _assemble(layout, arrays)
         except LibraryFormatError as error:
-            raise LibraryFormatError(f"{path}: {error}") from None
+            raise LibraryFormatError(f"{path}: {_one_line(error)}") from None
+        except OSError as error:
+            raise LibraryFormatError(f"{path}: cannot read ({error.strerror or error})") from None
 
 
-def _read_npz(path: Path) -> dict:
+_ARRAY_FIELDS = ("durations", "n_demos", "means", "covariances")
+
+
+# -------------------------------------------------------------------- writing
+def _write_atomically(path: Path, write) -> None:
+    """Call ``write(stream)`` on a new temporary file beside ``path``, then rename it over ``path``.
+
+    The temporary file gets the permissions a new file gets (or those of the file it replaces).
+    On any failure it is removed and ``path`` is untouched; an OSError is raised naming ``path``.
+    """
+    target = Path(os.path.realpath(path))
+    temporary = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            return {key: data[key] for key in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
-        raise LibraryFormatError(f"not a readable .npz file ({error})") from None
-
-
-def _read_yaml(path: Path) -> dict:
-    try:
-        with open(path, encoding="utf-8") as stream:
-            document = yaml.safe_load(stream)
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
-        raise LibraryFormatError(f"not a readable YAML file ({type(error).__name__})") from None
-    if not isinstance(document, dict):
-        raise LibraryFormatError("field '<root>': expected a mapping")
-    primitives = _field(document, "primitives")
-    if not isinstance(primitives, list) or not primitives:
-        raise LibraryFormatError("field 'primitives': expected a non-empty list")
-    basis = _field(document, "basis")
-    if not isinstance(basis, dict):
-        raise LibraryFormatError("field 'basis': expected a mapping")
-    if basis.get("type", "normalized_gaussian_rbf") != "normalized_gaussian_rbf":
-        raise LibraryFormatError(f"field 'basis.type': unsupported basis {basis.get('type')!r}")
-    n_basis = _field(basis, "n_basis", "basis.n_basis")
-    for i, entry in enumerate(primitives):
-        if not isinstance(entry, dict):
-            raise LibraryFormatError(f"field 'primitives[{i}]': expected a mapping")
-        for key in ("name", "duration", "n_demos", "mean", "covariance"):
-            _field(entry, key, f"primitives[{i}].{key}")
-        if entry.get("n_basis", n_basis) != n_basis:
-            raise LibraryFormatError(f"field 'primitives[{i}].n_basis': {entry.get('n_basis')!r} differs "
-                                     f"from the shared basis.n_basis {n_basis!r}")
-
-    def stacked(key):
+        descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         try:
-            return np.array([np.asarray(entry[key], dtype=float) for entry in primitives])
-        except (TypeError, ValueError):
-            raise LibraryFormatError(f"field 'primitives[*].{key}': not numbers, or not of one shape "
-                                     "in every primitive") from None
+            with open(descriptor, "wb") as stream:
+                write(stream)
+                stream.flush()
+                os.fsync(stream.fileno())
+            if target.exists():
+                os.chmod(temporary, stat.S_IMODE(target.stat().st_mode))
+            os.replace(temporary, target)
+        except BaseException:
+            temporary.unlink(missing_ok=True)
+            raise
+    except OSError as error:
+        raise OSError(error.errno, error.strerror or str(error), str(path)) from None
 
-    return {
-        "format": document.get("format"),
-        "format_version": _field(document, "format_version"),
-        "n_basis": n_basis,
-        "dof_names": _field(document, "dof_names"),
-        "names": [entry["name"] for entry in primitives],
-        "durations": stacked("duration"),
-        "n_demos": stacked("n_demos"),
-        "means": stacked("mean"),
-        "covariances": stacked("covariance"),
-    }
+
+# ----------------------------------------------------------------- validation
+@dataclass(frozen=True)
+class _Layout:
+    """The validated counts of a library file, which fix the shape of every array in it."""
+
+    n_basis: int
+    names: tuple
+    dof_names: tuple
+
+    def shapes(self) -> dict:
+        n, d, m = len(self.names), len(self.dof_names), self.n_basis
+        return {"durations": (n,), "n_demos": (n,), "means": (n, d, m), "covariances": (n, d * m, d * m)}
+
+    def describe(self) -> str:
+        return (f"{len(self.names)} primitives, {len(self.dof_names)} DoFs and the shared basis of "
+                f"{self.n_basis} functions")
+
+
+def _one_line(error) -> str:
+    return " ".join(str(error).split())
+
+
+def _show(value) -> str:
+    """A short, one-line rendering of a value from a file, for messages."""
+    if isinstance(value, np.ndarray) and value.shape == ():
+        value = value.item()
+    if value is None or isinstance(value, (bool, int, float, str)):
+        text = repr(value)
+        return text if len(text) <= 60 else text[:57] + "..."
+    return f"a {type(value).__name__}"
 
 
 def _field(mapping: dict, key: str, label: str | None = None):
@@ -230,63 +309,385 @@ def _field(mapping: dict, key: str, label: str | None = None):
     return mapping[key]
 
 
-def _from_content(content: dict) -> ProMPLibrary:
-    for key in ("format_version", "n_basis", "dof_names", "names", "durations", "n_demos",
-                "means", "covariances"):
-        _field(content, key)
-    fmt = content.get("format")
-    if fmt is not None and str(np.asarray(fmt)) != FORMAT_NAME:
-        raise LibraryFormatError(f"field 'format': expected {FORMAT_NAME!r}, got {str(np.asarray(fmt))!r}")
-    try:
-        version = int(np.asarray(content["format_version"]))
-    except (TypeError, ValueError):
-        raise LibraryFormatError("field 'format_version': not an integer") from None
+def _integer(value, field: str, low: int | None = None, high: int | None = None) -> int:
+    """An integral number (an integer, or a float with an integral value) within [low, high]."""
+    if isinstance(value, np.ndarray) and value.shape == ():
+        value = value.item()
+    if type(value) is float and value.is_integer():
+        value = int(value)
+    if type(value) is not int:
+        raise LibraryFormatError(f"field '{field}': expected an integer, got {_show(value)}")
+    if low is not None and not low <= value <= high:
+        raise LibraryFormatError(f"field '{field}': expected an integer from {low} to {high}, got {value}")
+    return value
+
+
+def _names(values, field: str, limit: int, item_label: str) -> tuple:
+    """A list of names: strings (or integers, from YAML) of printable characters."""
+    if isinstance(values, np.ndarray):
+        values = values.tolist()
+    if not isinstance(values, list):
+        raise LibraryFormatError(f"field '{field}': expected a list of names, got {_show(values)}")
+    if len(values) > limit:
+        raise LibraryFormatError(f"field '{field}': {len(values)} names, more than the limit of {limit}")
+    names = []
+    for i, name in enumerate(values):
+        if type(name) is int:
+            name = str(name)
+        if not isinstance(name, str):
+            raise LibraryFormatError(f"field '{item_label.format(i)}': expected a name (a string), "
+                                     f"got {_show(name)}")
+        if len(name) > MAX_NAME_LENGTH or not name.isprintable():
+            raise LibraryFormatError(f"field '{item_label.format(i)}': a name must be at most {MAX_NAME_LENGTH} "
+                                     f"printable characters, got {_show(name)}")
+        names.append(name)
+    return tuple(names)
+
+
+def _layout(fmt, version, n_basis, names, dof_names, name_label: str = "names[{}]") -> _Layout:
+    """Validate the header fields of a library file and the sizes they imply, before any array is read."""
+    if fmt is not None:
+        if isinstance(fmt, np.ndarray) and fmt.shape == ():
+            fmt = fmt.item()
+        if fmt != FORMAT_NAME:
+            raise LibraryFormatError(f"field 'format': expected {FORMAT_NAME!r}, got {_show(fmt)}")
+    version = _integer(version, "format_version")
     if version != FORMAT_VERSION:
         raise LibraryFormatError(f"field 'format_version': version {version} is not supported "
                                  f"(this reader knows {FORMAT_VERSION})")
-    try:
-        n_basis = int(np.asarray(content["n_basis"]))
-        basis = RBFBasis(n_basis)
-    except (TypeError, ValueError):
-        raise LibraryFormatError(f"field 'n_basis': expected an integer >= 2, "
-                                 f"got {np.asarray(content['n_basis'])!r}") from None
-    names = [str(n) for n in np.asarray(content["names"]).reshape(-1)]
-    dof_names = [str(n) for n in np.asarray(content["dof_names"]).reshape(-1)]
-    n_prims, n_dofs = len(names), len(dof_names)
-    if n_prims == 0:
+    names = _names(names, "names", MAX_PRIMITIVES, name_label)
+    dof_names = _names(dof_names, "dof_names", MAX_DOFS, "dof_names[{}]")
+    if not names:
         raise LibraryFormatError("field 'names': no primitives")
-    if n_dofs == 0:
+    if not dof_names:
         raise LibraryFormatError("field 'dof_names': no DoFs")
-    if len(set(names)) != n_prims:
-        raise LibraryFormatError(f"field 'names': primitive names are not unique: {names}")
-    size = n_dofs * n_basis
-    expected = {"durations": (n_prims,), "n_demos": (n_prims,), "means": (n_prims, n_dofs, n_basis),
-                "covariances": (n_prims, size, size)}
-    arrays = {}
-    for key, shape in expected.items():
-        try:
-            value = np.asarray(content[key], dtype=float)
-        except (TypeError, ValueError):
-            raise LibraryFormatError(f"field '{key}': not numeric") from None
+    for field, values in (("names", names), ("dof_names", dof_names)):
+        repeated = sorted(name for name, count in Counter(values).items() if count > 1)
+        if repeated:
+            raise LibraryFormatError(f"field '{field}': names are not unique, repeated: {repeated[:5]}")
+    n_basis = _integer(n_basis, "n_basis", 2, MAX_N_BASIS)
+    weights = len(dof_names) * n_basis
+    if weights > MAX_WEIGHTS:
+        raise LibraryFormatError(f"field 'n_basis': {len(dof_names)} DoFs x {n_basis} basis functions = "
+                                 f"{weights} weights per primitive, more than the limit of {MAX_WEIGHTS}")
+    array_bytes = 8 * len(names) * (weights * weights + weights + 2)
+    if array_bytes > MAX_ARRAY_BYTES:
+        raise LibraryFormatError(f"field 'covariances': {len(names)} primitives of {weights} x {weights} "
+                                 f"need {array_bytes / 2**20:.0f} MiB, more than the limit of "
+                                 f"{MAX_ARRAY_BYTES // 2**20} MiB")
+    return _Layout(n_basis, names, dof_names)
+
+
+def _first(mask) -> int:
+    return int(np.flatnonzero(mask)[0])
+
+
+def _assemble(layout: _Layout, arrays: dict) -> ProMPLibrary:
+    """Check the arrays (float64) against the layout and the value bounds; build the library."""
+    names = layout.names
+    for key, shape in layout.shapes().items():
+        value = arrays[key]
         if value.shape != shape:
             raise LibraryFormatError(f"field '{key}': shape {value.shape}, expected {shape} for "
-                                     f"{n_prims} primitives, {n_dofs} DoFs and the shared basis of "
-                                     f"{n_basis} functions")
+                                     f"{layout.describe()}")
         if not np.all(np.isfinite(value)):
             raise LibraryFormatError(f"field '{key}': contains NaN or Inf")
-        arrays[key] = value
-    if np.any(arrays["durations"] <= 0):
-        raise LibraryFormatError("field 'durations': every duration must be > 0 s")
+    durations = arrays["durations"]
+    wrong = (durations < MIN_DURATION) | (durations > MAX_DURATION)
+    if np.any(wrong):
+        i = _first(wrong)
+        raise LibraryFormatError(f"field 'durations': primitive {i} ({names[i]}) lasts {durations[i]:g} s, "
+                                 f"every duration must be from {MIN_DURATION:g} to {MAX_DURATION:g} s")
+    n_demos = arrays["n_demos"]
+    wrong = (n_demos != np.round(n_demos)) | (n_demos < 1) | (n_demos > MAX_DEMOS)
+    if np.any(wrong):
+        i = _first(wrong)
+        raise LibraryFormatError(f"field 'n_demos': primitive {i} ({names[i]}) has {n_demos[i]:g} demos, "
+                                 f"expected an integer from 1 to {MAX_DEMOS}")
+    for key in ("means", "covariances"):
+        largest = float(np.max(np.abs(arrays[key])))
+        if largest > MAX_MAGNITUDE:
+            raise LibraryFormatError(f"field '{key}': a value of magnitude {largest:.3g}, more than the "
+                                     f"limit of {MAX_MAGNITUDE:g}")
     primitives = []
     for i, name in enumerate(names):
         covariance = arrays["covariances"][i]
-        if not np.allclose(covariance, covariance.T, rtol=1e-10, atol=1e-12):
+        if not np.allclose(covariance, covariance.T, rtol=SYMMETRY_RTOL, atol=SYMMETRY_ATOL):
             raise LibraryFormatError(f"field 'covariances[{i}]' ({name}): not symmetric")
         try:
             np.linalg.cholesky(covariance)
         except np.linalg.LinAlgError:
             raise LibraryFormatError(f"field 'covariances[{i}]' ({name}): not positive definite") from None
         primitives.append(ProMP(name=name, mean=arrays["means"][i], covariance=covariance,
-                                dof_names=tuple(dof_names), duration=float(arrays["durations"][i]),
-                                n_demos=int(arrays["n_demos"][i])))
-    return ProMPLibrary(primitives, basis)
+                                dof_names=layout.dof_names, duration=float(durations[i]),
+                                n_demos=int(n_demos[i])))
+    return ProMPLibrary(primitives, RBFBasis(layout.n_basis))
+
+
+# ------------------------------------------------------------------------ npz
+_ZIP_END = struct.Struct("<4s4H2LH")
+_ZIP_END_SIGNATURE = b"PK\x05\x06"
+_ZIP64_LOCATOR = struct.Struct("<4sLQL")
+_ZIP64_LOCATOR_SIGNATURE = b"PK\x06\x07"
+_NPY_MAGIC = b"\x93NUMPY"
+
+#: The dtype kinds each .npz member may have: text, real floating, or integral (integer or real).
+_NPZ_KINDS = {"format": "U", "format_version": "iuf", "n_basis": "iuf", "names": "U", "dof_names": "U",
+              "durations": "f", "n_demos": "iuf", "means": "f", "covariances": "f"}
+_KIND_NAMES = {"U": "text", "f": "a real floating dtype", "iuf": "an integer or real floating dtype"}
+
+#: What a damaged zip member or .npy header raises while it is read.
+_MEMBER_ERRORS = (OSError, ValueError, EOFError, RuntimeError, NotImplementedError, RecursionError,
+                  zipfile.BadZipFile, zlib.error)
+
+
+def _check_zip_directory(path: Path) -> None:
+    """Refuse a plain .npy, and a zip whose directory is larger than a library needs, before zipfile reads it."""
+    with open(path, "rb") as stream:
+        if stream.read(len(_NPY_MAGIC)) == _NPY_MAGIC:
+            raise LibraryFormatError("not a readable .npz file: it is a single .npy array, not a zip of "
+                                     "the library's named arrays")
+        size = stream.seek(0, os.SEEK_END)
+        tail_size = min(size, _ZIP64_LOCATOR.size + _ZIP_END.size + 0xFFFF)
+        stream.seek(size - tail_size)
+        tail = stream.read(tail_size)
+    # The end record is the last signature that leaves room for the record (the zip comment follows it).
+    at = tail.rfind(_ZIP_END_SIGNATURE, 0, len(tail) - _ZIP_END.size + len(_ZIP_END_SIGNATURE))
+    if at < 0:
+        raise LibraryFormatError("not a readable .npz file (no zip end record)")
+    _, _, _, _, entries, directory_bytes, _, _ = _ZIP_END.unpack_from(tail, at)
+    if tail[max(at - _ZIP64_LOCATOR.size, 0):at].startswith(_ZIP64_LOCATOR_SIGNATURE):
+        raise LibraryFormatError("not a readable .npz file: zip64 archives are not supported "
+                                 f"(a library is at most {MAX_ARRAY_BYTES // 2**20} MiB)")
+    if entries > MAX_NPZ_MEMBERS or directory_bytes > MAX_NPZ_DIRECTORY_BYTES:
+        raise LibraryFormatError(f"not a readable .npz file: its zip directory declares {entries} members in "
+                                 f"{directory_bytes} bytes, more than the limit of {MAX_NPZ_MEMBERS} members in "
+                                 f"{MAX_NPZ_DIRECTORY_BYTES} bytes")
+
+
+def _read_npz(path: Path) -> tuple[_Layout, dict]:
+    _check_zip_directory(path)
+    try:
+        archive = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, ValueError, EOFError, NotImplementedError) as error:
+        raise LibraryFormatError(f"not a readable .npz file ({_one_line(error)})") from None
+    with archive:
+        header = {key: _read_member(archive, key, MAX_NPZ_SMALL_MEMBER_BYTES)
+                  for key in ("format_version", "n_basis", "names", "dof_names")}
+        fmt = (_read_member(archive, "format", MAX_NPZ_SMALL_MEMBER_BYTES)
+               if "format.npy" in archive.namelist() else None)
+        layout = _layout(fmt, header["format_version"], header["n_basis"], header["names"], header["dof_names"])
+        arrays = {key: _read_member(archive, key, NPY_HEADER_BYTES + 8 * math.prod(shape), shape)
+                  .astype(np.float64) for key, shape in layout.shapes().items()}
+    return layout, arrays
+
+
+def _read_member(archive: zipfile.ZipFile, key: str, max_bytes: int, shape: tuple | None = None) -> np.ndarray:
+    """The array ``<key>.npy`` of the archive, its size, header, dtype and shape checked before its data is read.
+
+    Without ``shape``, the member must be a scalar, or a list of names (``names``, ``dof_names``).
+    """
+    try:
+        info = archive.getinfo(f"{key}.npy")
+    except KeyError:
+        raise LibraryFormatError(f"field '{key}': missing") from None
+    if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+        raise LibraryFormatError(f"field '{key}': zip compression method {info.compress_type} is not supported "
+                                 "(numpy.savez and savez_compressed write 0 and 8)")
+    if info.file_size > max_bytes:
+        raise LibraryFormatError(f"field '{key}': {info.file_size} bytes uncompressed, more than the "
+                                 f"{max_bytes} bytes this field can need")
+    try:
+        with archive.open(info) as stream:
+            version = npy_format.read_magic(stream)
+            if version == (1, 0):
+                member_shape, fortran_order, dtype = npy_format.read_array_header_1_0(stream)
+            elif version == (2, 0):
+                member_shape, fortran_order, dtype = npy_format.read_array_header_2_0(stream)
+            else:
+                raise LibraryFormatError(f"field '{key}': .npy format version {version} is not supported")
+            _check_member_header(key, member_shape, dtype, shape)
+            count = math.prod(member_shape)
+            data = stream.read(count * dtype.itemsize)
+    except LibraryFormatError:
+        raise
+    except _MEMBER_ERRORS as error:
+        raise LibraryFormatError(f"field '{key}': not a readable .npy member ({_one_line(error)[:200]})") from None
+    if len(data) != count * dtype.itemsize:
+        raise LibraryFormatError(f"field '{key}': the data ends after {len(data)} of "
+                                 f"{count * dtype.itemsize} bytes")
+    if dtype.kind == "U" and count and np.max(np.frombuffer(data, dtype=dtype.str[0] + "u4")) > 0x10FFFF:
+        raise LibraryFormatError(f"field '{key}': not valid text (a character beyond U+10FFFF)")
+    array = np.frombuffer(data, dtype=dtype, count=count) if count else np.empty(0, dtype=dtype)
+    return array.reshape(member_shape, order="F" if fortran_order else "C")
+
+
+def _check_member_header(key: str, member_shape: tuple, dtype: np.dtype, shape: tuple | None) -> None:
+    if dtype.hasobject:
+        raise LibraryFormatError(f"field '{key}': not a readable .npz file member: dtype object "
+                                 "(pickled data is never loaded)")
+    kinds = _NPZ_KINDS[key]
+    itemsize_limit = 4 * MAX_NAME_LENGTH if kinds == "U" else 8
+    if (dtype.kind not in kinds or dtype.fields is not None or dtype.subdtype is not None
+            or dtype.itemsize > itemsize_limit):
+        raise LibraryFormatError(f"field '{key}': dtype {dtype}, expected {_KIND_NAMES[kinds]}"
+                                 + (f" of at most {MAX_NAME_LENGTH} characters" if kinds == "U" else ""))
+    if shape is not None:
+        if member_shape != shape:
+            raise LibraryFormatError(f"field '{key}': shape {member_shape}, expected {shape} for the "
+                                     "primitives, DoFs and basis functions the file declares")
+    elif key in ("names", "dof_names"):
+        limit = MAX_PRIMITIVES if key == "names" else MAX_DOFS
+        if len(member_shape) != 1 or member_shape[0] > limit:
+            raise LibraryFormatError(f"field '{key}': shape {member_shape}, expected a list of at most "
+                                     f"{limit} names")
+    elif member_shape != ():
+        raise LibraryFormatError(f"field '{key}': shape {member_shape}, expected a single value")
+
+
+# ----------------------------------------------------------------------- yaml
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+#: Tags a library file may spell out; any other (``!!python/...``, ``!!binary``, ``!!set``, ...) is refused.
+_YAML_TAGS = {"!"} | {f"tag:yaml.org,2002:{name}" for name in ("str", "int", "float", "bool", "null", "seq", "map")}
+
+
+class _YamlFrame:
+    """An open YAML list or mapping while the events of a file are checked."""
+
+    def __init__(self, path: str, is_mapping: bool):
+        self.path, self.is_mapping = path, is_mapping
+        self.index, self.key, self.awaiting_key = 0, None, True
+
+    def child_path(self) -> str:
+        if not self.is_mapping:
+            return f"{self.path}[{self.index}]"
+        if self.awaiting_key:
+            return self.path
+        key = self.key if self.key.isprintable() and len(self.key) <= 60 else repr(self.key[:60])
+        return key if self.path == "<root>" else f"{self.path}.{key}"
+
+    def child_done(self) -> None:
+        if self.is_mapping:
+            self.awaiting_key = True
+        else:
+            self.index += 1
+
+
+def _check_yaml_events(text: str) -> None:
+    """Refuse anchors, aliases, non-standard tags, complex keys, deep nesting and too many or too long
+    values, before anything is built."""
+    frames: list[_YamlFrame] = []
+    for count, event in enumerate(yaml.parse(text, Loader=_YAML_LOADER)):
+        if isinstance(event, yaml.CollectionEndEvent):
+            frames.pop()
+            if frames:
+                frames[-1].child_done()
+            continue
+        if not isinstance(event, yaml.NodeEvent):
+            continue
+        parent = frames[-1] if frames else None
+        path = parent.child_path() if parent else "<root>"
+        if count > MAX_YAML_NODES:
+            raise LibraryFormatError(f"field '{path}': more than {MAX_YAML_NODES} values in the file")
+        is_key = parent is not None and parent.is_mapping and parent.awaiting_key
+        if isinstance(event, yaml.AliasEvent) or event.anchor is not None:
+            raise LibraryFormatError(f"field '{path}': YAML anchors and aliases are not allowed")
+        if event.tag is not None and event.tag not in _YAML_TAGS:
+            raise LibraryFormatError(f"field '{path}': YAML tag {_show(event.tag)} is not allowed")
+        if isinstance(event, yaml.ScalarEvent):
+            if len(event.value) > MAX_YAML_SCALAR_LENGTH:
+                raise LibraryFormatError(f"field '{path}': a value of {len(event.value)} characters, more than "
+                                         f"the limit of {MAX_YAML_SCALAR_LENGTH}")
+            if is_key:
+                parent.key, parent.awaiting_key = event.value, False
+            elif parent:
+                parent.child_done()
+            continue
+        if is_key:
+            raise LibraryFormatError(f"field '{path}': a mapping key must be a plain value")
+        if len(frames) >= MAX_YAML_DEPTH:
+            raise LibraryFormatError(f"field '{path}': nested deeper than {MAX_YAML_DEPTH} levels")
+        frames.append(_YamlFrame(path, isinstance(event, yaml.MappingStartEvent)))
+
+
+def _parse_yaml(path: Path):
+    with open(path, "rb") as stream:
+        data = stream.read(MAX_YAML_BYTES + 1)
+    if len(data) > MAX_YAML_BYTES:
+        raise LibraryFormatError(f"not a readable YAML file: larger than the limit of "
+                                 f"{MAX_YAML_BYTES // 2**20} MiB (use .npz for large libraries)")
+    try:
+        text = data.decode("utf-8")
+        _check_yaml_events(text)
+        return yaml.load(text, Loader=_YAML_LOADER)
+    except (UnicodeDecodeError, yaml.YAMLError, ValueError, TypeError) as error:
+        if isinstance(error, LibraryFormatError):
+            raise
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(error, "problem", None) if isinstance(error, yaml.YAMLError) else error
+        detail = f": {_one_line(problem)[:200]}" if problem else ""
+        raise LibraryFormatError(f"not a readable YAML file ({type(error).__name__}{where}{detail})") from None
+
+
+def _is_number(value) -> bool:
+    return type(value) is int or type(value) is float
+
+
+def _numbers(value, label: str) -> np.ndarray:
+    """A float64 array from a YAML number or rectangular nested list of numbers (no bools, strings, dates)."""
+    try:
+        if _is_number(value):
+            return np.array(float(value))
+        if not isinstance(value, list):
+            raise LibraryFormatError(f"field '{label}': expected numbers, got {_show(value)}")
+        if all(map(_is_number, value)):
+            return np.array(value, dtype=np.float64)
+    except OverflowError:
+        raise LibraryFormatError(f"field '{label}': a number too large for a float") from None
+    rows = [_numbers(item, label) for item in value]
+    if len({row.shape for row in rows}) > 1:
+        raise LibraryFormatError(f"field '{label}': not a rectangular array (rows of different shapes)")
+    return np.stack(rows)
+
+
+def _read_yaml(path: Path) -> tuple[_Layout, dict]:
+    document = _parse_yaml(path)
+    if not isinstance(document, dict):
+        raise LibraryFormatError("field '<root>': expected a mapping")
+    primitives = _field(document, "primitives")
+    if not isinstance(primitives, list) or not primitives:
+        raise LibraryFormatError("field 'primitives': expected a non-empty list")
+    if len(primitives) > MAX_PRIMITIVES:
+        raise LibraryFormatError(f"field 'primitives': {len(primitives)} primitives, more than the limit of "
+                                 f"{MAX_PRIMITIVES}")
+    basis = _field(document, "basis")
+    if not isinstance(basis, dict):
+        raise LibraryFormatError("field 'basis': expected a mapping")
+    if basis.get("type", "normalized_gaussian_rbf") != "normalized_gaussian_rbf":
+        raise LibraryFormatError(f"field 'basis.type': unsupported basis {_show(basis.get('type'))}")
+    n_basis = _field(basis, "n_basis", "basis.n_basis")
+    for i, entry in enumerate(primitives):
+        if not isinstance(entry, dict):
+            raise LibraryFormatError(f"field 'primitives[{i}]': expected a mapping")
+        for key in ("name", "duration", "n_demos", "mean", "covariance"):
+            _field(entry, key, f"primitives[{i}].{key}")
+        if entry.get("n_basis", n_basis) != n_basis:
+            raise LibraryFormatError(f"field 'primitives[{i}].n_basis': {_show(entry.get('n_basis'))} differs "
+                                     f"from the shared basis.n_basis {_show(n_basis)}")
+    layout = _layout(document.get("format"), _field(document, "format_version"), n_basis,
+                     [entry["name"] for entry in primitives], _field(document, "dof_names"),
+                     name_label="primitives[{}].name")
+    arrays = {}
+    for field, key in zip(_ARRAY_FIELDS, ("duration", "n_demos", "mean", "covariance")):
+        expected = layout.shapes()[field][1:]
+        values = []
+        for i, entry in enumerate(primitives):
+            value = _numbers(entry[key], f"primitives[{i}].{key}")
+            if value.shape != expected:
+                raise LibraryFormatError(f"field 'primitives[*].{key}': primitives[{i}] ({layout.names[i]}) has "
+                                         f"shape {value.shape}, every primitive needs {expected} for "
+                                         f"{layout.describe()}")
+            values.append(value)
+        arrays[field] = np.stack(values)
+    return layout, arrays
