@@ -142,3 +142,33 @@ def test_libraries_at_the_bounds_load_and_one_step_beyond_is_refused(tmp_path, s
         if suffix == ".npz":
             np.savez(path, **{key: np.asarray(value) for key, value in content.items()})
             assert f"field '{field}'" in _refusal(path)
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".yaml"])
+def test_damaged_copies_of_a_library_load_or_are_refused_in_one_line(tmp_path, suffix):
+    """Seeded random byte damage: nothing but a LibraryFormatError ever leaves the loader."""
+    original = tmp_path / f"library{suffix}"
+    base_library().save(original)
+    data = original.read_bytes()
+    rng = np.random.default_rng(11)
+    damaged = tmp_path / f"damaged{suffix}"
+    outcomes = {"loaded": 0, "refused": 0}
+    for _ in range(300):
+        copy = bytearray(data)
+        for _ in range(rng.choice([1, 2, 5, 20])):
+            at = int(rng.integers(len(copy)))
+            kind = rng.random()
+            if kind < 0.6:
+                copy[at] = int(rng.integers(256))
+            elif kind < 0.8:
+                del copy[at:at + int(rng.integers(1, 50))]
+            else:
+                copy[at:at] = rng.bytes(int(rng.integers(1, 10)))
+        damaged.write_bytes(bytes(copy))
+        try:
+            ProMPLibrary.load(damaged)
+            outcomes["loaded"] += 1
+        except LibraryFormatError as error:
+            assert str(error).startswith(f"{damaged}: ") and "\n" not in str(error)
+            outcomes["refused"] += 1
+    assert outcomes["refused"] > 200

@@ -13,6 +13,7 @@ import os
 import secrets
 import stat
 import struct
+import tokenize
 import zipfile
 import zlib
 from collections import Counter
@@ -161,7 +162,6 @@ class ProMPLibrary:
         if not primitives:
             raise ValueError("no demonstrations to train from")
         return cls(primitives, basis)
-
 
     # ---------------------------------------------------------------------- I/O
     def to_dict(self) -> dict:
@@ -318,7 +318,7 @@ def _integer(value, field: str, low: int | None = None, high: int | None = None)
     if type(value) is not int:
         raise LibraryFormatError(f"field '{field}': expected an integer, got {_show(value)}")
     if low is not None and not low <= value <= high:
-        raise LibraryFormatError(f"field '{field}': expected an integer from {low} to {high}, got {value}")
+        raise LibraryFormatError(f"field '{field}': expected an integer from {low} to {high}, got {_show(value)}")
     return value
 
 
@@ -436,9 +436,10 @@ _NPZ_KINDS = {"format": "U", "format_version": "iuf", "n_basis": "iuf", "names":
               "durations": "f", "n_demos": "iuf", "means": "f", "covariances": "f"}
 _KIND_NAMES = {"U": "text", "f": "a real floating dtype", "iuf": "an integer or real floating dtype"}
 
-#: What a damaged zip member or .npy header raises while it is read.
+#: What a damaged zip member or .npy header raises while it is read (numpy's header parser
+#: tokenizes a header it cannot evaluate, hence TokenError).
 _MEMBER_ERRORS = (OSError, ValueError, EOFError, RuntimeError, NotImplementedError, RecursionError,
-                  zipfile.BadZipFile, zlib.error)
+                  tokenize.TokenError, zipfile.BadZipFile, zlib.error)
 
 
 def _check_zip_directory(path: Path) -> None:
@@ -477,15 +478,17 @@ def _read_npz(path: Path) -> tuple[_Layout, dict]:
         fmt = (_read_member(archive, "format", MAX_NPZ_SMALL_MEMBER_BYTES)
                if "format.npy" in archive.namelist() else None)
         layout = _layout(fmt, header["format_version"], header["n_basis"], header["names"], header["dof_names"])
-        arrays = {key: _read_member(archive, key, NPY_HEADER_BYTES + 8 * math.prod(shape), shape)
+        arrays = {key: _read_member(archive, key, NPY_HEADER_BYTES + 8 * math.prod(shape), shape, layout.describe())
                   .astype(np.float64) for key, shape in layout.shapes().items()}
     return layout, arrays
 
 
-def _read_member(archive: zipfile.ZipFile, key: str, max_bytes: int, shape: tuple | None = None) -> np.ndarray:
+def _read_member(archive: zipfile.ZipFile, key: str, max_bytes: int, shape: tuple | None = None,
+                 layout: str = "") -> np.ndarray:
     """The array ``<key>.npy`` of the archive, its size, header, dtype and shape checked before its data is read.
 
-    Without ``shape``, the member must be a scalar, or a list of names (``names``, ``dof_names``).
+    Without ``shape``, the member must be a scalar, or a list of names (``names``, ``dof_names``);
+    ``layout`` describes where ``shape`` comes from, for the message.
     """
     try:
         info = archive.getinfo(f"{key}.npy")
@@ -506,7 +509,7 @@ def _read_member(archive: zipfile.ZipFile, key: str, max_bytes: int, shape: tupl
                 member_shape, fortran_order, dtype = npy_format.read_array_header_2_0(stream)
             else:
                 raise LibraryFormatError(f"field '{key}': .npy format version {version} is not supported")
-            _check_member_header(key, member_shape, dtype, shape)
+            _check_member_header(key, member_shape, dtype, shape, layout)
             count = math.prod(member_shape)
             data = stream.read(count * dtype.itemsize)
     except LibraryFormatError:
@@ -522,7 +525,7 @@ def _read_member(archive: zipfile.ZipFile, key: str, max_bytes: int, shape: tupl
     return array.reshape(member_shape, order="F" if fortran_order else "C")
 
 
-def _check_member_header(key: str, member_shape: tuple, dtype: np.dtype, shape: tuple | None) -> None:
+def _check_member_header(key: str, member_shape: tuple, dtype: np.dtype, shape: tuple | None, layout: str) -> None:
     if dtype.hasobject:
         raise LibraryFormatError(f"field '{key}': not a readable .npz file member: dtype object "
                                  "(pickled data is never loaded)")
@@ -534,8 +537,7 @@ def _check_member_header(key: str, member_shape: tuple, dtype: np.dtype, shape: 
                                  + (f" of at most {MAX_NAME_LENGTH} characters" if kinds == "U" else ""))
     if shape is not None:
         if member_shape != shape:
-            raise LibraryFormatError(f"field '{key}': shape {member_shape}, expected {shape} for the "
-                                     "primitives, DoFs and basis functions the file declares")
+            raise LibraryFormatError(f"field '{key}': shape {member_shape}, expected {shape} for {layout}")
     elif key in ("names", "dof_names"):
         limit = MAX_PRIMITIVES if key == "names" else MAX_DOFS
         if len(member_shape) != 1 or member_shape[0] > limit:
