@@ -57,10 +57,11 @@ from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterEr
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
+from scipy.ndimage import maximum_filter1d
 
 from .core import ProMPLibrary
 from .messages import prediction_messages
-from .session import PredictionSession, check_joint_names, stamp_seconds
+from .session import NUMERIC_PARAMETERS, PredictionSession, check_joint_names, stamp_seconds
 
 #: Message definitions of ROS 2 Jazzy, used for every bag read or written.
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -286,32 +287,127 @@ def observation_series(observations: Sequence[Observation], dof_names: Sequence[
 
 
 # ------------------------------------------------------------ movement split
-def rest_segments(stamps: np.ndarray, values: np.ndarray, rest_time: float, rest_speed: float) -> list:
-    """Index ranges of the movements between rests.
+#: The node's defaults for start_mode 'motion': ``train --bag`` splits at rests by the node's rule.
+REST_TIME = NUMERIC_PARAMETERS["rest_time"].default
+START_SPEED = NUMERIC_PARAMETERS["start_speed"].default
+#: A rest speed chosen from the data is this many times its noise floor (when that is above START_SPEED).
+#: The floor, the fastest step of the stillest window, is below most rests' fastest steps: in pure Gaussian
+#: noise, ten rests of two windows each, their fastest step is within 3.4 x the floor in 99 % of draws for
+#: one DoF at 25 samples a window, and within less for more DoFs or samples.
+NOISE_MARGIN = 4.0
 
-    The speed over each step between consecutive samples is the norm of the
-    value change over the stamp change. A rest is a run of steps all slower
-    than ``rest_speed`` that lasts at least ``rest_time`` seconds; the bag's
-    first and last samples also bound movements. A movement runs from the last
-    sample of one rest to the first sample of the next, so it starts and ends
-    at rest; shorter pauses stay inside it.
 
-    Returns
-    -------
-    list of slice
-        One per movement, into the samples.
+def step_speeds(stamps: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Speed of each step between consecutive samples, as the node measures it.
+
+    The norm of the value change over the stamp change; a change at an
+    unchanged stamp (or a NaN) counts as infinitely fast, no change as 0.
+    BagError when the stamps go backwards.
     """
-    if rest_time <= 0 or rest_speed <= 0:
-        raise BagError(f"rest_time and rest_speed must be > 0, got {rest_time} and {rest_speed}")
     dt = np.diff(stamps)
     if np.any(dt < 0):
         k = int(np.argmax(dt < 0)) + 1
         raise BagError(f"stamps go backwards at observation {k} ({stamps[k]:.9f} s after {stamps[k - 1]:.9f} s)")
     step = np.linalg.norm(np.diff(values, axis=0), axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        moving = np.where(dt > 0, step / dt >= rest_speed, step > 0)
+        speeds = np.where(dt > 0, step / dt, np.where(step > 0, np.inf, 0.0))
+    return np.where(np.isnan(speeds), np.inf, speeds)
+
+
+def speed_noise_floor(stamps: np.ndarray, speeds: np.ndarray, rest_time: float) -> float | None:
+    """The fastest step of the stillest ``rest_time`` seconds of a series.
+
+    Over every window of as many steps as ``rest_time`` spans at the median
+    sample interval, the largest of :func:`step_speeds`; the floor is the
+    smallest of these. Sensor noise moves a body at rest about that fast, so a
+    rest speed below it finds no rest. None when the series is shorter than a window.
+    """
+    dt = np.diff(stamps)
+    intervals = dt[dt > 0]
+    if intervals.size == 0:
+        return None
+    window = max(1, int(round(rest_time / float(np.median(intervals)))))
+    if speeds.size < window:
+        return None
+    # Window k covers steps k .. k + window - 1.
+    window_max = maximum_filter1d(speeds, size=window, origin=-(window // 2))[:speeds.size - window + 1]
+    return float(window_max.min())
+
+
+def rest_speed_above_noise(noise_floor: float | None) -> float:
+    """The rest speed used when none is given: the node's ``start_speed`` default, or
+    NOISE_MARGIN x the noise floor when that is higher."""
+    return max(START_SPEED, NOISE_MARGIN * (noise_floor or 0.0))
+
+
+@dataclass(frozen=True)
+class RestSplit:
+    """A series split at rests (:func:`split_at_rests`), and the rule that split it.
+
+    Attributes
+    ----------
+    segments : list of slice
+        One per movement, into the samples.
+    rest_time, rest_speed : float
+        A rest: ``rest_time`` seconds of steps no faster than ``rest_speed``.
+    noise_floor : float or None
+        :func:`speed_noise_floor` of the series.
+    estimated : bool
+        ``rest_speed`` was chosen by :func:`rest_speed_above_noise`, not given.
+    """
+
+    segments: list
+    rest_time: float
+    rest_speed: float
+    noise_floor: float | None
+    estimated: bool
+
+    @property
+    def description(self) -> str:
+        """The rule in words, e.g. ``rests of 0.5 s at or below 0.05/s (the node's start_speed; ...)``."""
+        floor = "none measured" if self.noise_floor is None else f"{self.noise_floor:.3g}/s"
+        if not self.estimated:
+            how = f"given; noise floor {floor}"
+        elif self.rest_speed > START_SPEED:
+            how = (f"{NOISE_MARGIN:g} x the noise floor {floor}; the node's start_mode 'motion' needs "
+                   f"start_speed this high too")
+        else:
+            how = f"the node's start_speed; noise floor {floor}"
+        return f"rests of {self.rest_time:g} s at or below {self.rest_speed:.3g}/s ({how})"
+
+
+def split_at_rests(stamps: np.ndarray, values: np.ndarray, rest_time: float = REST_TIME,
+                   rest_speed: float | None = None) -> RestSplit:
+    """Split a series into the movements between its rests, as the node's start_mode 'motion' does.
+
+    A rest is a run of steps all no faster (:func:`step_speeds`) than
+    ``rest_speed`` that lasts at least ``rest_time`` seconds; the first and
+    last samples also bound movements. A movement runs from the last sample of
+    one rest to the first sample of the next, so it starts and ends at rest;
+    shorter pauses stay inside it.
+
+    Parameters
+    ----------
+    stamps : ndarray, shape (N,)
+    values : ndarray, shape (N, D)
+    rest_time : float
+        Seconds (default: the node's ``rest_time``).
+    rest_speed : float, optional
+        Units of the values per second (default: :func:`rest_speed_above_noise`).
+
+    Returns
+    -------
+    RestSplit
+    """
+    if rest_time <= 0 or (rest_speed is not None and rest_speed <= 0):
+        raise BagError(f"rest_time and rest_speed must be > 0, got {rest_time} and {rest_speed}")
+    speeds = step_speeds(stamps, values)
+    noise_floor = speed_noise_floor(stamps, speeds, rest_time)
+    estimated = rest_speed is None
+    if estimated:
+        rest_speed = rest_speed_above_noise(noise_floor)
     # Runs of still steps: step j joins samples j and j+1.
-    edges = np.diff(np.concatenate([[0], (~moving).astype(np.int8), [0]]))
+    edges = np.diff(np.concatenate([[0], (speeds <= rest_speed).astype(np.int8), [0]]))
     run_starts, run_ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)   # samples [start, end]
     long = (stamps[run_ends] - stamps[run_starts]) >= rest_time
     bounded = (run_starts == 0) | (run_ends == len(stamps) - 1)
@@ -321,7 +417,7 @@ def rest_segments(stamps: np.ndarray, values: np.ndarray, rest_time: float, rest
     for (_, previous_end), (next_start, _) in zip(boundaries[:-1], boundaries[1:]):
         if next_start > previous_end:
             segments.append(slice(int(previous_end), int(next_start) + 1))
-    return segments
+    return RestSplit(segments, float(rest_time), float(rest_speed), noise_floor, estimated)
 
 
 def marker_segments(log_times: np.ndarray, markers: Sequence[MovementMarker]) -> list:
@@ -354,9 +450,47 @@ def marker_segments(log_times: np.ndarray, markers: Sequence[MovementMarker]) ->
     return segments
 
 
-def movements_from_bag(bag, topic: str | None = None, marker_topic: str | None = None, rest_time: float = 0.3,
-                       rest_speed: float = 1e-3, primitive: str = "movement",
-                       dof_names: Sequence[str] | None = None):
+@dataclass(frozen=True)
+class BagMovements:
+    """The movements cut out of a bag (:func:`split_bag`) and how they were found.
+
+    Attributes
+    ----------
+    movements : list of Movement
+        In bag order.
+    dof_names : list of str
+    topic : str
+        The observation topic.
+    rest_split : RestSplit or None
+        The rule, when split at rests; None when split by markers.
+    marked : dict of str to int
+        Movements per marker topic: the one split by, or, when split at rests,
+        every ``std_msgs/String`` topic of the bag that holds markers.
+    """
+
+    movements: list
+    dof_names: list
+    topic: str
+    rest_split: RestSplit | None
+    marked: dict
+
+
+def _marked_movements(bag, log_times: np.ndarray) -> dict:
+    """Movements per String topic of the bag whose messages are all markers."""
+    marked = {}
+    for topic, msgtype in topic_types(bag).items():
+        if msgtype != STRING:
+            continue
+        try:
+            marked[topic] = len(marker_segments(log_times, read_markers(bag, topic)))
+        except BagError:
+            continue                                  # a String topic of something else
+    return marked
+
+
+def split_bag(bag, topic: str | None = None, marker_topic: str | None = None, rest_time: float = REST_TIME,
+              rest_speed: float | None = None, primitive: str = "movement",
+              dof_names: Sequence[str] | None = None) -> BagMovements:
     """Cut a bag's observations into movements, by markers or at rests.
 
     Parameters
@@ -367,9 +501,10 @@ def movements_from_bag(bag, topic: str | None = None, marker_topic: str | None =
         JointState or PointStamped topic (default: the bag's only one).
     marker_topic : str, optional
         ``std_msgs/String`` topic of movement markers; without it movements are
-        split at rests (:func:`rest_segments`) and all named ``primitive``.
+        split at rests (:func:`split_at_rests`) and all named ``primitive``.
     rest_time, rest_speed : float
-        Rest detection: seconds below ``rest_speed`` (units/s of the values).
+        Rest detection, as for :func:`split_at_rests` (``rest_speed`` None: chosen
+        above the bag's noise floor).
     primitive : str
         Name of the movements split at rests.
     dof_names : sequence of str, optional
@@ -377,9 +512,7 @@ def movements_from_bag(bag, topic: str | None = None, marker_topic: str | None =
 
     Returns
     -------
-    movements : list of Movement
-        In bag order.
-    dof_names : list of str
+    BagMovements
     """
     topic = topic or observation_topic(bag)
     events = list(read_events(bag, topic, marker_topic))
@@ -387,25 +520,42 @@ def movements_from_bag(bag, topic: str | None = None, marker_topic: str | None =
     if not observations:
         raise BagError(f"{bag}: topic '{topic}' has no messages")
     log_times, stamps, values, dof_names = observation_series(observations, dof_names)
+    rest_split = None
     if marker_topic is None:
-        named = [(primitive, s) for s in rest_segments(stamps, values, rest_time, rest_speed)]
+        rest_split = split_at_rests(stamps, values, rest_time, rest_speed)
+        named = [(primitive, s) for s in rest_split.segments]
+        marked = _marked_movements(bag, log_times)
     else:
         markers = [e for e in events if isinstance(e, MovementMarker)]
         try:
             named = marker_segments(log_times, markers)
         except BagError as error:
             raise BagError(f"{bag}: topic '{marker_topic}': {error}") from None
+        marked = {marker_topic: len(named)}
     movements = [Movement(name, log_times[s], stamps[s], values[s]) for name, s in named]
     if not movements:
-        how = f"markers on '{marker_topic}'" if marker_topic else f"rests of {rest_time} s below {rest_speed}/s"
+        how = f"markers on '{marker_topic}'" if marker_topic else rest_split.description
         raise BagError(f"{bag}: no movements found on '{topic}' (split by {how})")
-    return movements, dof_names
+    return BagMovements(movements, dof_names, topic, rest_split, marked)
 
 
-def demos_from_bag(bag, topic: str | None = None, marker_topic: str | None = None, rest_time: float = 0.3,
-                   rest_speed: float = 1e-3, primitive: str = "movement",
-                   dof_names: Sequence[str] | None = None):
-    """Demonstrations for :meth:`ProMPLibrary.train` from a bag (see :func:`movements_from_bag`).
+def movements_from_bag(bag, topic: str | None = None, marker_topic: str | None = None, rest_time: float = REST_TIME,
+                       rest_speed: float | None = None, primitive: str = "movement",
+                       dof_names: Sequence[str] | None = None):
+    """The movements of a bag and its DoF names (:func:`split_bag`, which also says how they were found).
+
+    Returns
+    -------
+    movements : list of Movement
+        In bag order.
+    dof_names : list of str
+    """
+    found = split_bag(bag, topic, marker_topic, rest_time, rest_speed, primitive, dof_names)
+    return found.movements, found.dof_names
+
+
+def group_demos(movements: Sequence[Movement]):
+    """Movements as demonstrations for :meth:`ProMPLibrary.train`.
 
     Returns
     -------
@@ -413,15 +563,27 @@ def demos_from_bag(bag, topic: str | None = None, marker_topic: str | None = Non
         Movements grouped by primitive, in bag order.
     timestamps : dict of str to list of ndarray (T_j,)
         Their header stamps in s.
-    dof_names : list of str
     """
-    movements, dof_names = movements_from_bag(bag, topic, marker_topic, rest_time, rest_speed,
-                                              primitive, dof_names)
     demos, timestamps = {}, {}
     for movement in movements:
         demos.setdefault(movement.primitive, []).append(movement.values)
         timestamps.setdefault(movement.primitive, []).append(movement.stamps)
-    return demos, timestamps, dof_names
+    return demos, timestamps
+
+
+def demos_from_bag(bag, topic: str | None = None, marker_topic: str | None = None, rest_time: float = REST_TIME,
+                   rest_speed: float | None = None, primitive: str = "movement",
+                   dof_names: Sequence[str] | None = None):
+    """Demonstrations for :meth:`ProMPLibrary.train` from a bag (:func:`split_bag`, :func:`group_demos`).
+
+    Returns
+    -------
+    demos : dict of str to list of ndarray (T_j, D)
+    timestamps : dict of str to list of ndarray (T_j,)
+    dof_names : list of str
+    """
+    movements, dof_names = movements_from_bag(bag, topic, marker_topic, rest_time, rest_speed, primitive, dof_names)
+    return (*group_demos(movements), dof_names)
 
 
 # ------------------------------------------------------------------- writing
@@ -533,10 +695,14 @@ class BagWriter:
     def __init__(self, path, overwrite: bool = False):
         self.path = Path(path)
         if self.path.exists():
-            if not (overwrite and (self.path / "metadata.yaml").is_file()):
-                raise BagError(f"{self.path} exists already"
-                               + ("" if overwrite else "; remove it or choose another output")
-                               + (" and is not a rosbag2 folder, not replacing it" if overwrite else ""))
+            is_bag = (self.path / "metadata.yaml").is_file()
+            if not is_bag:
+                raise BagError(f"{self.path} exists already and is not a rosbag2 folder; "
+                               + ("not replacing it (--overwrite replaces bags only)" if overwrite
+                                  else "remove it or choose another output"))
+            if not overwrite:
+                raise BagError(f"{self.path} exists already; choose another output or replace the bag with "
+                               "--overwrite")
             shutil.rmtree(self.path)
         self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
         self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
@@ -611,6 +777,10 @@ class ReplayResult:
         The session's counts (offline): received, processed, published, idle, movements.
     drops : dict of str to int
         Dropped samples per reason (offline).
+    movements_before_markers : int
+        Of ``counts['movements']``, those started before the first ``start:``
+        marker (offline, with a marker topic): in start_mode 'service' the
+        session starts one at the first sample, the rest before the first marker.
     """
 
     out: Path
@@ -619,6 +789,7 @@ class ReplayResult:
     written: dict
     counts: dict
     drops: dict
+    movements_before_markers: int = 0
 
 
 def check_topics(bag, topic: str | None, marker_topic: str | None) -> tuple[str, str]:
@@ -761,13 +932,16 @@ def replay_offline(bag, library: ProMPLibrary, out, topic: str | None = None, ma
     replay = SessionReplay(bag, library, topic, marker_topic, parameters)
     session = replay.session
     point_input = session.input_type == "point"
-    samples = 0
+    samples = movements_before_markers = 0
+    marked = marker_topic is None
     with BagWriter(out, overwrite=overwrite) as writer:
         for connection, log_time, rawdata, message, outcome in replay:
             writer.write_raw(connection.topic, connection.msgtype, rawdata, log_time)
             if outcome is None:
+                marked = marked or message.data.strip().startswith(MARKER_START)
                 continue
             samples += 1
+            movements_before_markers += outcome.started and not marked
             if outcome.publish:
                 built = prediction_messages(session, outcome, message.header, replay.frame_id,
                                             message.point if point_input else None)
@@ -776,4 +950,4 @@ def replay_offline(bag, library: ProMPLibrary, out, topic: str | None = None, ma
             if progress is not None:
                 progress(samples, replay.n_samples)
     return ReplayResult(Path(out), replay.topic, samples, dict(writer.counts), dict(session.counts),
-                        dict(session.drops))
+                        dict(session.drops), movements_before_markers)

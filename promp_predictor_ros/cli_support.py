@@ -1,5 +1,6 @@
-"""What the ``promp-predictor`` subcommands share: the one-line usage error and its parser, the readers of
-a parameter file and of observed fractions, and the import of a command's module with optional dependencies.
+"""What the ``promp-predictor`` subcommands share: the one-line usage error and its parser, the one-line
+warning, the readers of a parameter file and of observed fractions, the check of an ``.npz`` input, and the
+import of a command's module with optional dependencies.
 
 Every subcommand module imports from here, never from :mod:`promp_predictor_ros.cli`, which only builds
 the parser and dispatches.
@@ -9,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import sys
+import zipfile
 from pathlib import Path
 
 import yaml
@@ -21,6 +24,22 @@ INSTALL_HINT = "pip install -r requirements.txt"
 
 class UsageError(Exception):
     """An error in what the user asked for; printed as one line, exit status 2."""
+
+
+def warn(message: str) -> None:
+    """One line on stderr about something that worked but may not be what the user wants."""
+    print(f"promp-predictor: warning: {message}", file=sys.stderr)
+
+
+def check_npz_archive(path) -> None:
+    """A UsageError when ``path`` is an existing file named ``.npz`` that is not a zip archive.
+
+    numpy would read it as a pickle and, refusing to unpickle, say the file "contains pickled data".
+    """
+    path = Path(path)
+    if path.suffix.lower() == ".npz" and path.is_file() and not zipfile.is_zipfile(path):
+        raise UsageError(f"{path}: not a readable .npz file (not a zip archive of .npy arrays, as numpy.savez "
+                         "writes)")
 
 
 class OneLineErrorParser(argparse.ArgumentParser):

@@ -7,15 +7,52 @@ no rclpy).
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from .cli_support import UsageError, import_command_module, load_params_file, parse_fractions
+from .cli_support import (
+    UsageError,
+    check_npz_archive,
+    import_command_module,
+    load_params_file,
+    parse_fractions,
+    warn,
+)
 from .core import METHODS, ProMPLibrary, make_predictor
 from .core.datasets import load_demos, load_trajectories
 from .core.evaluation import evaluate_trajectory
 from .core.parameters import method_parameters
+from .session import CHOICES, NUMERIC_PARAMETERS
+
+#: What train's DEMOS and evaluate's TRAJECTORIES hold: the two .npz layouts side by side.
+DEMOS_HELP = (".npz whose keys are <primitive>/<demo> (e.g. reach/0, reach/1), or a folder of "
+              "<primitive>/<demo>.csv files; unlike evaluate's flat keys, the key names the primitive")
+TRAJECTORIES_HELP = (".npz whose every key is one test trajectory (T,) or (T, D), flat keys such as 'test1'; "
+                     "unlike train's <primitive>/<demo> keys, no primitive is named")
+
+
+def _demos_from_bag(args):
+    """Demonstrations, stamps and DoF names from ``--bag``; says on stderr how many movements it found."""
+    bagtools = import_command_module("bagtools")
+    found = bagtools.split_bag(args.bag, args.topic, marker_topic=args.marker_topic, rest_time=args.rest_time,
+                               rest_speed=args.rest_speed, primitive=args.primitive)
+    count = len(found.movements)
+    movements = f"{count} movement{'s' if count != 1 else ''}"
+    if found.rest_split is None:
+        print(f"train: {movements} marked on {args.marker_topic}", file=sys.stderr)
+    else:
+        print(f"train: {movements} on {found.topic} between {found.rest_split.description}", file=sys.stderr)
+        for topic, marked in found.marked.items():
+            if marked != count:
+                warn(f"{topic} marks {marked} movements, the split at rests found {count}: train with "
+                     f"--marker-topic {topic} to use the markers, or set --rest-speed / --rest-time")
+        if count == 1:
+            warn("1 movement between rests: if the bag holds several, set --rest-speed above the speed of its "
+                 "rests or lower --rest-time")
+    demos, stamps = bagtools.group_demos(found.movements)
+    return demos, stamps, found.dof_names
 
 
 def cmd_train(args) -> int:
@@ -23,15 +60,17 @@ def cmd_train(args) -> int:
     if (args.demos is None) == (args.bag is None):
         raise UsageError("train: give either DEMOS or --bag BAG --topic TOPIC")
     if args.bag is not None:
-        bagtools = import_command_module("bagtools")
-        demos, stamps, dof_names = bagtools.demos_from_bag(args.bag, args.topic, marker_topic=args.marker_topic,
-                                                           rest_time=args.rest_time, rest_speed=args.rest_speed,
-                                                           primitive=args.primitive)
+        demos, stamps, dof_names = _demos_from_bag(args)
     else:
+        check_npz_archive(args.demos)
         demos, stamps, dof_names = load_demos(args.demos)
     library = ProMPLibrary.train(demos, n_basis=args.n_basis, timestamps=stamps, dof_names=dof_names)
     out = Path(args.out)
     library.save(out)
+    for primitive in library.primitives:
+        if primitive.n_demos == 1:
+            warn(f"primitive '{primitive.name}' has 1 demonstration: its covariance is only the regularization, "
+                 "so its band does not say how the movement varies; train it from several")
     counts = ", ".join(f"{p.name} ({p.n_demos} demos, {p.duration:.3g} s)" for p in library.primitives)
     print(f"wrote {out}: {len(library)} primitives x {library.n_dofs} DoFs, "
           f"{library.basis.n_basis} basis functions: {counts}")
@@ -39,7 +78,9 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    """``promp-predictor evaluate``: errors of one method at observed fractions, as a table and JSON."""
+    """``promp-predictor evaluate``: errors of one method at observed fractions, as a table (and JSON)."""
+    check_npz_archive(args.library)
+    check_npz_archive(args.trajectories)
     library = ProMPLibrary.load(args.library)
     trajectories = load_trajectories(args.trajectories)
     fractions = parse_fractions(args.fractions)
@@ -52,9 +93,6 @@ def cmd_evaluate(args) -> int:
     results = {}
     for key, values in trajectories.items():
         results[key] = evaluate_trajectory(predictor, values, fractions)
-    report = {"method": args.method, "fractions": fractions, "trajectories": results}
-    out = Path(args.json)
-    out.write_text(json.dumps(report, indent=2))
     header = f"{'trajectory':<20}" + "".join(f"{'dist@' + format(f, 'g'):>12}{'mahal@' + format(f, 'g'):>12}"
                                             for f in fractions)
     print(f"method: {args.method}")
@@ -64,34 +102,47 @@ def cmd_evaluate(args) -> int:
                                      for d, m in zip(scores["mean_distance"], scores["mahalanobis"])))
     mean_distance = np.mean([s["mean_distance"] for s in results.values()], axis=0)
     print(f"{'mean':<20}" + "".join(f"{d:>12.4f}{'':>12}" for d in mean_distance))
-    print(f"wrote {out}")
+    if args.json:
+        out = Path(args.json)
+        out.write_text(json.dumps({"method": args.method, "fractions": fractions, "trajectories": results},
+                                  indent=2))
+        print(f"wrote {out}")
     return 0
 
 
 def register(subparsers) -> None:
     """Add the ``train`` and ``evaluate`` subcommands."""
-    train = subparsers.add_parser("train", help="train a library from demonstrations")
-    train.add_argument("demos", nargs="?", help=".npz with <primitive>/<demo> keys, or a folder "
-                                                "of <primitive>/<demo>.csv files")
+    rest_time = NUMERIC_PARAMETERS["rest_time"].default
+    train = subparsers.add_parser("train", help="train a library from demonstrations",
+                                  description=f"Train a library of ProMPs. DEMOS: {DEMOS_HELP}.")
+    train.add_argument("demos", nargs="?", help=DEMOS_HELP)
     train.add_argument("--out", required=True, help="library file to write (.npz or .yaml)")
     train.add_argument("--n-basis", type=int, default=25, help="basis functions per DoF (default 25)")
     train.add_argument("--bag", help="train from a rosbag2 folder or .mcap file instead")
-    train.add_argument("--topic", help="JointState or PointStamped topic of the bag")
+    train.add_argument("--topic", help="JointState or PointStamped topic of the bag (default: its only one)")
     train.add_argument("--marker-topic", help="std_msgs/String topic naming each movement's primitive; "
-                                              "without it movements are split at rest gaps")
+                                              "without it movements are split at rests")
     train.add_argument("--primitive", default="movement",
-                       help="primitive name for all movements split at rest gaps (default 'movement')")
-    train.add_argument("--rest-time", type=float, default=0.3,
-                       help="seconds of rest that end a movement (default 0.3)")
-    train.add_argument("--rest-speed", type=float, default=1e-3,
-                       help="speed below which the body is at rest, units/s (default 1e-3)")
+                       help="primitive name for all movements split at rests (default 'movement')")
+    train.add_argument("--rest-time", type=float, default=rest_time,
+                       help=f"seconds of rest that end a movement (default {rest_time:g}, the node's rest_time)")
+    train.add_argument("--rest-speed", type=float,
+                       help="speed (norm over the DoFs, units/s) at or below which the body rests (default: the "
+                            "node's start_speed, raised when the bag's noise floor, the fastest step within its "
+                            "stillest --rest-time seconds, is near it)")
     train.set_defaults(func=cmd_train)
 
-    evaluate = subparsers.add_parser("evaluate", help="score a predictor on test trajectories")
-    evaluate.add_argument("trajectories", help=".npz, each key a trajectory (T,) or (T, D)")
-    evaluate.add_argument("--library", required=True)
-    evaluate.add_argument("--method", required=True, choices=METHODS)
-    evaluate.add_argument("--fractions", default="0.25,0.5,0.75")
-    evaluate.add_argument("--params", help="YAML mapping of predictor parameters")
-    evaluate.add_argument("--json", required=True, help="where to write the errors")
+    evaluate = subparsers.add_parser("evaluate", help="score a predictor on test trajectories",
+                                     description=f"Feed each test trajectory sample by sample (sample k at "
+                                                 f"phase k/(T-1)) and print the errors of the prediction made "
+                                                 f"at each observed fraction. TRAJECTORIES: {TRAJECTORIES_HELP}.")
+    evaluate.add_argument("trajectories", help=TRAJECTORIES_HELP)
+    evaluate.add_argument("--library", required=True, help="library file (.npz or .yaml), as train writes")
+    evaluate.add_argument("--method", required=True, choices=METHODS,
+                          help="; ".join(f"'{name}': {meaning}" for name, meaning in CHOICES["method"].items()))
+    evaluate.add_argument("--fractions", default="0.25,0.5,0.75",
+                          help="comma-separated observed fractions in (0, 1) at which to score the prediction "
+                               "(default 0.25,0.5,0.75)")
+    evaluate.add_argument("--params", help="YAML mapping of predictor parameters, or a ROS params file")
+    evaluate.add_argument("--json", help="also write the errors to this JSON file")
     evaluate.set_defaults(func=cmd_evaluate)

@@ -88,6 +88,17 @@ def _wait(condition, timeout: float, period: float = 0.02) -> bool:
     return True
 
 
+def _not_found(node: str, topic: str, timeout: float, domain_id: int, subscribed: bool, publishing: bool) -> str:
+    """Why the replay found no node to replay into, and what to do about it."""
+    if publishing and not subscribed:
+        return (f"'{node}' publishes predictions but nothing subscribed to '{topic}' within {timeout:g} s: the node "
+                f"listens on its 'observations', so start it with -r observations:={topic}")
+    if publishing:
+        return f"'{node}' publishes predictions but its ~/reset service did not appear within {timeout:g} s"
+    return (f"no node '{node}' subscribed to '{topic}' and publishing predictions within {timeout:g} s (is "
+            f"predictor_node running, with -r observations:={topic}, in ROS_DOMAIN_ID {domain_id}?)")
+
+
 def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = None, node: str = NODE_NAMESPACE,
                 rate: float = 1.0, overwrite: bool = False, discovery_timeout: float = 30.0,
                 settle_time: float = 1.0, start_delay: float = 0.5, sync_resets: bool = True,
@@ -171,9 +182,9 @@ def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = N
                       and recorder.subscriptions[0].get_publisher_count() > 0
                       and (reset is None or reset.service_is_ready()), discovery_timeout)
         if not ready:
-            raise BagError(f"no node '{node}' subscribed to '{topic}' and publishing predictions within "
-                           f"{discovery_timeout:g} s (is predictor_node running, with observations:={topic}, "
-                           f"in this ROS_DOMAIN_ID?)")
+            raise BagError(_not_found(node, topic, discovery_timeout, context.get_domain_id(),
+                                      publisher.get_subscription_count() > 0,
+                                      recorder.subscriptions[0].get_publisher_count() > 0))
         time.sleep(start_delay)
         if received is not None and not _wait(lambda: received.value is not None, discovery_timeout):
             raise BagError(f"no /diagnostics from '{node}' within {discovery_timeout:g} s to synchronize the "

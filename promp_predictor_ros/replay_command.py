@@ -12,8 +12,9 @@ import sys
 from tqdm import tqdm
 
 from .bagtools import NODE_NAMESPACE, ReplayResult, replay_offline
-from .cli_support import UsageError, import_command_module, load_params_file
+from .cli_support import UsageError, check_npz_archive, import_command_module, load_params_file
 from .core import ProMPLibrary
+from .package_share import resolve_library_path
 
 
 def _summary(result: ReplayResult, node: str) -> str:
@@ -21,6 +22,22 @@ def _summary(result: ReplayResult, node: str) -> str:
     topics = ", ".join(f"{topic} ({count})" for topic, count in result.written.items())
     return (f"wrote {result.out}: {result.samples} samples of {result.topic}, {predictions} predictions; "
             f"messages per topic: {topics}")
+
+
+def _library_file(library: str | None, parameters: dict):
+    """``--library``, else the ``library_path`` of ``--params`` found as the node finds it."""
+    if library:
+        check_npz_archive(library)
+        return library
+    library_path = parameters.get("library_path")
+    if library_path is None:
+        raise UsageError("replay: give --library, or --params with a library_path (or use --live with a running "
+                         "node)")
+    if not isinstance(library_path, str) or not library_path:
+        raise UsageError(f"--params: library_path must be a file name, got {library_path!r}")
+    path = resolve_library_path(library_path)
+    check_npz_archive(path)
+    return path
 
 
 def cmd_replay(args) -> int:
@@ -37,10 +54,9 @@ def cmd_replay(args) -> int:
                                          sync_resets=args.sync_resets)
         print(_summary(result, args.node))
         return 0
-    if not args.library:
-        raise UsageError("replay: --library is required (or use --live with a running node)")
-    library = ProMPLibrary.load(args.library)
     parameters = load_params_file(args.params) if args.params else {}
+    library_file = _library_file(args.library, parameters)
+    library = ProMPLibrary.load(library_file)
     bars = []                              # opened with the first sample, once the inputs are checked
 
     def progress(done, total):
@@ -56,8 +72,13 @@ def cmd_replay(args) -> int:
         for bar in bars:
             bar.close()
     dropped = ", ".join(f"{reason} {count}" for reason, count in result.drops.items() if count) or "none"
+    if not args.library:
+        print(f"replay: library {library_file} (library_path of --params)", file=sys.stderr)
     print(_summary(result, args.node))
-    print(f"movements {result.counts['movements']}, processed {result.counts['processed']}, "
+    movements = result.counts["movements"] - result.movements_before_markers
+    before = (f" (and {result.movements_before_markers} before the first marker)"
+              if result.movements_before_markers else "")
+    print(f"movements {movements}{before}, processed {result.counts['processed']}, "
           f"idle {result.counts['idle']}, dropped: {dropped}")
     return 0
 
@@ -72,7 +93,8 @@ def register(subparsers) -> None:
                     "recorded timing to a running predictor node and record what it publishes.")
     parser.add_argument("bag", help="rosbag2 folder or .mcap file")
     parser.add_argument("--out", required=True, help="rosbag2 folder to create")
-    parser.add_argument("--library", help="library file (.npz or .yaml), offline replay")
+    parser.add_argument("--library", help="library file (.npz or .yaml), offline replay (default: the "
+                                          "library_path of --params, found as the node finds it)")
     parser.add_argument("--topic", help="JointState or PointStamped topic (default: the bag's only one)")
     parser.add_argument("--marker-topic", help="std_msgs/String movement markers; each 'start:<primitive>' "
                                                "resets the predictor as ~/reset does")

@@ -1,17 +1,35 @@
-"""Shared fixtures: an isolated rclpy context for tests that use DDS."""
+"""Shared fixtures: an isolated rclpy context for tests that use DDS, kept to this host and one ROS domain.
+
+At import, before any test initializes rclpy or starts a node, DDS discovery is restricted to this host
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) and ``ROS_DOMAIN_ID`` is set to the run's domain, so every
+context and every process the tests start is on it and talks to no other machine.
+"""
 
 import os
 
 import pytest
 
 
-def ros_domain_id() -> int:
-    """ROS domain of this test run: ``PROMP_TEST_DOMAIN_ID`` or one derived from the process id.
+def _run_domain_id() -> int:
+    """``PROMP_TEST_DOMAIN_ID``, else ``ROS_DOMAIN_ID``, else one derived from the process id.
 
-    Domains 1..100 keep clear of the default 0 and of the ids Fast DDS cannot
-    map to ports; runs in parallel processes get different ones.
+    Derived domains 1..100 keep clear of the default 0 and of the ids Fast DDS cannot map to ports;
+    runs in parallel processes get different ones.
     """
-    return int(os.environ.get("PROMP_TEST_DOMAIN_ID", 1 + os.getpid() % 100))
+    for variable in ("PROMP_TEST_DOMAIN_ID", "ROS_DOMAIN_ID"):
+        if os.environ.get(variable, "").strip():
+            return int(os.environ[variable])
+    return 1 + os.getpid() % 100
+
+
+DOMAIN_ID = _run_domain_id()
+os.environ["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+def ros_domain_id() -> int:
+    """ROS domain of this test run (see :func:`_run_domain_id`); also the tests' ``ROS_DOMAIN_ID``."""
+    return DOMAIN_ID
 
 
 @pytest.fixture(scope="session")

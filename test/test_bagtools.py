@@ -157,11 +157,13 @@ def test_rclpy_messages_are_written_as_rclpy_serializes_them(tmp_path):
 
 def test_existing_output_is_kept_unless_overwrite_and_a_bag(tmp_path):
     (tmp_path / "folder").mkdir()
-    with pytest.raises(BagError, match="exists already; remove it"):
+    with pytest.raises(BagError, match="exists already and is not a rosbag2 folder; remove it"):
         BagWriter(tmp_path / "folder")
-    with pytest.raises(BagError, match="not a rosbag2 folder"):
+    with pytest.raises(BagError, match=r"not a rosbag2 folder; not replacing it \(--overwrite replaces bags only"):
         BagWriter(tmp_path / "folder", overwrite=True)
     write_joint_bag(tmp_path / "bag", np.zeros((3, 2)))
+    with pytest.raises(BagError, match="exists already; choose another output or replace the bag with --overwrite"):
+        BagWriter(tmp_path / "bag")
     with BagWriter(tmp_path / "bag", overwrite=True) as bag:
         bag.write("/joints", joint_state_message(START_NS, JOINTS, [1.0, 2.0]), START_NS)
     assert len(read_observations(tmp_path / "bag", "/joints")) == 1
@@ -174,6 +176,9 @@ def test_rest_gaps_split_movements_and_short_pauses_do_not(tmp_path):
                                      ("rest", 0.6), ("c", bump(41, -0.5)), ("rest", 0.5)])
     bag = write_joint_bag(tmp_path / "bag", values)
     found, names = movements_from_bag(bag, "/joints", rest_time=0.3, rest_speed=1e-3, primitive="reach")
+    assert [m.primitive for m in found] == ["reach"] * 3
+    # The rest speed chosen from the data (noise-free: the node's start_speed) splits them alike.
+    found, names = movements_from_bag(bag, "/joints", rest_time=0.3, primitive="reach")
     assert names == JOINTS
     assert [m.primitive for m in found] == ["reach"] * 3
     # Each movement runs from the last rest sample before the motion (its first sample
@@ -183,9 +188,65 @@ def test_rest_gaps_split_movements_and_short_pauses_do_not(tmp_path):
         assert movement.stamps[0] == pytest.approx(stamps[first], abs=1e-9)
         assert movement.stamps[-1] == pytest.approx(stamps[last], abs=1e-9)
         np.testing.assert_array_equal(movement.values, values[first:last + 1])
-    demos, timestamps, _ = demos_from_bag(bag, "/joints", primitive="reach")
+    demos, timestamps, _ = demos_from_bag(bag, "/joints", rest_time=0.3, primitive="reach")
     assert list(demos) == ["reach"] and len(demos["reach"]) == 3
     assert [len(t) for t in timestamps["reach"]] == [len(d) for d in demos["reach"]]
+    # The node's default rest_time, 0.5 s, keeps the 0.4 s rest between a and b inside one movement.
+    assert len(movements_from_bag(bag, "/joints", primitive="reach")[0]) == 2
+
+
+def test_speed_noise_floor_is_the_fastest_step_of_the_stillest_window():
+    rng = np.random.default_rng(4)
+    stamps = np.cumsum(rng.uniform(0.015, 0.025, 200))        # median interval about 0.02 s
+    values = np.cumsum(rng.normal(size=(200, 3)), axis=0)
+    speeds = bagtools.step_speeds(stamps, values)
+    np.testing.assert_allclose(speeds, np.linalg.norm(np.diff(values, axis=0), axis=1) / np.diff(stamps))
+    window = int(round(0.5 / np.median(np.diff(stamps))))
+    stillest = min(speeds[k:k + window].max() for k in range(len(speeds) - window + 1))
+    assert bagtools.speed_noise_floor(stamps, speeds, 0.5) == stillest
+    assert bagtools.speed_noise_floor(stamps[:10], speeds[:9], 0.5) is None        # shorter than a window
+    assert bagtools.rest_speed_above_noise(None) == bagtools.START_SPEED == 0.05
+    assert bagtools.rest_speed_above_noise(0.1) == pytest.approx(4 * 0.1)
+
+
+@pytest.mark.parametrize("dofs", [1, 2, 7])
+@pytest.mark.parametrize("noise", [0.0, 1e-4, 1e-3, 3e-3])
+def test_rests_in_noise_are_found_above_the_noise_floor(dofs, noise):
+    """Six movements between rests of 0.7 to 1.2 s; Gaussian noise of ``noise`` on every DoF, 50 Hz."""
+    rng = np.random.default_rng(round(noise * 1e5) + dofs)
+    parts = [("rest", 1.0)]
+    for k in range(6):
+        parts += [(f"m{k}", bump(51, 1.0 + 0.1 * k, (-1) ** k)), ("rest", rng.uniform(0.7, 1.2))]
+    values, _, movements = timeline(parts)
+    values = np.tile(values, (1, 4))[:, :dofs]
+    noisy = values + rng.normal(0.0, noise, values.shape)
+    stamps = np.arange(len(values)) / RATE
+    split = bagtools.split_at_rests(stamps, noisy)
+    assert split.estimated and split.rest_time == 0.5                 # the node's rest_time
+    assert len(split.segments) == 6
+    for segment, (_, first, last) in zip(split.segments, movements):
+        # Each found movement lies within its true one, missing at most its slowest 0.2 s at either end.
+        assert first <= segment.start <= first + 0.2 * RATE and last - 0.2 * RATE <= segment.stop - 1 <= last
+    at_rest = np.ones(len(values) - 1, dtype=bool)
+    for _, first, last in movements:
+        at_rest[first:last] = False
+    assert split.rest_speed > bagtools.step_speeds(stamps, noisy)[at_rest].max()
+    if noise:
+        # The old default rest speed, 1e-3/s, is below the noise and finds no rest: one movement.
+        assert len(bagtools.split_at_rests(stamps, noisy, rest_speed=1e-3).segments) == 1
+
+
+@pytest.mark.parametrize("bag", ["arm_demos", "arm_test", "point_demos", "point_test"])
+def test_bundled_bags_split_at_rests_into_their_marked_movements(bag):
+    found = bagtools.split_bag(ROOT / "bags" / bag, primitive="any")
+    marked = bagtools.split_bag(ROOT / "bags" / bag, marker_topic="/movement_markers").movements
+    assert found.marked == {"/movement_markers": len(marked)}
+    assert len(found.movements) == len(marked)
+    for movement, truth in zip(found.movements, marked):
+        assert 0 <= movement.stamps[0] - truth.stamps[0] <= 0.1
+        assert 0 <= truth.stamps[-1] - movement.stamps[-1] <= 0.1
+    expected = "0.05/s (the node's start_speed" if bag.startswith("arm") else "x the noise floor"
+    assert expected in found.rest_split.description
 
 
 def test_markers_name_and_bound_movements(demo_bag):
@@ -315,6 +376,52 @@ def test_cli_replay_and_train_from_a_bag(tmp_path, demo_bag, test_bag, library, 
     assert f"wrote {tmp_path / 'out'}" in out and "dropped: none" in out
 
 
+def test_cli_train_at_rests_says_how_many_movements_and_warns_when_the_markers_differ(tmp_path, capsys):
+    bag = ROOT / "bags/point_demos"
+    assert main(["train", "--bag", str(bag), "--primitive", "pen", "--out", str(tmp_path / "pen.npz")]) == 0
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [
+        "train: 24 movements on /tool_tip between rests of 0.5 s at or below 0.0538/s (4 x the noise floor "
+        "0.0135/s; the node's start_mode 'motion' needs start_speed this high too)"]
+    assert "pen (24 demos" in captured.out and ProMPLibrary.load(tmp_path / "pen.npz")["pen"].n_demos == 24
+
+    assert main(["train", "--bag", str(bag), "--primitive", "pen", "--rest-speed", "1e-3",
+                 "--out", str(tmp_path / "one.npz")]) == 0
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [
+        "train: 1 movement on /tool_tip between rests of 0.5 s at or below 0.001/s (given; noise floor 0.0135/s)",
+        "promp-predictor: warning: /movement_markers marks 24 movements, the split at rests found 1: train with "
+        "--marker-topic /movement_markers to use the markers, or set --rest-speed / --rest-time",
+        "promp-predictor: warning: 1 movement between rests: if the bag holds several, set --rest-speed above "
+        "the speed of its rests or lower --rest-time",
+        "promp-predictor: warning: primitive 'pen' has 1 demonstration: its covariance is only the "
+        "regularization, so its band does not say how the movement varies; train it from several"]
+    assert "pen (1 demos" in captured.out
+
+    assert main(["train", "--bag", str(bag), "--marker-topic", "/movement_markers",
+                 "--out", str(tmp_path / "marked.npz")]) == 0
+    assert capsys.readouterr().err.splitlines() == ["train: 24 movements marked on /movement_markers"]
+
+
+def test_cli_replay_takes_the_library_from_the_params_file(tmp_path, test_bag, library, capsys):
+    library.save(tmp_path / "lib.npz")
+    (tmp_path / "params.yaml").write_text(f"promp_predictor:\n  ros__parameters:\n    library_path: "
+                                          f"{tmp_path / 'lib.npz'}\n    horizon: 20\n")
+    assert main(["replay", str(test_bag[0]), "--params", str(tmp_path / "params.yaml"), "--marker-topic", "/markers",
+                 "--out", str(tmp_path / "out")]) == 0
+    captured = capsys.readouterr()
+    assert captured.err.splitlines()[-1] == f"replay: library {tmp_path / 'lib.npz'} (library_path of --params)"
+    expected = replay_offline(test_bag[0], library, tmp_path / "expected", marker_topic="/markers",
+                              parameters={"horizon": 20})
+    replayed = read_multi_arrays(tmp_path / "out", "/promp_predictor/mean")
+    assert len(replayed) == expected.counts["published"] and replayed[0].shape == (20, 2)
+    for got, want in zip(replayed, read_multi_arrays(tmp_path / "expected", "/promp_predictor/mean")):
+        np.testing.assert_array_equal(got, want)
+    # The rest before the first marker is a movement of the session (start_mode 'service'), not of the bag.
+    assert expected.counts["movements"] == 3 and expected.movements_before_markers == 1
+    assert captured.out.splitlines()[-1].startswith("movements 2 (and 1 before the first marker), processed ")
+
+
 @pytest.mark.parametrize("arguments, message", [
     (["replay", "{tmp}/missing", "--library", "{lib}", "--out", "{tmp}/out"], "missing: no such bag"),
     (["replay", "{tmp}", "--library", "{lib}", "--out", "{tmp}/out"], "a folder without metadata.yaml"),
@@ -326,14 +433,18 @@ def test_cli_replay_and_train_from_a_bag(tmp_path, demo_bag, test_bag, library, 
      "topic '/joints' is sensor_msgs/msg/JointState, expected std_msgs/msg/String"),
     (["replay", "{bag}", "--library", "{arm}", "--out", "{tmp}/out"],
      "has joints shoulder, elbow; the library has 7 DoFs"),
-    (["replay", "{bag}", "--out", "{tmp}/out"], "--library is required"),
+    (["replay", "{bag}", "--out", "{tmp}/out"], "replay: give --library, or --params with a library_path"),
+    (["replay", "{bag}", "--library", "{tmp}/garbage.npz", "--out", "{tmp}/out"],
+     "garbage.npz: not a readable .npz file (not a zip archive of .npy arrays"),
     (["replay", "{bag}", "--live", "--library", "{lib}", "--out", "{tmp}/out"], "are for the offline replay"),
-    (["replay", "{bag}", "--library", "{lib}", "--out", "{bag}"], "exists already"),
+    (["replay", "{bag}", "--library", "{lib}", "--out", "{bag}"], "exists already; choose another output or "
+                                                                     "replace the bag with --overwrite"),
     (["train", "--bag", "{tmp}/missing", "--topic", "/joints", "--out", "{tmp}/lib.npz"], "no such bag"),
     (["train", "--bag", "{bag}", "--topic", "/nope", "--out", "{tmp}/lib.npz"], "no topic '/nope'"),
 ])
 def test_cli_errors_exit_2_with_one_line(tmp_path, test_bag, library, capsys, arguments, message):
     library.save(tmp_path / "lib.npz")
+    (tmp_path / "garbage.npz").write_bytes(b"not an archive at all")
     values = {"tmp": tmp_path, "bag": test_bag[0], "lib": tmp_path / "lib.npz", "arm": ROOT / "config/arm_library.npz"}
     assert main([a.format(**values) for a in arguments]) == 2
     err = capsys.readouterr().err
@@ -381,6 +492,28 @@ def test_live_replay_records_what_a_running_node_publishes(tmp_path, library, te
     assert len(live) == len(offline) == expected.counts["processed"]
     for got, want in zip(live, offline):
         np.testing.assert_array_equal(got, want)
+
+
+def test_live_replay_into_a_node_on_the_default_input_says_to_remap_it(tmp_path, library, test_bag):
+    """A node started without ``-r observations:=...`` publishes, but not from the bag's topic."""
+    library.save(tmp_path / "lib.npz")
+    node = subprocess.Popen(
+        [sys.executable, "-m", "promp_predictor_ros.node", "--ros-args", "-p", f"library_path:={tmp_path / 'lib.npz'}",
+         "-r", "__node:=unremapped_test"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        started = [node.stdout.readline()]
+        while started[-1] and "library" not in started[-1]:      # its start-up line: it is up
+            started.append(node.stdout.readline())
+        with pytest.raises(BagError) as raised:
+            replay_live(test_bag[0], tmp_path / "live", node="/unremapped_test", discovery_timeout=5.0,
+                        domain_id=ros_domain_id())
+    finally:
+        node.send_signal(signal.SIGINT)
+        log = "".join(started) + node.communicate(timeout=30)[0]
+    assert node.returncode == 0, log
+    assert str(raised.value) == ("'/unremapped_test' publishes predictions but nothing subscribed to '/joints' "
+                                 "within 5 s: the node listens on its 'observations', so start it with "
+                                 "-r observations:=/joints")
 
 
 def test_live_replay_without_a_node_fails_with_a_reason(tmp_path, test_bag):
@@ -452,7 +585,9 @@ def test_train_from_a_bag_and_offline_replay_work_without_rclpy(tmp_path, demos,
     assert replayed.returncode == 0, replayed.stderr
     expected = replay_offline(bag, bundled, tmp_path / "expected", marker_topic="/movement_markers",
                               parameters=parameters)
-    assert replayed.stdout.splitlines()[-1] == (f"movements {expected.counts['movements']}, processed "
+    # The bag's six movements; the session's seventh is the rest before the first marker.
+    assert expected.counts["movements"] == 7 and expected.movements_before_markers == 1
+    assert replayed.stdout.splitlines()[-1] == (f"movements 6 (and 1 before the first marker), processed "
                                                 f"{expected.counts['processed']}, idle {expected.counts['idle']}, "
                                                 "dropped: none")
     # Every prediction message the node's topics carry, byte for byte as the in-process replay writes them.

@@ -75,6 +75,57 @@ def test_evaluate_writes_json_and_table(tmp_path, library_path, capsys):
         assert "near" in out and "dist@0.3" in out
 
 
+def test_evaluate_prints_the_table_without_json(tmp_path, library_path, capsys):
+    np.savez(tmp_path / "test.npz", near=np.stack([PHASE, PHASE ** 2], 1))
+    code, out, err = run_cli(["evaluate", tmp_path / "test.npz", "--library", library_path, "--method", "library"],
+                             capsys)
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[0] == "method: library" and lines[1].split() == [
+        "trajectory", "dist@0.25", "mahal@0.25", "dist@0.5", "mahal@0.5", "dist@0.75", "mahal@0.75"]
+    assert lines[2].split()[0] == "near" and len(lines[2].split()) == 7 and lines[3].split()[0] == "mean"
+    assert "wrote" not in out and sorted(p.name for p in tmp_path.iterdir()) == ["demos.npz", "lib.yaml", "test.npz"]
+
+
+def subcommand_parsers() -> dict:
+    """Every subcommand's parser, by name."""
+    import argparse
+
+    from promp_predictor_ros.cli import build_parser
+
+    (commands,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    return dict(commands.choices)
+
+
+def test_every_option_of_train_evaluate_and_replay_has_a_help_text():
+    parsers = subcommand_parsers()
+    missing = [f"{name} {action.option_strings[0] if action.option_strings else action.dest}"
+               for name in ("train", "evaluate", "replay") for action in parsers[name]._actions if not action.help]
+    assert missing == []
+
+
+def test_train_and_evaluate_help_say_which_npz_keys_each_takes(capsys):
+    parsers = subcommand_parsers()
+    train, evaluate = parsers["train"].format_help(), parsers["evaluate"].format_help()
+    assert "<primitive>/<demo>" in train and "unlike evaluate's flat keys" in train
+    assert "flat keys" in evaluate and "unlike train's <primitive>/<demo> keys" in evaluate
+    for option in ("--library", "--method", "--fractions"):
+        assert option in evaluate
+    assert "'library': the paper's library method" in evaluate and "in (0, 1)" in evaluate
+
+
+def test_training_a_primitive_from_one_demonstration_warns(tmp_path, capsys):
+    np.savez(tmp_path / "demos.npz", **{"once/0": np.stack([PHASE, PHASE ** 2], 1),
+                                        "twice/0": np.stack([PHASE, PHASE], 1),
+                                        "twice/1": np.stack([PHASE, -PHASE], 1)})
+    code, out, err = run_cli(["train", tmp_path / "demos.npz", "--out", tmp_path / "lib.npz"], capsys)
+    assert code == 0
+    assert err.splitlines() == ["promp-predictor: warning: primitive 'once' has 1 demonstration: its covariance is "
+                                "only the regularization, so its band does not say how the movement varies; train "
+                                "it from several"]
+    assert ProMPLibrary.load(tmp_path / "lib.npz")["once"].n_demos == 1
+
+
 def test_evaluate_reads_the_nodes_params_file(tmp_path, library_path, capsys):
     np.savez(tmp_path / "test.npz", a=np.stack([PHASE, PHASE ** 2], 1))
     params = Path(__file__).resolve().parent.parent / "config" / "predictor.yaml"
@@ -96,6 +147,13 @@ def test_evaluate_reads_the_nodes_params_file(tmp_path, library_path, capsys):
      "nolib.npz: no such file"),
     ("corrupt", ["evaluate", "--library", "{tmp}/bad.npz", "{tmp}/t.npz", "--method", "library", "--json", "{tmp}/o"],
      "bad.npz: not a readable .npz file"),
+    # Not a zip archive at all: numpy would take it for a pickle and say it "contains pickled data".
+    ("garbage", ["evaluate", "--library", "{tmp}/garbage.npz", "{tmp}/t.npz", "--method", "library"],
+     "garbage.npz: not a readable .npz file (not a zip archive of .npy arrays, as numpy.savez writes)"),
+    ("garbage", ["evaluate", "--library", "{lib}", "{tmp}/garbage.npz", "--method", "library"],
+     "garbage.npz: not a readable .npz file (not a zip archive"),
+    ("garbage", ["train", "{tmp}/garbage.npz", "--out", "{tmp}/l.npz"],
+     "garbage.npz: not a readable .npz file (not a zip archive"),
     ("nan", ["evaluate", "--library", "{lib}", "{tmp}/nan.npz", "--method", "library", "--json", "{tmp}/o"],
      "trajectory 'a': NaN or Inf at sample 7"),
     ("dofs", ["evaluate", "--library", "{lib}", "{tmp}/dofs.npz", "--method", "baseline", "--json", "{tmp}/o"],
@@ -118,6 +176,8 @@ def test_cli_errors_exit_2_with_one_line(tmp_path, library_path, capsys, setup, 
     np.savez(tmp_path / "t.npz", a=np.stack([PHASE, PHASE], 1))
     if setup == "corrupt":
         (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04 broken")
+    elif setup == "garbage":
+        (tmp_path / "garbage.npz").write_bytes(bytes(range(256)) * 4)
     elif setup == "nan":
         values = np.stack([PHASE, PHASE], 1)
         values[7, 1] = np.nan
@@ -138,7 +198,7 @@ def test_cli_errors_exit_2_with_one_line(tmp_path, library_path, capsys, setup, 
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("promp-predictor: error: ")
     assert message in lines[0]
-    assert "Traceback" not in err
+    assert "Traceback" not in err and "pickle" not in err
 
 
 def test_console_script_exits_2_without_traceback(tmp_path):
