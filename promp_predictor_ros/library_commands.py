@@ -66,6 +66,7 @@ def cmd_train(args) -> int:
         demos, stamps, dof_names = load_demos(args.demos)
     library = ProMPLibrary.train(demos, n_basis=args.n_basis, timestamps=stamps, dof_names=dof_names)
     out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     library.save(out)
     for primitive in library.primitives:
         if primitive.n_demos == 1:
@@ -104,6 +105,7 @@ def cmd_evaluate(args) -> int:
     print(f"{'mean':<20}" + "".join(f"{d:>12.4f}{'':>12}" for d in mean_distance))
     if args.json:
         out = Path(args.json)
+        out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps({"method": args.method, "fractions": fractions, "trajectories": results},
                                   indent=2))
         print(f"wrote {out}")

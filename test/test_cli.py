@@ -44,6 +44,14 @@ def test_train_from_npz_writes_a_library(library_path, capsys):
     assert library["up"].n_demos == 4 and library["down"].n_demos == 3
 
 
+def test_train_and_evaluate_create_the_folder_they_write_to(tmp_path, demos_npz, capsys):
+    assert main(["train", str(demos_npz), "--out", str(tmp_path / "new" / "lib.npz")]) == 0
+    np.savez(tmp_path / "test.npz", a=np.stack([PHASE, PHASE ** 2], 1))
+    assert main(["evaluate", str(tmp_path / "test.npz"), "--library", str(tmp_path / "new" / "lib.npz"),
+                 "--method", "baseline", "--json", str(tmp_path / "other" / "errors.json")]) == 0
+    assert json.loads((tmp_path / "other" / "errors.json").read_text())["method"] == "baseline"
+
+
 def test_train_from_csv_folder_with_time_column(tmp_path, capsys):
     for primitive, duration in (("reach", 2.0), ("retract", 1.0)):
         (tmp_path / "demos" / primitive).mkdir(parents=True)
