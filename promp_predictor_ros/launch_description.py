@@ -15,12 +15,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from .node_interface import INPUT_TOPIC, NODE_NAME
 from .package_share import PACKAGE
 
 #: The node's executable (``setup.py``'s console script, ``ros2 run promp_predictor_ros predictor_node``).
 EXECUTABLE = "predictor_node"
-#: The node's input topic, relative to its namespace, which the launch files remap.
-INPUT_TOPIC = "observations"
 #: The params file of the package, relative to its share directory.
 PARAMS_FILE = Path("config") / "predictor.yaml"
 
@@ -102,9 +101,6 @@ def _values(arguments: dict, known: tuple) -> dict:
 def _node(share_directory, namespace: str, input_topic: str, library: str, input_type: str,
           params_file: str) -> NodeDescription:
     """One predictor node; empty ``library``, ``input_type`` and ``params_file`` are left to the params file."""
-    # The node defines its name; node.py imports rclpy, so it is read when a node is described, not at import.
-    from .node import NODE_NAME
-
     path = Path(params_file) if params_file else Path(share_directory) / PARAMS_FILE
     if not path.is_file():
         raise ValueError(f"params file {path} does not exist"
