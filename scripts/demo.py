@@ -259,20 +259,29 @@ def plot(results, path: Path) -> None:
     figure.savefig(path, dpi=110)
 
 
+def default_domain_id() -> int:
+    """``PROMP_DEMO_DOMAIN_ID``, else ``ROS_DOMAIN_ID``, else one of 101..200 derived from the process id."""
+    for variable in ("PROMP_DEMO_DOMAIN_ID", "ROS_DOMAIN_ID"):
+        if os.environ.get(variable, "").strip():
+            return int(os.environ[variable])
+    return 101 + os.getpid() % 100
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="The predictor node live on the bundled test bags.")
     parser.add_argument("--bags", default="arm,point", help="comma-separated: arm, point (default both)")
     parser.add_argument("--rate", type=float, default=1.0, help="replay speed-up (default 1: recorded timing)")
     parser.add_argument("--out", type=Path, default=ROOT / "out", help="output folder (default out/)")
-    parser.add_argument("--domain-id", type=int, default=int(os.environ.get("PROMP_DEMO_DOMAIN_ID",
-                                                                            101 + os.getpid() % 100)),
-                        help="ROS domain of the node and the replay (default: 101 + pid %% 100)")
+    parser.add_argument("--domain-id", type=int, default=default_domain_id(),
+                        help="ROS domain of the node and the replay (default: $PROMP_DEMO_DOMAIN_ID, else "
+                             "$ROS_DOMAIN_ID, else 101 + pid %% 100)")
     args = parser.parse_args(argv)
     names = [name.strip() for name in args.bags.split(",") if name.strip()]
     unknown = [name for name in names if name not in CASES]
     if unknown or not names:
         parser.error(f"--bags: choose from {', '.join(CASES)}, got {args.bags!r}")
     os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"          # the node and the replay: this host only
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"ROS_DOMAIN_ID={args.domain_id}; replay at {args.rate:g}x recorded timing")
     results = [run_case(CASES[name], args.out, args.domain_id, args.rate) for name in names]

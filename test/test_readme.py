@@ -65,8 +65,6 @@ BLOCKS = shell_blocks(README.read_text(encoding="utf-8"))
 
 
 def test_every_shell_block_of_the_readme_says_whether_it_needs_ros():
-    if not any(block.kind for block in BLOCKS):
-        pytest.skip("README.md has no shell-block markers yet")
     assert [block.line for block in BLOCKS if block.kind is None] == []
 
 
