@@ -39,7 +39,7 @@ from .experiments import BAND_SIGMAS, N_BASIS, N_SAMPLES, paper_setup, run_traje
 FRACTIONS = (0.25, 0.5, 0.75)
 #: A case whose library/baseline mean-distance ratio exceeds this is counted in the summary.
 RATIO_LIMIT = 1.5
-#: Cases per library and transform of ``benchmark synthetic`` (about a minute per split on one core).
+#: Cases per library and transform of ``benchmark synthetic`` (about 30 s of CPU time per split).
 DEFAULT_CASES = 4
 #: Demonstrations per primitive of the generated libraries.
 DEMOS_PER_PRIMITIVE = 10
@@ -141,15 +141,15 @@ class Transform:
         return self.warp == 1.0 and self.mixture == 1.0
 
     def description(self) -> str:
-        term = "x_i" if self.warp == 1.0 else f"x_i(z^{self.warp:g})"
-        if self.mixture < 1.0:
-            term = f"{self.mixture:g} {term} + {1.0 - self.mixture:g} x_j"
+        term = "x_i" if self.mixture == 1.0 else f"({self.mixture:g} x_i + {1.0 - self.mixture:g} x_j)"
         if self.scale != 1.0:
-            term = f"{self.scale:g} ({term})" if self.mixture < 1.0 else f"{self.scale:g} {term}"
+            term = f"{self.scale:g} {term}"
         if self.shift:
             term += f" {'+' if self.shift > 0 else '-'} {abs(self.shift):g} range"
+        if self.warp != 1.0:
+            term += f", at phase z^{self.warp:g}"
         if self.noise:
-            term += f" + noise of {self.noise:.0%} of range"
+            term += f", + white noise of {self.noise:.0%} of range"
         return term
 
 
@@ -368,8 +368,8 @@ def overall_summary(records: Sequence[Mapping]) -> dict:
     in_library = [r["ratio"] for r in records if families[r["transform"]] in IN_LIBRARY_FAMILIES]
     novel = [r["ratio"] for r in records if families[r["transform"]] not in IN_LIBRARY_FAMILIES]
     return {"cases": len(records),
-            "in_library_geometric_mean_ratio": _geometric_mean(in_library) if in_library else None,
-            "novel_geometric_mean_ratio": _geometric_mean(novel) if novel else None,
+            "in_library_geometric_mean_ratio": _geometric_mean(in_library),
+            "novel_geometric_mean_ratio": _geometric_mean(novel),
             "worst": _worst(records),
             "cases_over_limit": np.sum(np.array([r["ratio"] for r in records]) > RATIO_LIMIT, axis=0).tolist()}
 
@@ -483,10 +483,10 @@ def report_text(report: Mapping) -> str:
                   f"ratio over {report['ratio_limit']:g}",
               f"{'scope':<11}{'cases':>6}{'in library':>21}{'novel':>21}{'over limit':>15}   worst case per fraction"]
     for scope, summary in report["summary"].items():
-        in_library, novel = summary["in_library_geometric_mean_ratio"], summary["novel_geometric_mean_ratio"]
         worst = ", ".join(f"{w['case']} {w['ratio']:.2f}" for w in summary["worst"])
-        lines.append(f"{scope:<11}{summary['cases']:>6}{_cells(in_library or [np.nan] * 3)}"
-                     f"{_cells(novel or [np.nan] * 3)}{'/'.join(map(str, summary['cases_over_limit'])):>15}   {worst}")
+        lines.append(f"{scope:<11}{summary['cases']:>6}{_cells(summary['in_library_geometric_mean_ratio'])}"
+                     f"{_cells(summary['novel_geometric_mean_ratio'])}"
+                     f"{'/'.join(map(str, summary['cases_over_limit'])):>15}   {worst}")
     return "\n".join(lines)
 
 
@@ -526,7 +526,7 @@ def register(benchmark_kinds) -> None:
         "synthetic", help="generated libraries and scaled, shifted, warped, noisy and blended movements",
         description="Generate three libraries (1-D and 3-D, 2-6 primitives, with and without amplitude "
                     "variation) and test movements drawn from their primitives, then scaled, shifted, "
-                    "warped in phase, made noisy or blended; report both methods' errors at 25/50/75 %% "
+                    "warped in phase, made noisy or blended; report both methods' errors at 25/50/75 % "
                     "observed per case and group, the worst cases, the band coverage and the library "
                     "method's fitted scale and shift against the truth.")
     parser.add_argument("--split", choices=tuple(Split), default=Split.HELD_OUT.value,
