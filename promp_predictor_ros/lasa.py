@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from . import synthetic
 from .cli_support import UsageError, load_params_file
 from .core import METHODS, ProMPLibrary, make_predictor
 from .core.evaluation import evaluate_trajectory
@@ -226,7 +227,7 @@ def cmd_lasa(args) -> int:
 
 def register(subparsers) -> None:
     """Add ``benchmark lasa``."""
-    benchmark = subparsers.add_parser("benchmark", help="benchmarks on public data sets")
+    benchmark = subparsers.add_parser("benchmark", help="benchmarks on public and generated data sets")
     kinds = benchmark.add_subparsers(dest="benchmark", required=True, parser_class=type(benchmark))
     lasa = kinds.add_parser(
         "lasa", help="LASA handwriting: held-out demos of library shapes and shapes not in the library",
@@ -245,3 +246,4 @@ def register(subparsers) -> None:
     lasa.add_argument("--params", help="YAML mapping of predictor parameters (each method takes the ones it has)")
     lasa.add_argument("--json", help="also write the report here (outside the repository: it derives from LASA)")
     lasa.set_defaults(func=cmd_lasa)
+    synthetic.register(kinds)

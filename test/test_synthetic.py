@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from promp_predictor_ros import cli, synthetic
-from promp_predictor_ros.cli_support import OneLineErrorParser
 from promp_predictor_ros.core import METHODS, make_predictor
 from promp_predictor_ros.core.evaluation import evaluate_trajectory, observed_index
 from promp_predictor_ros.synthetic import (
@@ -240,18 +239,8 @@ def test_a_shifted_movement_is_harder_for_the_baseline_than_an_in_library_one(sm
 
 
 # ------------------------------------------------------------------------- command
-def _build_parser():
-    """The CLI's parser with ``benchmark synthetic`` wired as lasa.register wires ``benchmark lasa``."""
-    parser = OneLineErrorParser(prog="promp-predictor")
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineErrorParser)
-    benchmark = commands.add_parser("benchmark")
-    synthetic.register(benchmark.add_subparsers(dest="benchmark", required=True, parser_class=OneLineErrorParser))
-    return parser
-
-
 @pytest.fixture
-def synthetic_cli(monkeypatch):
-    monkeypatch.setattr(cli, "build_parser", _build_parser)
+def synthetic_cli():
     return cli.main
 
 
