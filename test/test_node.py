@@ -228,8 +228,12 @@ def test_a_sample_that_ends_one_movement_and_starts_the_next_is_logged_for_both(
     duration = harness.node.session.duration
     harness.feed(joint_state(100.0))
     harness.feed(joint_state(100.0 + 1.5 * duration))                    # past phase 1: ends and restarts
-    log = capfd.readouterr().err
-    assert "movement 1 started" in log and "movement 1 ended (overrun)" in log and "movement 2 started" in log
+    expected = ("movement 1 started", "movement 1 ended (overrun)", "movement 2 started")
+    log, deadline = "", time.monotonic() + 10.0
+    while not all(line in log for line in expected) and time.monotonic() < deadline:   # the sample thread logs
+        time.sleep(0.05)
+        log += capfd.readouterr().err
+    assert all(line in log for line in expected), log
     assert "movement 2 ended" not in log
 
 
