@@ -21,8 +21,12 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest
 
-# The node live on the bundled test bags: error table on stdout, out/demo.png, recorded bags in out/.
-demo: $(STAMP)
+# The node live on the bundled test bags: error table and where the time went on stdout, out/demo.png,
+# recorded bags in out/. demo.py gets the start (epoch seconds) and the time make setup took (creating
+# .venv, or checking it is up to date) in PROMP_DEMO_STARTED and PROMP_DEMO_SETUP_SECONDS.
+demo:
+	@start=$$(date +%s.%N); $(MAKE) --no-print-directory setup && \
+	PROMP_DEMO_STARTED=$$start PROMP_DEMO_SETUP_SECONDS=$$(awk "BEGIN {print $$(date +%s.%N) - $$start}") \
 	$(BIN)/python scripts/demo.py
 
 clean:

@@ -1,24 +1,34 @@
 #!/usr/bin/env python3
-"""``make demo``: the predictor node live on the bundled test bags.
+"""``make demo``: the predictor node live on the bundled test bags, beside the baseline.
 
 For each bag (the 7-joint arm, then the pen tip) it
 
 1. starts the node (``python -m promp_predictor_ros.node``, what ``ros2 run``
    starts) in a ROS domain of its own, with ``config/predictor.yaml`` and the
-   bag's library;
+   bag's library, and waits until it is up (its start-up line in its log: the
+   first start after an install compiles the kernel);
 2. replays the test bag into it live at its recorded timing
    (:func:`~promp_predictor_ros.live_replay.replay_live`): observations on the
    bag's topic, ``~/reset`` at every ``start:`` marker, and records what the
    node publishes into ``out/demo_<bag>_live`` (an mcap bag for Foxglove);
-3. checks that the node processed every sample and that its means equal an
-   offline run of the same logic (:class:`~promp_predictor_ros.bagtools.SessionReplay`);
-4. scores the node's predictions made with 25, 50 and 75 % of each movement
-   observed against the rest of the movement in the bag: mean distance and
-   Mahalanobis error (Eq. 16), over the remainder up to the end of the
-   predicted horizon.
+3. runs the same logic offline over the bag twice
+   (:class:`~promp_predictor_ros.bagtools.SessionReplay`): with the library
+   method, to check that the node processed every sample and that its means
+   equal the offline ones, and with the baseline (Dermy et al.), to compare
+   (the node equals the offline logic, so the live run is not repeated per
+   method);
+4. scores both methods' predictions made with 25, 50 and 75 % of each
+   movement observed against the rest of the movement in the bag: mean
+   distance and Mahalanobis error (Eq. 16), over the remainder up to the end
+   of the predicted horizon.
 
-It then draws the predicted band against the truth for one novel movement of
-each bag into ``out/demo.png``.
+It then draws, for an in-library and a novel movement of each bag, both
+methods' predicted mean and band against the truth at one observed fraction
+(every joint of the arm, the pen in the table plane) into ``out/demo.png``,
+and prints where the time went: ``make setup`` (the Makefile passes its
+duration in ``PROMP_DEMO_SETUP_SECONDS`` and its start in
+``PROMP_DEMO_STARTED``, seconds since the epoch), the node's start-up, the live
+replay and the offline runs of each bag, and the figure.
 """
 
 from __future__ import annotations
@@ -27,12 +37,15 @@ import argparse
 import os
 import subprocess
 import sys
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
-from matplotlib.patches import Ellipse
+from matplotlib.lines import Line2D
+from matplotlib.patches import Ellipse, Patch
+from threadpoolctl import threadpool_limits
 
 from promp_predictor_ros.bagtools import (
     BagError,
@@ -42,7 +55,7 @@ from promp_predictor_ros.bagtools import (
     read_observations,
 )
 from promp_predictor_ros.cli_support import load_params_file
-from promp_predictor_ros.core import ProMPLibrary
+from promp_predictor_ros.core import Method, ProMPLibrary
 from promp_predictor_ros.core.evaluation import observed_index
 from promp_predictor_ros.live_replay import replay_live
 from promp_predictor_ros.node import interrupt
@@ -60,6 +73,14 @@ MARKER_TOPIC = "/movement_markers"
 PARAMS_FILE = ROOT / "config/predictor.yaml"
 #: Differences between the node's means and the offline ones that count as equal.
 EQUAL = 1e-12
+#: The node's log line once it is up (after loading the library and compiling or loading its kernel).
+START_UP_LINE = f"[{NODE_NAME}]: library "
+START_UP_TIMEOUT = 300.0
+#: How each method is drawn, and where its predictions come from.
+METHOD_STYLES = {
+    Method.LIBRARY: ("tab:blue", "library method (the node, live)"),
+    Method.BASELINE: ("tab:orange", "baseline, Dermy et al. (offline)"),
+}
 
 
 @dataclass(frozen=True)
@@ -71,16 +92,75 @@ class Case:
     library: Path
     topic: str
     parameters: dict
-    show: str                      # the movement drawn in the figure
+    shown: tuple[str, str]        # the movements drawn in the figure: one in the library, one novel
     unit: str
+    plane: bool                   # draw the movement in the x-y plane, not each DoF over time
 
 
 CASES = {
     "arm": Case("arm", ROOT / "bags/arm_test", ROOT / "config/arm_library.npz", "/joint_states",
-                {"input_type": InputType.JOINT_STATE}, "reach_and_wave", "rad"),
+                {"input_type": InputType.JOINT_STATE}, ("reach", "reach_and_wave"), "rad", plane=False),
     "point": Case("point", ROOT / "bags/point_test", ROOT / "config/point_library.yaml", "/tool_tip",
-                  {"input_type": InputType.POINT, "point_axes": "xyz"}, "circle_large", "m"),
+                  {"input_type": InputType.POINT, "point_axes": "xyz"}, ("circle", "circle_large"), "m",
+                  plane=True),
 }
+
+
+@dataclass(frozen=True)
+class OfflinePrediction:
+    """A prediction the offline run of a bag published, as much of it as the demo uses."""
+
+    index: int                    # of the observation it follows, among those the session processed
+    mean: np.ndarray              # (T, D)
+    variance: np.ndarray          # (T, D)
+    phase: np.ndarray             # (T,)
+    lower: np.ndarray             # (T, D)
+    upper: np.ndarray             # (T, D)
+    movement_start: float         # stamp of the movement's phase 0, s
+
+
+@dataclass(frozen=True)
+class ShownPrediction:
+    """One method's predicted mean and band, on the time axis of the movement it predicts."""
+
+    time: np.ndarray              # (T,) seconds since the movement's first sample
+    mean: np.ndarray              # (T, D)
+    lower: np.ndarray             # (T, D)
+    upper: np.ndarray             # (T, D)
+
+
+@dataclass(frozen=True)
+class ShownMovement:
+    """A movement of a bag as the figure draws it: the truth and each method's prediction at one fraction."""
+
+    bag: str                      # e.g. bags/arm_test
+    name: str
+    novel: bool
+    time: np.ndarray              # (K,) seconds since the movement's first sample
+    values: np.ndarray            # (K, D)
+    dof_names: tuple[str, ...]
+    unit: str
+    plane: bool
+    fraction: float
+    observed: int                 # index of the last observed sample
+    predictions: dict             # Method -> ShownPrediction
+
+
+@dataclass
+class Timing:
+    """Where the demo's time went: (what, seconds, note) in order."""
+
+    rows: list = field(default_factory=list)
+
+    def add(self, what: str, seconds: float, note: str = "") -> None:
+        self.rows.append((what, seconds, note))
+
+    def report(self, total: float) -> None:
+        """The rows, the rest of ``total`` as 'other', and the total."""
+        other = ("other", total - sum(seconds for _, seconds, _ in self.rows), "reading the bags, scoring, printing")
+        print("\nwhere the time went")
+        for what, seconds, note in [*self.rows, other, ("total", total, "")]:
+            print(f"  {what:<26}{seconds:>7.1f} s" + (f"   {note}" if note else ""))
 
 
 def start_node(case: Case, domain_id: int, log_path: Path) -> subprocess.Popen:
@@ -95,28 +175,48 @@ def start_node(case: Case, domain_id: int, log_path: Path) -> subprocess.Popen:
                                 stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
 
 
+def wait_until_up(node: subprocess.Popen, log_path: Path, timeout: float = START_UP_TIMEOUT) -> str:
+    """Wait for the node's start-up line in its log; the line (it names the kernel)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for line in log_path.read_text(errors="replace").splitlines():
+            if START_UP_LINE in line:
+                return line
+        if node.poll() is not None:
+            raise SystemExit(f"demo: the node exited with status {node.returncode} at start-up; its log: {log_path}")
+        time.sleep(0.1)
+    interrupt(node, timeout=20)
+    raise SystemExit(f"demo: the node was not up after {timeout:.0f} s; its log: {log_path}")
+
+
 def stop_node(node: subprocess.Popen, log_path: Path) -> None:
     """Ctrl-C the node and check that it stopped cleanly."""
     if interrupt(node, timeout=20) != 0:
         raise SystemExit(f"demo: the node exited with status {node.returncode}; its log: {log_path}")
 
 
-def offline_predictions(case: Case, library: ProMPLibrary, method: str | None = None) -> tuple[list, float]:
-    """(observation index, prediction, movement start) of every published outcome, in order, and the duration.
+def offline_predictions(case: Case, method: Method) -> tuple[list[OfflinePrediction], float, float]:
+    """Every prediction an offline run of ``case``'s bag publishes, in order; the duration; the run's seconds.
 
-    The session gets the node's parameters: the params file's and the case's (and ``method`` when given).
+    The session gets the node's parameters: the params file's, the case's and ``method``. BLAS runs on one
+    thread: the baseline's products of a few hundred rows gain nothing from more, and lose much on a busy machine.
     """
+    started = time.monotonic()
     parameters = load_params_file(PARAMS_FILE)
-    parameters.update(case.parameters, **({"method": method} if method else {}))
-    replay = SessionReplay(case.bag, library, case.topic, MARKER_TOPIC, parameters)
+    parameters.update(case.parameters, method=method)
+    replay = SessionReplay(case.bag, ProMPLibrary.load(case.library), case.topic, MARKER_TOPIC, parameters)
     out, index = [], -1
-    for _, _, _, _, outcome in replay:
-        if outcome is None:
-            continue
-        index += 1
-        if outcome.publish:
-            out.append((index, outcome.prediction, replay.session.movement_start))
-    return out, replay.session.duration
+    with threadpool_limits(limits=1, user_api="blas"):
+        for _, _, _, _, outcome in replay:
+            if outcome is None:
+                continue
+            index += 1
+            if outcome.publish:
+                prediction = outcome.prediction
+                lower, upper = replay.session.band(prediction)
+                out.append(OfflinePrediction(index, prediction.mean, prediction.variance, prediction.phase,
+                                             lower, upper, replay.session.movement_start))
+    return out, replay.session.duration, time.monotonic() - started
 
 
 def remainder_errors(mean, variance, horizon, stamps, truth, observed: int, start: float, duration: float):
@@ -130,14 +230,45 @@ def remainder_errors(mean, variance, horizon, stamps, truth, observed: int, star
     return float(np.mean(np.linalg.norm(error, axis=1))), float(np.mean(np.sqrt(np.sum(error ** 2 / spread, axis=1))))
 
 
-def run_case(case: Case, out: Path, domain_id: int, rate: float) -> dict:
-    """Live replay into the node, checks, and the errors of every movement."""
+def run_case(case: Case, out: Path, domain_id: int, rate: float, figure_fraction: float, timing: Timing):
+    """Live replay into the node, the offline runs, checks, the error table; the movements the figure shows."""
     library = ProMPLibrary.load(case.library)
     live_bag = out / f"demo_{case.name}_live"
     log_path = out / f"demo_{case.name}_node.log"
     print(f"\n== {case.name}: {case.bag.relative_to(ROOT)} into the node (library {case.library.name}: "
           f"{', '.join(library.names)} over {library.n_dofs} DoFs), recorded in {live_bag}")
+    observations = read_observations(case.bag, case.topic)
+    log_times = np.array([o.log_time for o in observations])
+
+    result, means, variances, lower, upper, horizon = run_live(case, live_bag, log_path, domain_id, rate, timing,
+                                                               (log_times[-1] - log_times[0]) / 1e9)
+    offline, duration, seconds = offline_predictions(case, Method.LIBRARY)
+    timing.add(f"{case.name}: offline library", seconds, "the node's logic over the bag, to check the node")
+    baseline, _, seconds = offline_predictions(case, Method.BASELINE)
+    timing.add(f"{case.name}: offline baseline", seconds,
+               "the same with method baseline (each update conditions on the whole movement so far)")
+    if len(means) != len(offline):
+        raise SystemExit(f"demo: the node published {len(means)} predictions for the {len(offline)} samples it "
+                         f"should have processed: it dropped input (a busy machine?); rerun with --rate 0.5")
+    difference = max(float(np.max(np.abs(m - p.mean))) for m, p in zip(means, offline))
+    print(f"node: {result.samples} samples in, {len(means)} predictions out, as many as offline; "
+          f"max |node mean - offline mean| = {difference:.1e}")
+    if difference > EQUAL:
+        raise SystemExit("demo: the node's predictions differ from the offline run of the same logic")
+    return score_movements(case, library, log_times, offline, baseline, duration, (means, variances, lower, upper,
+                                                                                  horizon), figure_fraction)
+
+
+def run_live(case: Case, live_bag: Path, log_path: Path, domain_id: int, rate: float, timing: Timing,
+             bag_seconds: float):
+    """Start the node, replay the bag into it, stop it; the replay's result and the node's published arrays."""
+    started = time.monotonic()
     node = start_node(case, domain_id, log_path)
+    start_up = wait_until_up(node, log_path)
+    kernel = ("compiled kernel (compiled at the first start after an install, then loaded from numba's cache)"
+              if "compiled kernel" in start_up else "numpy kernel")
+    timing.add(f"{case.name}: node start-up", time.monotonic() - started, f"imports, library, {kernel}")
+    started = time.monotonic()
     try:
         result = replay_live(case.bag, live_bag, topic=case.topic, marker_topic=MARKER_TOPIC,
                              node=FULLY_QUALIFIED_NODE_NAME, rate=rate, overwrite=True, discovery_timeout=30.0)
@@ -145,45 +276,51 @@ def run_case(case: Case, out: Path, domain_id: int, rate: float) -> dict:
         stop_node(node, log_path)
         raise SystemExit(f"demo: {error}; node log: {log_path}") from None
     stop_node(node, log_path)
+    timing.add(f"{case.name}: live replay", time.monotonic() - started,
+               f"{bag_seconds / rate:.1f} s of bag at {rate:g}x, discovery, waits at resets")
+    return (result, *(read_multi_arrays(live_bag, prediction_topic(name))
+                      for name in ("mean", "variance", "lower", "upper", "phase")))
 
-    means, variances, lower, upper, horizon = (read_multi_arrays(live_bag, prediction_topic(name))
-                                               for name in ("mean", "variance", "lower", "upper", "phase"))
-    offline, duration = offline_predictions(case, library)
-    baseline, _ = offline_predictions(case, library, method="baseline")
-    if len(means) != len(offline):
-        raise SystemExit(f"demo: the node published {len(means)} predictions for the {len(offline)} samples it "
-                         f"should have processed: it dropped input (a busy machine?); rerun with --rate 0.5")
-    difference = max(float(np.max(np.abs(m - p.mean))) for m, (_, p, _) in zip(means, offline))
-    print(f"node: {result.samples} samples in, {len(means)} predictions out, as many as offline; "
-          f"max |node mean - offline mean| = {difference:.1e}")
-    if difference > EQUAL:
-        raise SystemExit("demo: the node's predictions differ from the offline run of the same logic")
 
-    observations = read_observations(case.bag, case.topic)
-    log_times = np.array([o.log_time for o in observations])
-    by_sample = {index: k for k, (index, _, _) in enumerate(offline)}
+def score_movements(case: Case, library: ProMPLibrary, log_times, offline, baseline, duration: float, live,
+                    figure_fraction: float) -> list[ShownMovement]:
+    """Print both methods' errors per movement; the movements the figure shows."""
+    means, variances, lower, upper, horizon = live
+    by_sample = {prediction.index: k for k, prediction in enumerate(offline)}
     movements, _ = movements_from_bag(case.bag, case.topic, marker_topic=MARKER_TOPIC,
                                       dof_names=library.dof_names)
-    rows = []
+    rows, shown = [], []
     for movement in movements:
         first = int(np.searchsorted(log_times, movement.log_times[0]))
-        row = {"movement": movement.primitive, "novel": movement.primitive not in library.names,
-               "errors": [], "baseline_distance": [], "predictions": {}}
+        novel = movement.primitive not in library.names
+        row = {"movement": movement.primitive, "novel": novel, "errors": [], "baseline_distance": []}
         for fraction in FRACTIONS:
             observed = observed_index(len(movement.stamps), fraction)
             k = by_sample[first + observed]
-            start = offline[k][2]
+            start = offline[k].movement_start
             row["errors"].append(remainder_errors(means[k], variances[k], horizon[k], movement.stamps,
                                                   movement.values, observed, start, duration))
-            prediction = baseline[k][1]
+            prediction = baseline[k]
             row["baseline_distance"].append(remainder_errors(prediction.mean, prediction.variance, prediction.phase,
                                                              movement.stamps, movement.values, observed, start,
                                                              duration)[0])
-            row["predictions"][fraction] = (observed, start, means[k], lower[k], upper[k], horizon[k])
-        row["movement_data"] = movement
+            if movement.primitive in case.shown and fraction == figure_fraction:
+                since = start - movement.stamps[0]
+                shown.append(ShownMovement(
+                    bag=str(case.bag.relative_to(ROOT)), name=movement.primitive, novel=novel,
+                    time=movement.stamps - movement.stamps[0],
+                    values=movement.values, dof_names=library.dof_names, unit=case.unit, plane=case.plane,
+                    fraction=fraction, observed=observed,
+                    predictions={
+                        Method.LIBRARY: ShownPrediction(since + horizon[k] * duration, means[k], lower[k], upper[k]),
+                        Method.BASELINE: ShownPrediction(since + prediction.phase * duration, prediction.mean,
+                                                         prediction.lower, prediction.upper)}))
         rows.append(row)
+    missing = set(case.shown) - {movement.name for movement in shown}
+    if missing:
+        raise SystemExit(f"demo: {case.bag.name} has no movement {', '.join(sorted(missing))} to draw")
     print_table(case, rows)
-    return {"case": case, "rows": rows, "duration": duration, "library": library}
+    return sorted(shown, key=lambda movement: case.shown.index(movement.name))
 
 
 def print_table(case: Case, rows) -> None:
@@ -205,58 +342,72 @@ def print_table(case: Case, rows) -> None:
               + "".join(f"{m:>11.2f}" for m in errors[:, 1]) + "".join(f"{b:>10.4f}" for b in baseline))
 
 
-def plot(results, path: Path) -> None:
-    """Predicted band against the truth at each observed fraction: arm joints over time, pen in the table plane."""
-    arm = next((r for r in results if r["case"].name == "arm"), None)
-    pen = next((r for r in results if r["case"].name == "point"), None)
-    joints = [0, 1, 3, 4] if arm else []
-    columns = len(joints) + (1 if pen else 0)
-    figure = Figure(figsize=(4.2 * columns, 3.3 * len(FRACTIONS)), layout="constrained")
-    axes = figure.subplots(len(FRACTIONS), columns, squeeze=False)
-    if arm:
-        row = next(r for r in arm["rows"] if r["movement"] == arm["case"].show)
-        movement = row["movement_data"]
-        for i, fraction in enumerate(FRACTIONS):
-            observed, start, mean, low, high, horizon = row["predictions"][fraction]
-            t_truth = movement.stamps - movement.stamps[0]
-            t_pred = start - movement.stamps[0] + horizon * arm["duration"]
-            for j, joint in enumerate(joints):
-                ax = axes[i, j]
-                ax.fill_between(t_pred, low[:, joint], high[:, joint], color="tab:blue", alpha=0.25,
-                                label="predicted ±2σ")
-                ax.plot(t_pred, mean[:, joint], color="tab:blue", label="predicted mean")
-                ax.plot(t_truth, movement.values[:, joint], color="black", lw=0.8, ls="--", label="truth")
-                ax.plot(t_truth[:observed + 1], movement.values[:observed + 1, joint], color="black", lw=2.2,
-                        label="observed")
-                ax.axvline(t_truth[observed], color="gray", lw=0.6)
-                ax.set_title(f"arm '{movement.primitive}', {arm['library'].dof_names[joint]}, "
-                             f"{int(100 * fraction)}% observed", fontsize=9)
-                ax.set_xlabel("time since movement start (s)", fontsize=8)
-                ax.set_ylabel("rad", fontsize=8)
-    if pen:
-        row = next(r for r in pen["rows"] if r["movement"] == pen["case"].show)
-        movement = row["movement_data"]
-        for i, fraction in enumerate(FRACTIONS):
-            observed, start, mean, low, high, horizon = row["predictions"][fraction]
-            ax = axes[i, -1]
-            for k in range(0, len(mean), 4):
-                ax.add_patch(Ellipse(mean[k, :2], high[k, 0] - low[k, 0], high[k, 1] - low[k, 1],
-                                     color="tab:blue", alpha=0.12, lw=0))
-            ax.plot(mean[:, 0], mean[:, 1], color="tab:blue", label="predicted mean (±2σ ellipses)")
-            ax.plot(movement.values[:, 0], movement.values[:, 1], color="black", lw=0.8, ls="--", label="truth")
-            ax.plot(movement.values[:observed + 1, 0], movement.values[:observed + 1, 1], color="black", lw=2.2,
-                    label="observed")
-            ax.set_aspect("equal", adjustable="datalim")
-            ax.set_title(f"pen '{movement.primitive}' (x-y), {int(100 * fraction)}% observed", fontsize=9)
-            ax.set_xlabel("x (m)", fontsize=8)
-            ax.set_ylabel("y (m)", fontsize=8)
-    axes[0, 0].legend(fontsize=7, loc="best")
-    if pen:
-        axes[0, -1].legend(fontsize=7, loc="best")
-    for ax in axes.flat:
-        ax.tick_params(labelsize=7)
-    figure.suptitle(f"{NODE_NAME} node, live on the bundled test bags: predicted band vs. truth", fontsize=11)
-    figure.savefig(path, dpi=110)
+def _draw_over_time(ax, movement: ShownMovement, dof: int) -> None:
+    for method, prediction in movement.predictions.items():
+        color = METHOD_STYLES[method][0]
+        ax.fill_between(prediction.time, prediction.lower[:, dof], prediction.upper[:, dof], color=color,
+                        alpha=0.2, lw=0)
+        ax.plot(prediction.time, prediction.mean[:, dof], color=color, lw=1.3)
+    ax.plot(movement.time, movement.values[:, dof], color="black", lw=0.9, ls="--")
+    ax.plot(movement.time[:movement.observed + 1], movement.values[:movement.observed + 1, dof], color="black",
+            lw=2.2)
+    ax.axvline(movement.time[movement.observed], color="gray", lw=0.7, ls=":")
+    ax.set_title(f"{movement.dof_names[dof]} ({movement.unit})", fontsize=9)
+    ax.set_xlabel("s since the movement start", fontsize=8)
+
+
+def _draw_in_plane(ax, movement: ShownMovement) -> None:
+    for method, prediction in movement.predictions.items():
+        color = METHOD_STYLES[method][0]
+        for k in range(0, len(prediction.mean), 4):
+            ax.add_patch(Ellipse(prediction.mean[k, :2], prediction.upper[k, 0] - prediction.lower[k, 0],
+                                 prediction.upper[k, 1] - prediction.lower[k, 1], color=color, alpha=0.1, lw=0))
+        ax.plot(prediction.mean[:, 0], prediction.mean[:, 1], color=color, lw=1.3)
+    ax.plot(movement.values[:, 0], movement.values[:, 1], color="black", lw=0.9, ls="--")
+    ax.plot(movement.values[:movement.observed + 1, 0], movement.values[:movement.observed + 1, 1], color="black",
+            lw=2.2)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(f"{movement.dof_names[0]}-{movement.dof_names[1]} plane ({movement.unit})", fontsize=9)
+
+
+def plot(rows: list[list[ShownMovement]], path: Path) -> Figure:
+    """Each method's mean and band against the truth, a row of movements at a time, written to ``path``.
+
+    A movement over time gets a panel per DoF, one in the plane (``plane``) a single x-y panel.
+    """
+    columns = [[1 if movement.plane else len(movement.dof_names) for movement in row] for row in rows]
+    width = max(sum(counts) for counts in columns)
+    heights = [4.2 if any(movement.plane for movement in row) else 2.9 for row in rows]
+    figure = Figure(figsize=(2.5 * width, sum(heights) + 0.9), layout="constrained")
+    row_figures = figure.subfigures(len(rows), 1, squeeze=False, height_ratios=heights)[:, 0]
+    for row_figure, row, counts in zip(row_figures, rows, columns):
+        shares = [count if len(row) == 1 else width / len(row) for count in counts]
+        for movement_figure, movement, count in zip(row_figure.subfigures(1, len(row), squeeze=False,
+                                                                          width_ratios=shares)[0], row, counts):
+            axes = movement_figure.subplots(1, count, squeeze=False)[0]
+            if movement.plane:
+                _draw_in_plane(axes[0], movement)
+            else:
+                for dof, ax in enumerate(axes):
+                    _draw_over_time(ax, movement, dof)
+            for ax in axes:
+                ax.tick_params(labelsize=7)
+            kind = "novel" if movement.novel else "in the library"
+            movement_figure.suptitle(f"{movement.bag}: '{movement.name}' ({kind}), "
+                                     f"{round(100 * movement.fraction)} % observed",
+                                     fontsize=10, fontweight="bold", x=0.01, ha="left")
+    movements = [movement for row in rows for movement in row]
+    band = " / ".join(f"{p} %" for p in sorted({round(100 * movement.fraction) for movement in movements}))
+    handles = [item for color, label in METHOD_STYLES.values()
+               for item in (Line2D([], [], color=color, lw=1.3, label=f"{label}: mean"),
+                            Patch(color=color, alpha=0.2, label=f"{label}: band (mean ± band_sigma sd)"))]
+    handles += [Line2D([], [], color="black", lw=2.2, label=f"observed ({band} of the movement)"),
+                Line2D([], [], color="black", lw=0.9, ls="--", label="truth (the rest of the movement)")]
+    figure.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=8, frameon=False)
+    figure.suptitle(f"{NODE_NAME}: predicted mean and band against the truth, {band} of each movement observed",
+                    fontsize=12)
+    figure.savefig(path, dpi=100)
+    return figure
 
 
 def default_domain_id() -> int:
@@ -268,9 +419,12 @@ def default_domain_id() -> int:
 
 
 def main(argv=None) -> int:
+    started = time.time()
     parser = argparse.ArgumentParser(description="The predictor node live on the bundled test bags.")
     parser.add_argument("--bags", default="arm,point", help="comma-separated: arm, point (default both)")
     parser.add_argument("--rate", type=float, default=1.0, help="replay speed-up (default 1: recorded timing)")
+    parser.add_argument("--fraction", type=float, choices=FRACTIONS, default=0.5,
+                        help="observed fraction the figure shows (default 0.5)")
     parser.add_argument("--out", type=Path, default=ROOT / "out", help="output folder (default out/)")
     parser.add_argument("--domain-id", type=int, default=default_domain_id(),
                         help="ROS domain of the node and the replay (default: $PROMP_DEMO_DOMAIN_ID, else "
@@ -284,10 +438,24 @@ def main(argv=None) -> int:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"          # the node and the replay: this host only
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"ROS_DOMAIN_ID={args.domain_id}; replay at {args.rate:g}x recorded timing")
-    results = [run_case(CASES[name], args.out, args.domain_id, args.rate) for name in names]
+    timing = Timing()
+    if os.environ.get("PROMP_DEMO_STARTED", "").strip():              # run by make demo
+        setup_seconds = float(os.environ["PROMP_DEMO_SETUP_SECONDS"])
+        timing.add("make setup (.venv)", setup_seconds, "creates .venv when it is missing or out of date")
+        setup_done = float(os.environ["PROMP_DEMO_STARTED"]) + setup_seconds
+        timing.add("demo.py imports", started - setup_done, "numpy, matplotlib, rclpy, the bag tools")
+        started = float(os.environ["PROMP_DEMO_STARTED"])
+    rows = []
+    for name in names:
+        case = CASES[name]
+        shown = run_case(case, args.out, args.domain_id, args.rate, args.fraction, timing)
+        rows += [shown] if case.plane else [[movement] for movement in shown]
+    figure_started = time.monotonic()
     figure = args.out / "demo.png"
-    plot(results, figure)
+    plot(rows, figure)
+    timing.add("figure", time.monotonic() - figure_started, str(figure))
     print(f"\nwrote {figure}")
+    timing.report(time.time() - started)
     return 0
 
 
