@@ -24,8 +24,8 @@ setup(
     entry_points={
         "console_scripts": [
             "promp-predictor = promp_predictor_ros.cli:main",
-            "predictor_node = promp_predictor_ros.node:main",
-            "promp-predictor-node = promp_predictor_ros.node:main",
+            "predictor_node = promp_predictor_ros.node_command:main",
+            "promp-predictor-node = promp_predictor_ros.node_command:main",
         ],
     },
 )

@@ -6,7 +6,7 @@ promp_predictor:
     library_path: "config/arm_library.npz"
     # read-only: message type of 'observations': joint_state or point
     input_type: "joint_state"
-    # read-only: joint_state input: joints to predict, in this order; unset or empty takes the library's DoF names when the message has them all, else every joint of the message, in message order
+    # read-only: joint_state input: joints to predict, in this order; unset or empty takes the library's DoF names (a message without one of them is dropped), or, for a library whose DoFs have no names, every joint of the message in message order
     # joint_names: []
     # read-only: point input: the coordinates to predict, e.g. 'xy'
     point_axes: "xy"
@@ -32,6 +32,8 @@ promp_predictor:
     display_rate: 10.0
     # half-width of the lower/upper band in standard deviations; range [0, 100]
     band_sigma: 2.0
+    # a sample stamped more than this many seconds after the previous one is dropped (stamp_jump); range (0, 1e+09]
+    max_stamp_jump: 10.0
     # RLS forgetting factor lambda of the target weights (Eq. 5), per 1 % of phase; range [0.5, 1]
     forgetting_factor: 0.95
     # RLS forgetting factor of the scale/shift fit (Eqs. 4, 8), per 1 % of phase; range [0.5, 1]

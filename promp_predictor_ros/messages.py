@@ -45,10 +45,19 @@ BAND_COLOR = ColorRGBA(r=0.12, g=0.47, b=0.71, a=0.35)
 TEXT_COLOR = ColorRGBA(r=0.9, g=0.9, b=0.9, a=1.0)
 
 
+#: The range of ``builtin_interfaces/Time.sec`` (int32).
+TIME_SEC_RANGE = (-2**31, 2**31 - 1)
+
+
 def time_message(seconds: float) -> Time:
-    """Float seconds as ``builtin_interfaces/Time`` (nanoseconds rounded)."""
-    nanoseconds = round(seconds * 1e9)
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+    """Float seconds as ``builtin_interfaces/Time`` (nanoseconds rounded), saturated at the range of its
+    ``sec`` (a movement that starts near the end of it has poses stamped beyond)."""
+    sec, nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
+    if sec > TIME_SEC_RANGE[1]:
+        return Time(sec=TIME_SEC_RANGE[1], nanosec=999_999_999)
+    if sec < TIME_SEC_RANGE[0]:
+        return Time(sec=TIME_SEC_RANGE[0], nanosec=0)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def duration_message(seconds: float) -> Duration:

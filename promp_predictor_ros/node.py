@@ -13,6 +13,8 @@ import argparse
 import gc
 import json
 import math
+import os
+import re
 import signal
 import subprocess
 import sys
@@ -31,12 +33,14 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions, install_signal_handlers
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 
 from .core import LibraryFormatError, Method, ProMPLibrary
 from .core.predictors import KERNEL_VARIABLE
 from .messages import prediction_messages
+from .node_command import SignalGuard, StartUpInterrupted, main, program_name, report
 from .node_interface import (
     DIAGNOSTICS_TOPIC,
     DIAGNOSTICS_TYPE,
@@ -50,7 +54,7 @@ from .node_interface import (
     message_class,
     prediction_topics,
 )
-from .session import CHOICES, DROP_REASONS, NUMERIC_PARAMETERS, PredictionSession, StartMode, Status
+from .session import CHOICES, DROP_REASONS, NUMERIC_PARAMETERS, EndReason, PredictionSession, StartMode, Status
 from .subscription_thread import InputPath, ThreadOrExecutorSubscription
 
 PACKAGE = "promp_predictor_ros"
@@ -62,6 +66,8 @@ LISTENER_REFRESH = 0.1
 WARNING_PERIOD = 2.0
 
 RCLError = rclpy_implementation.RCLError
+#: What rclpy raises for ROS arguments it cannot parse (a bad --params-file, -p, -r ...).
+ROS_ARGUMENT_ERRORS = (RCLError, rclpy_implementation.UnknownROSArgsError)
 #: Sensor-data QoS (best effort, volatile) with a deeper queue than its default 5: 1 s of samples at
 #: 1 kHz, so that a stall (a library reload, a slow first update) is caught up rather than lost.
 INPUT_QOS = QoSProfile(history=qos_profile_sensor_data.history, depth=1000,
@@ -91,8 +97,9 @@ NON_NUMERIC_PARAMETERS = {
     "input_type": NonNumericParameter(InputType.JOINT_STATE, f"message type of '{INPUT_TOPIC}': "
                                                              f"{' or '.join(InputType)}", read_only=True),
     "joint_names": NonNumericParameter(None, "joint_state input: joints to predict, in this order; unset or empty "
-                                             "takes the library's DoF names when the message has them all, else "
-                                             "every joint of the message, in message order", read_only=True),
+                                             "takes the library's DoF names (a message without one of them is "
+                                             "dropped), or, for a library whose DoFs have no names, every joint "
+                                             "of the message in message order", read_only=True),
     "point_axes": NonNumericParameter("xy", "point input: the coordinates to predict, e.g. 'xy'", read_only=True),
     "input_thread": NonNumericParameter(True, "take the samples in a thread of their own, which costs less per "
                                               "sample than the executor; false: the executor takes them. Without "
@@ -105,16 +112,31 @@ NON_NUMERIC_PARAMETERS = {
 
 
 def resolve_library_path(path: str) -> Path:
-    """``path`` as given when it exists or is absolute, else inside the installed package's share directory."""
+    """``path`` as given when it exists or is absolute, else inside the installed package's share directory.
+
+    Raises
+    ------
+    LibraryFormatError
+        When a relative ``path`` is in neither, naming both places.
+    """
     candidate = Path(path).expanduser()
     if candidate.is_absolute() or candidate.exists():
         return candidate
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
         share = Path(get_package_share_directory(PACKAGE))
-    except (ImportError, PackageNotFoundError, ValueError):
-        return candidate
-    return share / candidate if (share / candidate).exists() else candidate
+    except (ImportError, PackageNotFoundError, ValueError, OSError) as error:   # OSError: AMENT_PREFIX_PATH unset
+        share, why = None, f"{type(error).__name__}: {error}"
+    if share is not None and (share / candidate).exists():
+        return share / candidate
+    try:
+        here = os.getcwd()
+    except OSError as error:                                                      # the working directory is gone
+        here = f"unknown ({error.strerror})"
+    if share is not None:
+        raise LibraryFormatError(f"{path}: no such file in the working directory {here} or in {share}")
+    raise LibraryFormatError(f"{path}: no such file in the working directory {here} (and no installed package "
+                             f"share directory to look in: {why})")
 
 
 def _descriptor(spec) -> ParameterDescriptor:
@@ -133,6 +155,8 @@ class PredictorNode(Node):
 
     Parameters
     ----------
+    ready : callable, optional
+        Called once the node is up, right before it logs so.
     **kwargs
         Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
 
@@ -142,7 +166,7 @@ class PredictorNode(Node):
         When the library cannot be loaded or the parameters do not fit it.
     """
 
-    def __init__(self, **kwargs):
+    def __init__(self, ready=None, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         values = self._declare_parameters()
         self._library_path = values.pop("library_path")
@@ -178,11 +202,13 @@ class PredictorNode(Node):
         self._input = ThreadOrExecutorSubscription(
             self, message_class(INPUT_MESSAGE_TYPES[self.session.input_type]), INPUT_TOPIC, self._on_observation,
             INPUT_QOS, thread=input_thread, on_error=self._on_input_error, on_fallback=self._on_input_fallback)
+        if ready is not None:
+            ready()
         self.get_logger().info(
             f"library {self._library_path}: {len(library)} primitives ({', '.join(library.names)}) x "
             f"{library.n_dofs} DoFs, {self.session.duration:.3g} s; method {self.session.method} "
             f"({self.session.predictor.kernel} kernel), start_mode {self.session.parameters['start_mode']}, "
-            f"input {self.session.input_type}, taken by {self._input_path_text()}")
+            f"input {self.session.input_type}{self._joints_text()}, taken by {self._input_path_text()}")
 
     # --------------------------------------------------------------- parameters
     def _declare_parameters(self) -> dict:
@@ -202,6 +228,12 @@ class PredictorNode(Node):
         if self.session.input_type == InputType.JOINT_STATE and names and tuple(names) != tuple(library.dof_names):
             self.get_logger().warning(f"joint_names {list(names)} differ from the library's DoF names "
                                       f"{list(library.dof_names)}: joint i is predicted with DoF i")
+
+    def _joints_text(self) -> str:
+        if self.session.input_type != InputType.JOINT_STATE:
+            return f" (axes {self.session.point_axes})"
+        joints = self.session.selected_joints
+        return f" (joints {', '.join(joints)})" if joints else " (every joint, in message order)"
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         changes = {p.name: p.value for p in parameters if p.name in CHOICES or p.name in NUMERIC_PARAMETERS}
@@ -225,15 +257,19 @@ class PredictorNode(Node):
     def _handle_observation(self, message) -> None:
         begin = time.perf_counter()
         outcome = self.session.step_message(message)
+        movements = self.session.counts["movements"]
+        # The sample that ends a movement may start the next. (One call site per severity: rclpy refuses a
+        # call site whose severity changes.)
+        if outcome.ended == EndReason.PREDICTOR_ERROR:
+            self.get_logger().warning(f"movement {movements - outcome.started} ended ({outcome.ended})")
+        elif outcome.ended:
+            self.get_logger().info(f"movement {movements - outcome.started} ended ({outcome.ended})")
         if outcome.status == Status.DROPPED:
             self._drop_loggers[outcome.reason].warning(
                 f"dropped a sample ({DROP_REASONS[outcome.reason]}): {outcome.detail}; "
                 f"{self.session.drops[outcome.reason]} dropped for this reason so far",
                 throttle_duration_sec=WARNING_PERIOD)
             return
-        movements = self.session.counts["movements"]
-        if outcome.ended:                          # the sample that ends a movement may start the next
-            self.get_logger().info(f"movement {movements - outcome.started} ended ({outcome.ended})")
         if outcome.started:
             self.get_logger().info(f"movement {movements} started")
         if outcome.publish:
@@ -291,20 +327,27 @@ class PredictorNode(Node):
         return response
 
     def _on_reload_library(self, request, response):
-        path = resolve_library_path(self._library_path)
+        """Load and check the library outside the sample lock (samples go on meanwhile), then swap it in."""
         try:
+            path = resolve_library_path(self._library_path)
+            prepared = self.session.prepare_library(path)
             with self._lock:
-                library = self.session.reload_library(path)
+                library = self.session.use_library(prepared)
         except LibraryFormatError as error:
-            response.success = False
-            response.message = f"kept the old library: {error}"
-            self.get_logger().error(response.message)
-            return response
+            return self._reload_failed(response, str(error))
+        except Exception as error:                 # whatever else loading raised: the old library stays
+            return self._reload_failed(response, f"{self._library_path}: {type(error).__name__}: {error}")
         self._check_joint_names(library)
         response.success = True
         response.message = (f"loaded {path}: {len(library)} primitives ({', '.join(library.names)}) x "
-                            f"{library.n_dofs} DoFs, {library.duration:.3g} s")
+                            f"{library.n_dofs} DoFs, {library.duration:.3g} s{self._joints_text()}")
         self.get_logger().info(response.message)
+        return response
+
+    def _reload_failed(self, response, reason: str):
+        response.success = False
+        response.message = f"kept the old library: {reason}"
+        self.get_logger().error(response.message)
         return response
 
     # -------------------------------------------------------------- diagnostics
@@ -434,11 +477,33 @@ def freeze_start_up_objects() -> None:
     gc.freeze()
 
 
-def main(args=None) -> int:
-    """Run the node until Ctrl-C; ``--help`` prints the usage without touching ROS."""
-    argv = sys.argv if args is None else args
+def write_params_file(path: str) -> None:
+    """Write :func:`params_file_text` to ``path`` atomically: a temporary file beside it (with the permissions a
+    new file gets, or those of the file it replaces), then renamed over it. On failure ``path`` is untouched."""
+    target = Path(os.path.realpath(path))
+    temporary = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with open(descriptor, "w", encoding="utf-8") as stream:
+            stream.write(params_file_text())
+        if target.exists():
+            os.chmod(temporary, target.stat().st_mode & 0o7777)
+        os.replace(temporary, target)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+
+
+def run(argv, guard: SignalGuard) -> int:
+    """Start the node and run it until SIGINT or SIGTERM (the ``predictor_node`` command's body).
+
+    ``--help`` prints the usage without touching ROS. Every start-up failure (bad
+    arguments or parameters, a library that cannot be read, a signal while
+    starting, see :mod:`~promp_predictor_ros.node_command`) ends with one line on
+    stderr and status 2 (130 for SIGINT); a failure while taking samples with 1.
+    """
     parser = argparse.ArgumentParser(
-        prog=Path(argv[0]).name if argv else "predictor_node",
+        prog=program_name(argv),
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Predict, live, how a started movement continues, with a library of ProMPs "
                     "(Oikonomou et al., ICDL 2024).",
@@ -446,30 +511,52 @@ def main(args=None) -> int:
                          f"-r {INPUT_TOPIC}:=/joint_states")
     parser.add_argument("--write-params", metavar="FILE",
                         help="write a --params-file YAML of every parameter at its default to FILE and exit")
-    options = parser.parse_args(remove_ros_args(argv)[1:])
+    try:
+        return _start_and_spin(parser, argv, guard)
+    except StartUpInterrupted as interrupted:
+        return report(parser.prog, interrupted)
+
+
+def _start_and_spin(parser: argparse.ArgumentParser, argv, guard: SignalGuard) -> int:
+    try:
+        options = parser.parse_args(remove_ros_args(argv)[1:])
+    except ROS_ARGUMENT_ERRORS as error:
+        return _start_up_error(parser.prog, re.sub(r", at /\S+:\d+", "", str(error)))   # rcl's source locations
     if options.write_params:
-        Path(options.write_params).write_text(params_file_text(), encoding="utf-8")
+        try:
+            write_params_file(options.write_params)
+        except OSError as error:
+            return _start_up_error(parser.prog, f"{options.write_params}: {error.strerror or error}")
         return 0
     node = None
     try:
-        rclpy.init(args=argv)
-        executor = SingleThreadedExecutor()           # before the node says it is up: Ctrl-C may follow at once
-        node = PredictorNode()
+        # rclpy's signal handlers only once the node runs: until then the guard's end the start-up.
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        executor = SingleThreadedExecutor()
+        node = PredictorNode(ready=guard.running)     # from its "up" line on, a signal stops it cleanly
         executor.add_node(node)
         freeze_start_up_objects()
-        executor.spin_until_future_complete(node.input_failure)
+        install_signal_handlers(SignalHandlerOptions.ALL)
+        if not guard.stop_requested:
+            executor.spin_until_future_complete(node.input_failure)
         if node.input_failure.done():
             return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:              # rclpy's signal handler shut the context down
         pass
-    except (LibraryFormatError, ValueError, ParameterException, RCLError) as error:
-        print(f"{parser.prog}: error: {error}", file=sys.stderr)
-        return 2
+    except (LibraryFormatError, ValueError, ParameterException, *ROS_ARGUMENT_ERRORS) as error:
+        return _start_up_error(parser.prog, error)
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _start_up_error(prog: str, error) -> int:
+    """Print a start-up error as one line; return status 2."""
+    text = " ".join(str(error).split())
+    print(f"{prog}: error: {text}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":

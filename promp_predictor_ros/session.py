@@ -14,6 +14,8 @@ messages decoded from a bag by mcap-ros2-support or rosbags all have.
 
 from __future__ import annotations
 
+import math
+import operator
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -37,6 +39,8 @@ class EndReason(StrEnum):
 
     OVERRUN = "overrun"              # its phase passed 1 + overrun
     REST = "rest"                    # rest_time below start_speed, in start mode 'motion'
+    PREDICTOR_ERROR = "predictor_error"  # the predictor failed on a sample: its state cannot be trusted
+    CLOCK_JUMP = "clock_jump"        # the stamps moved to another timeline (see STAMP_RESYNC_SAMPLES)
 
 
 class Status(StrEnum):
@@ -53,9 +57,14 @@ class DropReason(StrEnum):
 
     NON_FINITE = "non_finite"
     MISSING_JOINT = "missing_joint"
+    DUPLICATE_JOINT = "duplicate_joint"
     LENGTH_MISMATCH = "length_mismatch"
     DOF_MISMATCH = "dof_mismatch"
+    INVALID_STAMP = "invalid_stamp"
     STAMP_NOT_INCREASING = "stamp_not_increasing"
+    STAMP_JUMP = "stamp_jump"
+    OUT_OF_RANGE = "out_of_range"
+    PREDICTOR_ERROR = "predictor_error"
 
 
 #: Parameters with a fixed set of values: each value (an Enum member) and what it means.
@@ -92,6 +101,9 @@ SESSION_PARAMETERS = (
                   "to build than the arrays); 0 sends them with every published prediction"),
     ParameterSpec("band_sigma", 2.0, 0.0, 100.0,
                   "half-width of the lower/upper band in standard deviations"),
+    ParameterSpec("max_stamp_jump", 10.0, 0.0, 1e9,
+                  "a sample stamped more than this many seconds after the previous one is dropped "
+                  "(stamp_jump)", low_open=True),
 )
 
 #: Every numeric parameter a session accepts: its own and both predictors' (shared ones once).
@@ -99,13 +111,25 @@ NUMERIC_PARAMETERS = {spec.name: spec for spec in SESSION_PARAMETERS}
 for _method in METHODS:
     NUMERIC_PARAMETERS.update({spec.name: spec for spec in PARAMETERS[_method]})
 
+#: Samples in a row whose stamps follow each other but not the stream before them (each dropped as
+#: stamp_not_increasing or stamp_jump) after which the session takes the stream to run on a new clock: it
+#: resets, as ~/reset does, and takes the last of them as the first sample after the reset.
+STAMP_RESYNC_SAMPLES = 5
+
 #: Why a sample can be dropped.
 DROP_REASONS = {
     DropReason.NON_FINITE: "a value or the stamp is NaN or Inf",
-    DropReason.MISSING_JOINT: "a configured joint is not in the JointState",
+    DropReason.MISSING_JOINT: "a joint to predict (joint_names, or the library's DoF names) is not in the "
+                              "JointState",
+    DropReason.DUPLICATE_JOINT: "the JointState names a joint more than once",
     DropReason.LENGTH_MISMATCH: "the JointState's names and positions differ in length",
     DropReason.DOF_MISMATCH: "the sample has a different number of values than the library has DoFs",
+    DropReason.INVALID_STAMP: "the stamp's nanosec is not below 10^9",
     DropReason.STAMP_NOT_INCREASING: "the stamp is not later than the previous sample's",
+    DropReason.STAMP_JUMP: "the stamp is more than max_stamp_jump seconds after the previous sample's",
+    DropReason.OUT_OF_RANGE: "the predictor refused the sample (ValueError), which changed nothing",
+    DropReason.PREDICTOR_ERROR: "the predictor failed on the sample or gave a non-finite prediction; "
+                                "the movement under way ends, as after ~/reset",
 }
 
 #: Tolerance of the publish-rate test, in seconds of stamp time.
@@ -126,6 +150,15 @@ def stamp_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def message_stamp(stamp) -> float:
+    """A message's ``builtin_interfaces/Time`` as float seconds; SampleError ``invalid_stamp`` if its
+    ``nanosec`` is not in [0, 10^9)."""
+    if not 0 <= stamp.nanosec < 1_000_000_000:
+        raise SampleError(DropReason.INVALID_STAMP, f"stamp {stamp.sec} s {stamp.nanosec} ns: nanosec must be "
+                                                    "below 10^9")
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
 def joint_positions(names, positions, joint_names=()) -> np.ndarray:
     """The positions of ``joint_names``, in that order, from a JointState's ``name`` and ``position``.
 
@@ -139,20 +172,31 @@ def joint_positions(names, positions, joint_names=()) -> np.ndarray:
     Raises
     ------
     SampleError
-        ``length_mismatch`` or ``missing_joint``.
+        ``length_mismatch``, ``duplicate_joint`` (the message names a joint
+        more than once) or ``missing_joint``.
     """
     if len(names) != len(positions):
         raise SampleError(DropReason.LENGTH_MISMATCH, f"JointState has {len(names)} names and "
-                                             f"{len(positions)} positions")
+                                                      f"{len(positions)} positions")
+    index = {name: i for i, name in enumerate(names)}
+    if len(index) != len(names):
+        repeated = sorted({name for name in names if names.count(name) > 1})
+        raise SampleError(DropReason.DUPLICATE_JOINT, f"JointState names {', '.join(repeated)} more than once")
     values = np.asarray(positions, dtype=float)
     if not joint_names:
         return values
-    index = {name: i for i, name in enumerate(names)}
     missing = [name for name in joint_names if name not in index]
     if missing:
         raise SampleError(DropReason.MISSING_JOINT, f"JointState lacks joint(s) {', '.join(missing)} "
-                                           f"(has {', '.join(names) or 'none'})")
+                                                    f"(has {', '.join(names) or 'none'})")
     return values[[index[name] for name in joint_names]]
+
+
+def named_dofs(library: ProMPLibrary) -> tuple:
+    """The library's DoF names, or () when its DoFs have none (the names ``dof0``, ``dof1``, ... that
+    ``ProMPLibrary.train`` gives DoFs without names)."""
+    unnamed = tuple(f"dof{i}" for i in range(library.n_dofs))
+    return () if library.dof_names == unnamed else library.dof_names
 
 
 def check_point_axes(axes: str) -> str:
@@ -239,6 +283,21 @@ class _History:
         self.size = 0
 
 
+@dataclass(frozen=True)
+class PreparedLibrary:
+    """A library loaded and checked for a session, with a predictor built for it.
+
+    Made by :meth:`PredictionSession.prepare_library`, used by :meth:`PredictionSession.use_library`.
+    """
+
+    path: str
+    library: ProMPLibrary
+    predictor: object
+    #: The method and predictor parameters the predictor was built with.
+    method: Method
+    parameters: dict
+
+
 class PredictionSession:
     """Movements, phase, bad samples and live parameters around one core predictor.
 
@@ -248,10 +307,12 @@ class PredictionSession:
     input_type : InputType
         What :meth:`step_message` reads.
     joint_names : sequence of str
-        For ``joint_state``: distinct joints to pick, in this order; empty takes
-        the library's DoF names when a message has them all, else all of its
-        joints in message order (:meth:`default_joints`). When given, there
-        must be one per library DoF.
+        For ``joint_state``: distinct joints to pick, in this order; one per
+        library DoF. Empty takes the library's DoF names (extra joints of a
+        message, such as a gripper's, are left out), or, for a library whose
+        DoFs have no names (:func:`named_dofs`), every joint of a message in
+        message order. A message that lacks a joint to pick is dropped
+        (``missing_joint``), one that names a joint twice too (``duplicate_joint``).
     point_axes : str
         For ``point``: the coordinates to pick, e.g. ``'xy'``; one per library DoF.
     **parameters
@@ -259,6 +320,12 @@ class PredictionSession:
         predictor parameter of either method (``core.PARAMETERS``); the rest
         take their defaults. Predictor parameters of the other method are kept
         for when ``method`` switches.
+
+    Raises
+    ------
+    ValueError
+        A parameter or the input selection is invalid, or a predictor built
+        from ``library`` fails on the library's own start (one trial update).
 
     Notes
     -----
@@ -273,6 +340,14 @@ class PredictionSession:
     that a replay at any speed publishes the same predictions; the first
     prediction of a movement is always published and displayed. Every processed sample updates the
     predictor, published or not.
+
+    A dropped sample changes nothing (it is counted), but for two: a
+    ``predictor_error`` ends the movement under way, as :meth:`reset` does; and
+    the :data:`STAMP_RESYNC_SAMPLES`-th sample in a row whose stamps follow each
+    other but not the stream before them resets the session and is taken as the
+    first sample after the reset (the stream runs on a new clock: a restarted
+    publisher or a clock jump). A sample that ends a movement by its stamp
+    (``overrun``) ends it also when the predictor then refuses it.
     """
 
     def __init__(self, library: ProMPLibrary, input_type: InputType | str = InputType.JOINT_STATE, joint_names=(),
@@ -283,17 +358,15 @@ class PredictionSession:
         self.joint_names = check_joint_names(joint_names)
         self.point_axes = check_point_axes(point_axes) if self.input_type == InputType.POINT else point_axes
         self._check_input_fits(library)
-        self.library = library
-        self._data_scale = float(library.data_scale().max())
-        self._library_duration = library.duration      # a mean over the primitives: not once per sample
+        self._set_library(library)
         self.parameters = {"method": Method.LIBRARY, "start_mode": StartMode.SERVICE}
         self.parameters.update({name: spec.default for name, spec in NUMERIC_PARAMETERS.items()})
         self.counts = {"received": 0, "processed": 0, "published": 0, "idle": 0, "movements": 0}
         self.drops = dict.fromkeys(DROP_REASONS, 0)
         self._predictor = None
-        self._history = _History(library.n_dofs)
         self.movement_start = None
         self.configure(**parameters)
+        _try_predictor(self._predictor, library)
         self.reset()
 
     # ------------------------------------------------------------------ queries
@@ -320,6 +393,12 @@ class PredictionSession:
     def in_movement(self) -> bool:
         return self.movement_start is not None
 
+    @property
+    def selected_joints(self) -> tuple:
+        """The joints a JointState must have, in the order they are predicted; () takes every joint in
+        message order (no ``joint_names``, a library without DoF names)."""
+        return self._joints
+
     def band(self, prediction: Prediction) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper band, mean -/+ ``band_sigma`` standard deviations, each (T, D)."""
         half_width = self.parameters["band_sigma"] * np.sqrt(prediction.variance)
@@ -339,7 +418,8 @@ class PredictionSession:
         Raises
         ------
         ValueError
-            Naming the parameter and its range or choices, or the core's reason.
+            Naming the parameter and its range or choices, or the core's reason;
+            also when the rebuilt predictor fails on the movement's samples.
         """
         merged = dict(self.parameters)
         for name, value in changes.items():
@@ -368,30 +448,57 @@ class PredictionSession:
         if not self.in_movement and merged["start_mode"] == StartMode.FIRST_SAMPLE:
             self._armed = True
 
-    def reload_library(self, path) -> ProMPLibrary:
-        """Load the library at ``path`` and use it from the next sample on, starting over.
+    def prepare_library(self, path) -> PreparedLibrary:
+        """Load the library at ``path`` and build a predictor for it with the parameters in use.
 
-        The current movement ends (as with :meth:`reset`). When the file is
-        invalid, or does not fit the input (DoF count, or a predictor cannot be
-        built from it with the current parameters), the old library stays.
+        Changes nothing in the session: it may run while another thread feeds
+        samples (it only reads the parameters); :meth:`use_library` swaps the
+        result in. The predictor is tried once on the library's own start.
 
         Raises
         ------
         LibraryFormatError
-            Naming the file and what is wrong with it.
+            Naming the file and what is wrong with it, or why it does not fit
+            the input (DoF count) or the predictor (cannot be built, or fails).
         """
         library = ProMPLibrary.load(path)
+        method, parameters = self.method, self.predictor_parameters()
         try:
             self._check_input_fits(library)
-            predictor = make_predictor(self.method, library, **self.predictor_parameters())
-        except ValueError as error:
+            predictor = make_predictor(method, library, **parameters)
+            _try_predictor(predictor, library)
+        except (ValueError, ArithmeticError) as error:
             raise LibraryFormatError(f"{path}: {error}") from None
-        self.library, self._predictor = library, predictor
-        self._data_scale = float(library.data_scale().max())
-        self._library_duration = library.duration
-        self._history = _History(library.n_dofs)
+        return PreparedLibrary(str(path), library, predictor, method, parameters)
+
+    def use_library(self, prepared: PreparedLibrary) -> ProMPLibrary:
+        """Use a prepared library from the next sample on, starting over (the movement ends, as with :meth:`reset`).
+
+        If the method or its parameters changed since it was prepared, its
+        predictor is built again with the current ones.
+
+        Raises
+        ------
+        LibraryFormatError
+            When that predictor cannot be built; the old library stays.
+        """
+        predictor = prepared.predictor
+        if (prepared.method, prepared.parameters) != (self.method, self.predictor_parameters()):
+            try:
+                predictor = make_predictor(self.method, prepared.library, **self.predictor_parameters())
+            except (ValueError, ArithmeticError) as error:
+                raise LibraryFormatError(f"{prepared.path}: {error}") from None
+        self._set_library(prepared.library)
+        self._predictor = predictor
         self.reset()
-        return library
+        return prepared.library
+
+    def _set_library(self, library: ProMPLibrary) -> None:
+        self.library = library
+        self._data_scale = float(library.data_scale().max())
+        self._library_duration = library.duration      # a mean over the primitives: not once per sample
+        self._history = _History(library.n_dofs)
+        self._joints = self.joint_names or named_dofs(library)
 
     def _check_input_fits(self, library: ProMPLibrary) -> None:
         selected = self.joint_names if self.input_type == InputType.JOINT_STATE else self.point_axes
@@ -405,8 +512,12 @@ class PredictionSession:
         if not self.in_movement:
             return
         phases = (history.stamps[:history.size] - self.movement_start) / duration
-        for phase, values in zip(phases, history.values[:history.size]):
-            predictor.update(phase, values)
+        for k, (phase, values) in enumerate(zip(phases, history.values[:history.size])):
+            try:
+                predictor.update(phase, values)
+            except Exception as error:                 # the new predictor's: the change is refused
+                raise ValueError(f"the rebuilt predictor failed on sample {k + 1} of the movement under way "
+                                 f"({type(error).__name__}: {error}); change it after ~/reset") from None
 
     # ---------------------------------------------------------------- movements
     def reset(self) -> None:
@@ -422,6 +533,7 @@ class PredictionSession:
         self._last_stamp = None
         self._last_values = None
         self._last_speed = None
+        self._off_clock_run = None
 
     def _start_movement(self, stamp: float) -> None:
         self._predictor.reset()
@@ -444,17 +556,10 @@ class PredictionSession:
         ------
         SampleError
         """
-        stamp = stamp_seconds(message.header.stamp)
+        stamp = message_stamp(message.header.stamp)
         if self.input_type == InputType.JOINT_STATE:
-            return stamp, joint_positions(message.name, message.position,
-                                          self.joint_names or self.default_joints(message.name))
+            return stamp, joint_positions(message.name, message.position, self._joints)
         return stamp, point_coordinates(message.point, self.point_axes)
-
-    def default_joints(self, names) -> tuple:
-        """The joints picked when ``joint_names`` is empty: the library's DoFs when the message has
-        them all (extra joints such as a gripper's are left out), else every joint in message order."""
-        dofs = self.library.dof_names
-        return dofs if set(dofs) <= set(names) else ()
 
     def step_message(self, message) -> Outcome:
         """Feed one JointState or PointStamped message (see :meth:`extract` and :meth:`step`)."""
@@ -469,9 +574,9 @@ class PredictionSession:
         self.counts["received"] += 1
         return self._drop(error.reason, error.detail)
 
-    def _drop(self, reason: DropReason, detail: str) -> Outcome:
+    def _drop(self, reason: DropReason, detail: str, ended: EndReason | None = None) -> Outcome:
         self.drops[reason] += 1
-        return Outcome(Status.DROPPED, reason=reason, detail=detail)
+        return Outcome(Status.DROPPED, reason=reason, detail=detail, ended=ended)
 
     def step(self, stamp: float, values) -> Outcome:
         """Feed one sample: ``values`` (D,) at ``stamp`` seconds.
@@ -490,24 +595,28 @@ class PredictionSession:
         if not (np.isfinite(stamp) and np.all(np.isfinite(values))):
             return self._drop(DropReason.NON_FINITE,
                               f"sample at stamp {stamp!r} contains NaN or Inf: {values.tolist()}")
-        if self._last_stamp is not None and stamp <= self._last_stamp:
-            return self._drop(DropReason.STAMP_NOT_INCREASING,
-                              f"stamp {stamp:.9f} s is not after the previous {self._last_stamp:.9f} s "
-                              "(call ~/reset after a restart)")
+        ended = None
+        if self._last_stamp is not None:
+            off_clock = self._off_clock(stamp)
+            if off_clock is None:
+                self._off_clock_run = None
+            elif self._count_off_clock(stamp) < STAMP_RESYNC_SAMPLES:
+                return self._drop(*off_clock)
+            else:                                      # the stream runs on a new clock
+                ended = EndReason.CLOCK_JUMP if self.in_movement else None
+                self.reset()
         previous_stamp, previous_values, previous_speed = self._last_stamp, self._last_values, self._last_speed
-        speed = (None if previous_stamp is None
-                 else float(np.linalg.norm(values - previous_values)) / (stamp - previous_stamp))
-        self._last_stamp, self._last_values, self._last_speed = stamp, values, speed
+        speed = None if previous_stamp is None else _distance(values, previous_values) / (stamp - previous_stamp)
 
         motion = self.parameters["start_mode"] == StartMode.MOTION
         start_speed = self.parameters["start_speed"]
-        ended = None
+        last_moving = self._last_moving if self.in_movement else None
         if self.in_movement:
             if speed is not None and speed > start_speed:
-                self._last_moving = stamp
+                last_moving = stamp
             if (stamp - self.movement_start) / self.duration > 1.0 + self.parameters["overrun"]:
                 ended = EndReason.OVERRUN
-            elif motion and stamp - self._last_moving >= self.parameters["rest_time"]:
+            elif motion and stamp - last_moving >= self.parameters["rest_time"]:
                 ended = EndReason.REST
             if ended:
                 self._end_movement()
@@ -517,18 +626,23 @@ class PredictionSession:
             if motion:
                 rested = previous_speed is not None and previous_speed <= start_speed
                 if not (rested and speed > start_speed):
-                    self.counts["idle"] += 1
-                    return Outcome(Status.IDLE, ended=ended)
+                    return self._idle(stamp, values, speed, ended)
                 self._start_movement(previous_stamp)
-                self._feed(previous_stamp, previous_values)
             elif self._armed:
                 self._start_movement(stamp)
             else:
-                self.counts["idle"] += 1
-                return Outcome(Status.IDLE, ended=ended)
+                return self._idle(stamp, values, speed, ended)
             started = True
+            last_moving = self._last_moving
 
-        phase, prediction = self._feed(stamp, values)
+        try:
+            if started and motion:
+                self._feed(previous_stamp, previous_values)
+            phase, prediction = self._feed(stamp, values)
+        except SampleError as error:
+            return self._predictor_failed(error, started, ended)
+        self._last_stamp, self._last_values, self._last_speed = stamp, values, speed
+        self._last_moving = last_moving
         self.counts["processed"] += 1
         if _too_soon(stamp, self._last_publish, self.parameters["publish_rate"]):
             return Outcome(Status.PROCESSED, prediction, phase, started=started, ended=ended)
@@ -539,10 +653,92 @@ class PredictionSession:
             self._last_display = stamp
         return Outcome(Status.PUBLISHED, prediction, phase, display=display, started=started, ended=ended)
 
+    def _off_clock(self, stamp: float) -> tuple[DropReason, str] | None:
+        """Why a sample whose stamp does not follow the previous one (not later, or too far ahead) is dropped,
+        and a readable account; None when it follows."""
+        previous = self._last_stamp
+        if stamp <= previous:
+            return DropReason.STAMP_NOT_INCREASING, (
+                f"stamp {stamp:.9f} s is not after the previous {previous:.9f} s (call ~/reset after a restart; "
+                f"after {STAMP_RESYNC_SAMPLES} such samples in a row the session resets itself)")
+        jump = self.parameters["max_stamp_jump"]
+        if stamp - previous > jump:
+            return DropReason.STAMP_JUMP, (f"stamp {stamp:.9f} s is {stamp - previous:.6g} s after the previous "
+                                           f"{previous:.9f} s, more than max_stamp_jump {jump:g} s")
+        return None
+
+    def _count_off_clock(self, stamp: float) -> int:
+        """How many samples in a row, up to this one, have not followed the stream but each other (each after
+        the one before by at most max_stamp_jump)."""
+        count, last = self._off_clock_run or (0, None)
+        follows = last is not None and last < stamp <= last + self.parameters["max_stamp_jump"]
+        count = count + 1 if follows else 1
+        self._off_clock_run = (count, stamp)
+        return count
+
+    def _idle(self, stamp: float, values: np.ndarray, speed, ended: EndReason | None) -> Outcome:
+        self._last_stamp, self._last_values, self._last_speed = stamp, values, speed
+        self.counts["idle"] += 1
+        return Outcome(Status.IDLE, ended=ended)
+
+    def _predictor_failed(self, error: SampleError, started: bool, ended: EndReason | None) -> Outcome:
+        """Drop a sample the predictor refused (nothing changes) or failed on (the movement ends)."""
+        if started:                                    # the sample did not start a movement after all
+            self.movement_start = None
+            self.counts["movements"] -= 1
+        if error.reason == DropReason.PREDICTOR_ERROR:
+            ended = EndReason.PREDICTOR_ERROR if self.in_movement else ended
+            self.reset()
+        return self._drop(error.reason, error.detail, ended)
+
     def _feed(self, stamp: float, values: np.ndarray) -> tuple[float, Prediction]:
+        """Update the predictor; SampleError ``out_of_range`` (it refused the sample, and changed nothing) or
+        ``predictor_error`` (it failed, or its prediction is not finite)."""
         phase = (stamp - self.movement_start) / self.duration
+        try:
+            prediction = self._predictor.update(phase, values)
+        except np.linalg.LinAlgError as error:         # a ValueError, but the predictor's failure
+            raise SampleError(DropReason.PREDICTOR_ERROR, f"LinAlgError: {error}") from None
+        except ValueError as error:
+            raise SampleError(DropReason.OUT_OF_RANGE, str(error)) from None
+        except Exception as error:                     # whatever the predictor raises: this sample's failure
+            raise SampleError(DropReason.PREDICTOR_ERROR, f"{type(error).__name__}: {error}") from None
+        if not _finite(prediction):
+            raise SampleError(DropReason.PREDICTOR_ERROR, f"the prediction at phase {phase:.6g} is not finite")
         self._history.append(stamp, values)
-        return phase, self._predictor.update(phase, values)
+        return phase, prediction
+
+
+def _distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Euclidean distance of two samples; inf, without a warning, beyond the float range."""
+    return math.hypot(*map(operator.sub, a.tolist(), b.tolist()))
+
+
+def _finite(prediction: Prediction) -> bool:
+    """Whether every published value of ``prediction`` is finite."""
+    return all(np.isfinite(values).all() for values in (prediction.mean, prediction.variance,
+                                                         prediction.contributions, prediction.scale,
+                                                         prediction.shift))
+
+
+def _try_predictor(predictor, library: ProMPLibrary) -> None:
+    """Update ``predictor`` once with the mean of the library's first primitive at phase 0, then reset it.
+
+    Raises
+    ------
+    ValueError
+        When it refuses or fails on that sample, or its prediction is not finite.
+    """
+    start, _ = library.primitives[0].trajectory(library.basis, [0.0])
+    try:
+        finite = _finite(predictor.update(0.0, start[0]))
+    except Exception as error:                         # the predictor's, whatever it is
+        raise ValueError(f"the {predictor.method} predictor fails on the library's start: "
+                         f"{type(error).__name__}: {error}") from None
+    finally:
+        predictor.reset()
+    if not finite:
+        raise ValueError(f"the {predictor.method} predictor gives a non-finite prediction at the library's start")
 
 
 def _too_soon(stamp: float, last: float | None, rate: float) -> bool:

@@ -91,7 +91,8 @@ class SubscriptionThread:
     on_error : callable, optional
         Called with the exception if ``callback`` raises one; the thread stops
         after it. By default the exception is logged through the node and the
-        thread stops.
+        thread stops. Not called when the node's context has been shut down
+        meanwhile (a publish in the callback then fails; the process is stopping).
     on_unusable : callable, optional
         Called with a reason (str) if rclpy's internals stop behaving as
         expected while the thread runs (it stops first, and its subscription
@@ -169,6 +170,8 @@ class SubscriptionThread:
                         try:
                             self._callback(taken[0])
                         except Exception as error:          # the callback's: reported, not swallowed
+                            if not context.ok():            # it published into a context shut down meanwhile
+                                return
                             _report(self._node, subscription.topic_name, error, self._on_error)
                             return
         except (AttributeError, TypeError, InternalsUnusable) as error:
@@ -207,7 +210,8 @@ class ExecutorSubscription:
             self._callback(message)
         except Exception as error:                          # reported, not swallowed
             self._stopped = True
-            _report(self._node, self.subscription.topic_name, error, self._on_error)
+            if self._node.context.ok():                     # else it published into a context shut down meanwhile
+                _report(self._node, self.subscription.topic_name, error, self._on_error)
 
     def stop(self, timeout: float = 5.0) -> None:
         """Pass no more messages to the callback."""

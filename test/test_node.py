@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
+from builtin_interfaces.msg import Time
 from conftest import ros_domain_id
 from rcl_interfaces.msg import Parameter as ParameterMessage
 from rcl_interfaces.srv import SetParameters
@@ -28,7 +29,7 @@ from std_srvs.srv import Trigger
 from promp_predictor_ros import subscription_thread
 from promp_predictor_ros.bagtools import open_bag, read_markers
 from promp_predictor_ros.core import PARAMETERS, ProMPLibrary
-from promp_predictor_ros.messages import time_message
+from promp_predictor_ros.messages import TIME_SEC_RANGE, time_message
 from promp_predictor_ros.node import INPUT_QOS, PredictorNode, main, params_file_text
 from promp_predictor_ros.node_interface import (
     ARRAY_TOPICS,
@@ -43,7 +44,7 @@ from promp_predictor_ros.node_interface import (
     message_class,
     prediction_topics,
 )
-from promp_predictor_ros.session import NUMERIC_PARAMETERS, PredictionSession
+from promp_predictor_ros.session import DROP_REASONS, NUMERIC_PARAMETERS, PredictionSession
 from promp_predictor_ros.subscription_thread import InputPath
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -109,8 +110,14 @@ class Harness:
             target = self.node.session.counts["received"] + len(batch)
             for message in batch:
                 self.publisher.publish(message)
-            self.spin_until(lambda target=target: self.node.session.counts["received"] == target
-                            and len(self.received["mean"]) == self.node.session.counts["published"])
+            self.spin_until(lambda target=target: self._handled(target))
+
+    def _handled(self, target) -> bool:
+        """Whether the node has handled ``target`` samples and its means have arrived. Under the node's sample
+        lock, so that no sample is half handled (counted received, not yet published)."""
+        with self.node._lock:
+            counts = self.node.session.counts
+            return counts["received"] == target and len(self.received["mean"]) == counts["published"]
 
     def call(self, service_type, name, request):
         client = self.probe.create_client(service_type, f"{NODE_NAME}/{name}")
@@ -251,6 +258,124 @@ def test_reload_with_a_bad_file_keeps_the_old_library(harness_factory, tmp_path)
     assert harness.node.session.library is not old
 
 
+def test_reload_loads_outside_the_sample_lock_while_samples_keep_flowing(harness_factory, tmp_path, monkeypatch):
+    library_path = tmp_path / "library.npz"
+    shutil.copy(ARM_LIBRARY, library_path)
+    harness = harness_factory({"library_path": str(library_path), "start_mode": "first_sample"})
+    assert harness.node.input_path == InputPath.THREAD
+    session = harness.node.session
+    harness.feed(joint_state(100.0))
+    real_load = ProMPLibrary.load
+    during_load = []
+
+    def slow_load(path):
+        """Publish samples and wait until the sample thread has taken them, then load."""
+        before = session.counts["processed"]
+        for k in range(1, 21):
+            harness.publisher.publish(joint_state(100.0 + 0.01 * k, np.add(HOME, 0.001 * k)))
+        deadline = time.monotonic() + TIMEOUT
+        while session.counts["processed"] < before + 20 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        during_load.append(session.counts["processed"] - before)
+        return real_load(path)
+
+    monkeypatch.setattr(ProMPLibrary, "load", staticmethod(slow_load))
+    response = harness.call(Trigger, "reload_library", Trigger.Request())
+    assert response.success
+    assert during_load == [20]                          # processed while the file was loading
+    harness.spin_until(lambda: len(harness.received["mean"]) == 21)
+    harness.feed(joint_state(200.0))
+    assert session.counts["movements"] == 2
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".yaml"])
+def test_every_hostile_library_file_on_reload_is_refused_in_one_line_and_predictions_go_on(harness_factory,
+                                                                                            tmp_path, suffix):
+    from hostile_libraries import base_library, build_corpus
+
+    corpus = [hostile for hostile in build_corpus(tmp_path) if hostile.path.suffix == suffix]
+    assert len(corpus) > 20
+    library_path = tmp_path / f"library{suffix}"
+    base_library().save(library_path)
+    harness = harness_factory({"library_path": str(library_path), "start_mode": "first_sample"})
+    old = harness.node.session.library
+    stamp = 100.0
+    for hostile in corpus:
+        shutil.copy(hostile.path, library_path)
+        response = harness.call(Trigger, "reload_library", Trigger.Request())
+        assert not response.success, hostile.name
+        assert response.message.startswith("kept the old library: ") and "\n" not in response.message
+        assert library_path.name in response.message and hostile.expected in response.message, hostile.name
+        assert harness.node.session.library is old
+        stamp += 0.01
+        harness.feed(joint_state(stamp, [0.1, 0.2], ["x", "y"]))
+    assert len(harness.received["mean"]) == len(corpus)
+    assert all(np.isfinite(unpack(message)).all() for message in harness.received["mean"])
+
+
+@pytest.mark.parametrize("error, reason", [
+    (ValueError("observation beyond max_deviation"), "out_of_range"),
+    (np.linalg.LinAlgError("the innovation matrix of Eq. 15 is not positive definite"), "predictor_error"),
+    (FloatingPointError("overflow"), "predictor_error"),
+])
+def test_a_predictor_failure_drops_the_sample_and_the_node_goes_on(harness_factory, capfd, error, reason):
+    harness = harness_factory({"start_mode": "first_sample"})
+    harness.feed(*a_movement(10))
+    predictor = harness.node.session.predictor
+    real = predictor.update
+
+    def failing_once(phase, y):
+        predictor.update = real
+        raise error
+
+    predictor.update = failing_once
+    harness.feed(*a_movement(10, start=100.2))
+    session = harness.node.session
+    assert session.drops[reason] == 1 and sum(session.drops.values()) == 1
+    assert session.counts["processed"] == 19 and len(harness.received["mean"]) == 19
+    assert not harness.node.input_failure.done()
+    log = capfd.readouterr().err
+    detail = str(error) if reason == "out_of_range" else f"{type(error).__name__}: {error}"
+    assert f"dropped a sample ({DROP_REASONS[reason]}): {detail}" in log
+    assert ("movement 1 ended (predictor_error)" in log and "movement 2 started" in log) == (reason != "out_of_range")
+    harness.spin_until(lambda: any(kv.key == f"dropped_{reason}" and kv.value == "1"
+                                   for status in harness.diagnostics for kv in status.values), timeout=3.0)
+
+
+def test_movements_ending_for_different_reasons_are_logged_without_ending_the_node(harness_factory, capfd):
+    harness = harness_factory({"start_mode": "first_sample", "overrun": 0.0})
+    duration = harness.node.session.duration
+    for k in range(3):
+        start = 100.0 + 2.0 * duration * k
+        harness.feed(joint_state(start), joint_state(start + 0.01))
+        predictor = harness.node.session.predictor
+        real = predictor.update
+
+        def failing_once(phase, y, predictor=predictor, real=real):
+            predictor.update = real
+            raise FloatingPointError("overflow")
+
+        predictor.update = failing_once                                  # ends with predictor_error (a warning)
+        harness.feed(joint_state(start + 0.02))
+        harness.feed(joint_state(start + 0.03), joint_state(start + 1.5 * duration))    # ends by overrun (info)
+    log = capfd.readouterr().err
+    assert log.count("ended (predictor_error)") == 3 and log.count("ended (overrun)") == 3
+    assert not harness.node.input_failure.done()
+
+
+def test_a_joint_state_of_1e300_does_not_end_the_node(harness_factory):
+    harness = harness_factory({"start_mode": "first_sample"})
+    harness.feed(*a_movement(5))
+    for k, value in enumerate((1e300, -1e300, 1e300)):
+        harness.feed(joint_state(100.1 + 0.001 * k, [value] * 7))
+    harness.feed(*a_movement(10, start=100.2))
+    session = harness.node.session
+    assert session.drops["out_of_range"] + session.drops["predictor_error"] == 3
+    assert not harness.node.input_failure.done()
+    assert len(harness.received["mean"]) == session.counts["published"] == 15
+    assert all(np.isfinite(unpack(message)).all() for message in harness.received["mean"])
+
+
 def test_reload_warns_again_when_joint_names_differ_from_the_library(harness_factory, capfd):
     harness = harness_factory({"joint_names": JOINTS[::-1]})
     assert harness.call(Trigger, "reload_library", Trigger.Request()).success
@@ -272,7 +397,7 @@ def test_bad_samples_are_dropped_counted_and_reported(harness_factory):
         harness.feed(message)                                            # one by one: the stamp check sees order
     harness.feed(joint_state(100.05))
     drops = harness.node.session.drops
-    assert drops == {"non_finite": 2, "missing_joint": 1, "length_mismatch": 1, "dof_mismatch": 0,
+    assert drops == {**dict.fromkeys(DROP_REASONS, 0), "non_finite": 2, "missing_joint": 1, "length_mismatch": 1,
                      "stamp_not_increasing": 1}
     assert harness.node.session.counts["processed"] == 2 and len(harness.received["mean"]) == 2
     def first_status_with_every_sample():         # its window holds the last (good) sample's update
@@ -323,6 +448,34 @@ def test_a_failure_while_taking_samples_is_logged_and_ends_the_node(harness_fact
     harness.publisher.publish(joint_state(101.0))
     harness.spin_for(0.3)
     assert len(calls) == 1                                               # no sample reaches the session after it
+
+
+@pytest.mark.parametrize("input_thread", [True, False])
+def test_a_publish_into_a_context_shut_down_meanwhile_is_no_failure(ros_context, capfd, input_thread):
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_context.get_domain_id())
+    harness = Harness(context, {"library_path": str(ARM_LIBRARY), "input_thread": input_thread})
+    try:
+        def shut_down_then_fail(message):                              # as SIGINT during a publish
+            rclpy.shutdown(context=context)
+            raise RuntimeError("Failed to publish: publisher's context is invalid")
+
+        harness.node.session.step_message = shut_down_then_fail
+        harness.publisher.publish(joint_state(100.0))
+        deadline = time.monotonic() + TIMEOUT
+        while context.ok():
+            assert time.monotonic() < deadline
+            if input_thread:
+                time.sleep(0.01)
+            else:
+                harness.executor.spin_once(timeout_sec=0.01)
+        time.sleep(0.2)
+        assert not harness.node.input_failure.done()
+        assert "taking samples failed" not in capfd.readouterr().err
+    finally:
+        harness.node.destroy_node()
+        harness.probe.destroy_node()
+        rclpy.try_shutdown(context=context)
 
 
 # ------------------------------------------------------------------ input path
@@ -512,6 +665,23 @@ def test_point_input_publishes_a_path_and_markers_in_the_input_frame(harness_fac
     assert [(m.ns, m.type) for m in markers] == [("mean", 4), ("band", 5)]          # LINE_STRIP, LINE_LIST
     assert all(m.header.frame_id == "table" for m in markers)
     assert len(markers[1].points) == 2 * 2 * len(mean)                               # a bar per axis and phase
+
+
+def test_a_point_movement_at_the_end_of_the_stamp_range_publishes_saturated_path_stamps(harness_factory, tmp_path):
+    planar = ProMPLibrary.train({"line": [np.c_[np.linspace(0.0, 0.1, 60), np.linspace(0.0, 0.05, 60)]] * 3},
+                                n_basis=10, timestamps={"line": [np.linspace(0.0, 2.0, 60)] * 3}, dof_names=["x", "y"])
+    planar.save(tmp_path / "planar.npz")
+    harness = harness_factory({"library_path": str(tmp_path / "planar.npz"), "input_type": "point",
+                               "display_rate": 0.0}, extra_topics=("path",))
+    message = message_class(INPUT_MESSAGE_TYPES[InputType.POINT])()
+    message.header.stamp.sec, message.header.stamp.nanosec = TIME_SEC_RANGE[1], 0
+    harness.feed(message)
+    harness.spin_until(lambda: harness.received["path"])
+    stamps = [(p.header.stamp.sec, p.header.stamp.nanosec) for p in harness.received["path"][0].poses]
+    assert stamps[0] == (TIME_SEC_RANGE[1], 0) and stamps[-1] == (TIME_SEC_RANGE[1], 999_999_999)
+    assert not harness.node.input_failure.done()
+    assert time_message(-2.0**40) == Time(sec=TIME_SEC_RANGE[0], nanosec=0)
+    assert time_message(12.25) == Time(sec=12, nanosec=250_000_000)
 
 
 # --------------------------------------------------------------------- replays

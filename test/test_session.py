@@ -10,6 +10,7 @@ from promp_predictor_ros.node_interface import InputType
 from promp_predictor_ros.session import (
     CHOICES,
     DROP_REASONS,
+    STAMP_RESYNC_SAMPLES,
     DropReason,
     EndReason,
     PredictionSession,
@@ -17,6 +18,8 @@ from promp_predictor_ros.session import (
     StartMode,
     Status,
     joint_positions,
+    message_stamp,
+    named_dofs,
     point_coordinates,
     stamp_seconds,
 )
@@ -263,11 +266,11 @@ def test_reload_keeps_the_old_library_when_the_new_one_is_invalid(library, tmp_p
     corrupt = tmp_path / "corrupt.npz"
     corrupt.write_bytes(b"not a zip file")
     with pytest.raises(LibraryFormatError, match="corrupt.npz"):
-        session.reload_library(corrupt)
+        session.prepare_library(corrupt)
     one_dof = ProMPLibrary.train({"line": [np.linspace(0.0, 1.0, 50)[:, None]] * 2}, n_basis=8)
     one_dof.save(tmp_path / "one_dof.npz")
     with pytest.raises(LibraryFormatError, match="1 DoFs"):
-        PredictionSession(library, joint_names=["shoulder", "elbow"]).reload_library(tmp_path / "one_dof.npz")
+        PredictionSession(library, joint_names=["shoulder", "elbow"]).prepare_library(tmp_path / "one_dof.npz")
     assert session.library is library
     assert session.step(START, [0.0, 0.0]).publish
 
@@ -276,7 +279,7 @@ def test_reload_with_a_valid_file_swaps_the_library_and_restarts(library, tmp_pa
     session = PredictionSession(library)
     session.step(START, [0.0, 0.0])
     library.save(tmp_path / "same.yaml")
-    reloaded = session.reload_library(tmp_path / "same.yaml")
+    reloaded = session.use_library(session.prepare_library(tmp_path / "same.yaml"))
     assert session.library is reloaded and not session.in_movement
     assert session.step(START - 5.0, [0.0, 0.0]).started                  # reload starts afresh
 
@@ -288,10 +291,15 @@ def test_phase_follows_the_duration_of_a_reloaded_library(library, tmp_path):
     slower.save(tmp_path / "slower.npz")
     session = PredictionSession(library)
     assert session.duration == pytest.approx(DURATION)
-    session.reload_library(tmp_path / "slower.npz")
+    session.use_library(session.prepare_library(tmp_path / "slower.npz"))
     assert session.duration == pytest.approx(4.0)
     session.step(START, [0.0, 0.0])
     assert session.step(START + 1.0, [0.1, 0.1]).phase == pytest.approx(0.25)
+
+
+def _message(names, positions, stamp, nanosec=0):
+    return SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(sec=stamp, nanosec=nanosec)),
+                           name=names, position=positions)
 
 
 def test_unset_joint_names_take_the_library_joints_and_leave_extra_joints_out():
@@ -299,17 +307,45 @@ def test_unset_joint_names_take_the_library_joints_and_leave_extra_joints_out():
     library = ProMPLibrary.train({"m": [np.stack([phase, phase ** 2], 1) for _ in range(3)]}, n_basis=6,
                                  dof_names=["elbow", "shoulder"])
     session = PredictionSession(library, start_mode="first_sample")
-
-    def message(names, positions, stamp):
-        return SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(sec=stamp, nanosec=0)),
-                               name=names, position=positions)
-
+    assert session.selected_joints == ("elbow", "shoulder")
     # The library's joints, in the library's order, with a gripper joint left out.
-    _, values = session.extract(message(["gripper", "shoulder", "elbow"], [9.0, 2.0, 1.0], 1))
+    _, values = session.extract(_message(["gripper", "shoulder", "elbow"], [9.0, 2.0, 1.0], 1))
     np.testing.assert_array_equal(values, [1.0, 2.0])
-    # Without the library's names, every joint in message order.
-    _, values = session.extract(message(["a", "b"], [3.0, 4.0], 2))
+
+
+def test_a_library_with_named_dofs_needs_those_joints_once_each():
+    phase = np.linspace(0, 1, 30)
+    library = ProMPLibrary.train({"m": [np.stack([phase, phase ** 2], 1) for _ in range(3)]}, n_basis=6,
+                                 dof_names=["elbow", "shoulder"])
+    session = PredictionSession(library, start_mode="first_sample")
+    outcomes = [session.step_message(message) for message in (
+        _message(["a", "b"], [3.0, 4.0], 1),                             # no fallback to message order
+        _message(["elbow", "other"], [3.0, 4.0], 2),
+        _message(["elbow", "shoulder", "elbow"], [3.0, 4.0, 5.0], 3),
+        _message(["shoulder", "elbow", "gripper", "gripper"], [3.0, 4.0, 0.0, 0.0], 4),
+        _message(["shoulder", "elbow"], [3.0, 4.0], 5),
+    )]
+    assert [o.reason for o in outcomes] == ["missing_joint", "missing_joint", "duplicate_joint", "duplicate_joint",
+                                            None]
+    assert "shoulder" in outcomes[1].detail and "elbow" in outcomes[2].detail
+    assert outcomes[-1].publish and session.counts["processed"] == 1
+    assert session.drops["missing_joint"] == 2 and session.drops["duplicate_joint"] == 2
+
+
+def test_a_library_without_dof_names_takes_every_joint_in_message_order():
+    phase = np.linspace(0, 1, 30)
+    library = ProMPLibrary.train({"m": [np.stack([phase, phase ** 2], 1) for _ in range(3)]}, n_basis=6)
+    assert library.dof_names == ("dof0", "dof1") and named_dofs(library) == ()
+    session = PredictionSession(library)
+    assert session.selected_joints == ()
+    _, values = session.extract(_message(["a", "b"], [3.0, 4.0], 2))
     np.testing.assert_array_equal(values, [3.0, 4.0])
+    assert session.step_message(_message(["a", "a"], [3.0, 4.0], 3)).reason == "duplicate_joint"
+    assert session.step_message(_message(["a", "b", "c"], [3.0, 4.0, 5.0], 4)).reason == "dof_mismatch"
+    # With joint_names, those joints whatever the library's names.
+    session = PredictionSession(library, joint_names=["b", "a"])
+    _, values = session.extract(_message(["a", "b", "c"], [3.0, 4.0, 5.0], 2))
+    np.testing.assert_array_equal(values, [4.0, 3.0])
 
 
 def test_choices_statuses_and_reasons_are_enum_members_equal_to_their_strings(library):
@@ -332,3 +368,233 @@ def test_choices_statuses_and_reasons_are_enum_members_equal_to_their_strings(li
         session.configure(start_mode="never")
     with pytest.raises(ValueError, match="parameter 'method' must be one of library, baseline, got \\['library'\\]"):
         session.configure(method=["library"])
+
+
+# ---------------------------------------------------------------------- stamps
+def test_a_stamp_with_nanosec_of_a_second_or_more_is_invalid(library):
+    session = PredictionSession(library)
+    good = session.step_message(joint_state(START, ["shoulder", "elbow"], [0.0, 0.0]))
+    bad = session.step_message(_message(["shoulder", "elbow"], [0.0, 0.0], int(START), nanosec=4294967295))
+    assert good.publish and (bad.status, bad.reason) == ("dropped", "invalid_stamp")
+    assert "4294967295" in bad.detail
+    assert session.step_message(joint_state(START + 0.02, ["shoulder", "elbow"], [0.0, 0.0])).publish
+    assert session.drops["invalid_stamp"] == 1 and session.counts["received"] == 3
+    assert message_stamp(SimpleNamespace(sec=3, nanosec=999_999_999)) == pytest.approx(4.0)
+
+
+def test_a_stamp_far_ahead_is_dropped_without_blocking_the_stream(library):
+    session = PredictionSession(library, max_stamp_jump=1.0)
+    reference = PredictionSession(library, max_stamp_jump=1.0)
+    stamps, values = movement(n=20)
+    expected = [reference.step(stamp, sample) for stamp, sample in zip(stamps, values)]
+    outcomes = []
+    for k, (stamp, sample) in enumerate(zip(stamps, values)):
+        if k in (5, 12):
+            jumped = session.step(stamp + 1e6 * k, sample)                 # far in the future
+            assert (jumped.status, jumped.reason) == ("dropped", "stamp_jump") and "max_stamp_jump 1" in jumped.detail
+        outcomes.append(session.step(stamp, sample))
+    assert session.drops["stamp_jump"] == 2 and session.counts["movements"] == 1
+    for outcome, reference_outcome in zip(outcomes, expected, strict=True):
+        np.testing.assert_array_equal(outcome.prediction.mean, reference_outcome.prediction.mean)
+
+
+def test_a_stream_that_moves_on_to_a_new_clock_is_followed_after_a_few_samples(library):
+    session = PredictionSession(library, start_mode="first_sample", max_stamp_jump=1.0)
+    stamps, values = movement(n=10)
+    for stamp, sample in zip(stamps, values):
+        session.step(stamp, sample)
+    later = stamps + 100.0                                                # a pause, or a publisher on a new clock
+    outcomes = [session.step(stamp, sample) for stamp, sample in zip(later, values)]
+    dropped = outcomes[:STAMP_RESYNC_SAMPLES - 1]
+    assert [o.reason for o in dropped] == ["stamp_jump"] * (STAMP_RESYNC_SAMPLES - 1)
+    resynced = outcomes[STAMP_RESYNC_SAMPLES - 1]
+    assert resynced.ended == "clock_jump" and resynced.started and resynced.phase == 0.0
+    assert session.movement_start == later[STAMP_RESYNC_SAMPLES - 1]
+    assert all(o.publish for o in outcomes[STAMP_RESYNC_SAMPLES:])
+    # Back to the old clock (a bag replayed again): not increasing, then followed the same way.
+    outcomes = [session.step(stamp, sample) for stamp, sample in zip(stamps, values)]
+    assert [o.reason for o in outcomes[:STAMP_RESYNC_SAMPLES - 1]] == ["stamp_not_increasing"] * (
+        STAMP_RESYNC_SAMPLES - 1)
+    assert outcomes[STAMP_RESYNC_SAMPLES - 1].started
+    assert session.counts["movements"] == 3
+
+
+def test_a_far_future_first_sample_does_not_capture_the_stream(library):
+    session = PredictionSession(library)
+    assert session.step(2.0**31, [0.0, 0.0]).started                     # junk starts the movement
+    stamps, values = movement(n=20)
+    outcomes = [session.step(stamp, sample) for stamp, sample in zip(stamps, values)]
+    assert [o.reason for o in outcomes[:STAMP_RESYNC_SAMPLES - 1]] == ["stamp_not_increasing"] * (
+        STAMP_RESYNC_SAMPLES - 1)
+    assert outcomes[STAMP_RESYNC_SAMPLES - 1].started                    # service mode: as after ~/reset
+    assert all(o.publish for o in outcomes[STAMP_RESYNC_SAMPLES - 1:])
+
+
+def test_off_clock_samples_that_do_not_follow_each_other_never_take_over(library):
+    session = PredictionSession(library, max_stamp_jump=1.0)
+    stamps, values = movement(n=60)
+    rng = np.random.default_rng(0)
+    session.step(stamps[0], values[0])
+    for stamp, sample in zip(stamps[1:], values[1:]):
+        for _ in range(STAMP_RESYNC_SAMPLES):                             # junk bursts at random far stamps
+            session.step(stamp + rng.uniform(10.0, 1e9) * rng.choice([-1, 1]), sample)
+        assert session.step(stamp, sample).publish
+    assert session.counts["movements"] == 1
+
+
+def test_max_stamp_jump_must_be_positive(library):
+    with pytest.raises(ValueError, match="max_stamp_jump"):
+        PredictionSession(library, max_stamp_jump=0.0)
+
+
+# ------------------------------------------------------------ predictor failures
+def _fail_once(session, monkeypatch, error):
+    """Make the session's predictor raise ``error`` at its next update (once)."""
+    predictor = session.predictor
+    real = predictor.update
+
+    def update(phase, y):
+        monkeypatch.setattr(predictor, "update", real)
+        raise error
+
+    monkeypatch.setattr(predictor, "update", update)
+
+
+def test_a_sample_the_predictor_refuses_is_dropped_and_changes_nothing(library, monkeypatch):
+    session, reference = PredictionSession(library), PredictionSession(library)
+    stamps, values = movement(n=30)
+    for k, (stamp, sample) in enumerate(zip(stamps, values)):
+        if k == 10:
+            _fail_once(session, monkeypatch, ValueError("observation is beyond max_deviation"))
+            refused = session.step(stamp, sample)
+            assert (refused.status, refused.reason) == ("dropped", "out_of_range") and refused.ended is None
+            assert "max_deviation" in refused.detail
+            continue
+        outcome, expected = session.step(stamp, sample), reference.step(stamp, sample)
+        np.testing.assert_array_equal(outcome.prediction.mean, expected.prediction.mean)
+    assert session.drops["out_of_range"] == 1 and session.counts["movements"] == 1
+    assert session.counts["processed"] == 29
+
+
+@pytest.mark.parametrize("error", [np.linalg.LinAlgError("the innovation matrix is not positive definite"),
+                                   FloatingPointError("overflow"), ArithmeticError("bad"), RuntimeError("broken")])
+def test_a_predictor_failure_drops_the_sample_and_resets_the_movement(library, monkeypatch, error):
+    session = PredictionSession(library)
+    stamps, values = movement(n=30)
+    for stamp, sample in zip(stamps[:10], values[:10]):
+        session.step(stamp, sample)
+    _fail_once(session, monkeypatch, error)
+    failed = session.step(stamps[10], values[10])
+    assert (failed.status, failed.reason, failed.ended) == ("dropped", "predictor_error", "predictor_error")
+    assert type(error).__name__ in failed.detail and not session.in_movement
+    # Service mode: the next sample starts a new movement, as after ~/reset, and predicts as a fresh session.
+    fresh = PredictionSession(library)
+    for stamp, sample in zip(stamps[11:], values[11:]):
+        outcome, expected = session.step(stamp, sample), fresh.step(stamp, sample)
+        np.testing.assert_array_equal(outcome.prediction.mean, expected.prediction.mean)
+    assert session.counts["movements"] == 2 and session.drops["predictor_error"] == 1
+
+
+def test_a_non_finite_prediction_is_a_predictor_error(library, monkeypatch):
+    session = PredictionSession(library)
+    session.step(START, [0.0, 0.0])
+    real = session.predictor.update
+
+    def update(phase, y):
+        prediction = real(phase, y)
+        prediction.mean[3, 1] = np.nan
+        return prediction
+
+    monkeypatch.setattr(session.predictor, "update", update)
+    failed = session.step(START + 0.02, [0.01, 0.01])
+    assert failed.reason == "predictor_error" and "not finite" in failed.detail
+
+
+@pytest.mark.parametrize("start_mode", ["service", "first_sample", "motion"])
+def test_a_refused_first_sample_starts_no_movement(library, monkeypatch, start_mode):
+    session = PredictionSession(library, start_mode=start_mode)
+    stamps, values = movement(n=30)
+    if start_mode == "motion":                                             # rest before the motion
+        session.step(START - 0.2, values[0])
+        session.step(START - 0.1, values[0])
+    _fail_once(session, monkeypatch, ValueError("refused"))
+    refused = session.step(stamps[1], values[1] + 0.5)
+    assert refused.reason == "out_of_range" and not session.in_movement and session.counts["movements"] == 0
+    assert session.step(stamps[2], values[2] + 0.5).started
+    assert session.counts["movements"] == 1
+
+
+def test_finite_extreme_samples_never_raise_and_leave_the_session_predicting(library, each_kernel):
+    session = PredictionSession(library, start_mode="first_sample")
+    assert session.predictor.kernel == each_kernel
+    stamps, values = movement(n=60)
+    for k, (stamp, sample) in enumerate(zip(stamps, values)):
+        if k % 10 == 5:
+            for extreme in ([1e300, 1e300], [-1e300, 1e300], [1e9, -1e9], [1e-300, 0.0]):
+                outcome = session.step(stamp, extreme)
+                assert outcome.status in ("dropped", "published")
+                assert outcome.prediction is None or np.isfinite(outcome.prediction.mean).all()
+                stamp += 1e-4
+            continue
+        outcome = session.step(stamp + 1e-3, sample)
+        assert outcome.status == "published" and np.isfinite(outcome.prediction.mean).all()
+        assert np.isfinite(outcome.prediction.variance).all()
+
+
+def test_a_predictor_that_fails_on_the_library_start_is_refused(library, monkeypatch):
+    from promp_predictor_ros.core import predictors
+
+    def failing(self, phase, y):
+        raise FloatingPointError("overflow")
+
+    monkeypatch.setattr(predictors.LibraryPredictor, "update", failing)
+    with pytest.raises(ValueError, match="fails on the library's start: FloatingPointError: overflow"):
+        PredictionSession(library)
+
+
+def test_a_method_switch_the_movement_cannot_take_is_refused_and_changes_nothing(library, monkeypatch):
+    from promp_predictor_ros.core import predictors
+
+    session = PredictionSession(library)
+    stamps, values = movement(n=10)
+    for stamp, sample in zip(stamps, values):
+        session.step(stamp, sample)
+    before, predictor = dict(session.parameters), session.predictor
+
+    def failing(self, phase, y):
+        raise np.linalg.LinAlgError("singular")
+
+    monkeypatch.setattr(predictors.BaselinePredictor, "update", failing)
+    with pytest.raises(ValueError, match="sample 1 of the movement under way .*LinAlgError: singular"):
+        session.configure(method="baseline")
+    assert session.parameters == before and session.predictor is predictor and session.in_movement
+
+
+# ------------------------------------------------------------------- reloading
+def test_a_library_is_prepared_without_touching_the_session_and_swapped_in_whole(library, tmp_path):
+    session = PredictionSession(library)
+    stamps, values = movement(n=20)
+    for stamp, sample in zip(stamps[:10], values[:10]):
+        session.step(stamp, sample)
+    library.save(tmp_path / "again.npz")
+    counts, predictor = dict(session.counts), session.predictor
+    prepared = session.prepare_library(tmp_path / "again.npz")
+    assert session.library is library and session.predictor is predictor and session.counts == counts
+    assert session.step(stamps[10], values[10]).prediction.n_observations == 11     # the movement goes on
+    session.configure(horizon=17)                                         # changed after preparing: rebuilt
+    session.use_library(prepared)
+    assert session.library is prepared.library and not session.in_movement
+    assert session.predictor.params["horizon"] == 17
+    assert session.step(stamps[12], values[12]).prediction.mean.shape == (17, 2)
+
+
+def test_every_hostile_library_file_is_refused_on_reload_in_one_line(library, tmp_path):
+    from hostile_libraries import build_corpus
+
+    session = PredictionSession(library)
+    for hostile in build_corpus(tmp_path):
+        with pytest.raises(LibraryFormatError) as error:
+            session.prepare_library(hostile.path)
+        message = str(error.value)
+        assert "\n" not in message and hostile.path.name in message and hostile.expected in message, hostile.name
+    assert session.library is library and session.step(START, [0.0, 0.0]).publish
