@@ -1,6 +1,7 @@
 # Defaults of the promp_predictor node, written by `predictor_node --write-params FILE`.
 #   ros2 run promp_predictor_ros predictor_node --ros-args --params-file config/predictor.yaml
-promp_predictor:
+# Keyed /** so that it applies to the node under any name and namespace (-r __node:=..., launch files).
+/**:
   ros__parameters:
     # read-only: library file (.npz or .yaml); a relative path is looked up in the working directory, then in the package's share directory
     library_path: "config/arm_library.npz"

@@ -10,6 +10,7 @@ and their types; run ``predictor_node --help`` for them and the parameters.
 from __future__ import annotations
 
 import argparse
+import difflib
 import gc
 import json
 import math
@@ -64,6 +65,10 @@ DIAGNOSTICS_PERIOD = 1.0
 LISTENER_REFRESH = 0.1
 #: Least seconds between two warnings about dropped samples of one reason.
 WARNING_PERIOD = 2.0
+#: The key of the parameter file the node writes: every node name and namespace.
+PARAMS_FILE_KEY = "/**"
+#: Parameters rclpy itself may be given that this node does not declare.
+IGNORED_OVERRIDE_PREFIXES = ("qos_overrides.", "use_sim_time", "start_type_description_service")
 
 RCLError = rclpy_implementation.RCLError
 #: What rclpy raises for ROS arguments it cannot parse (a bad --params-file, -p, -r ...).
@@ -140,8 +145,13 @@ def resolve_library_path(path: str) -> Path:
 
 
 def _descriptor(spec) -> ParameterDescriptor:
-    """A ParameterDescriptor with the range of a core ParameterSpec."""
-    descriptor = ParameterDescriptor(description=f"{spec.description}; range {spec.range_text()}")
+    """A ParameterDescriptor with the range of a core ParameterSpec.
+
+    A floating-point parameter is typed dynamically, so that ``ros2 param set ... band_sigma 3`` (an
+    INTEGER to ROS) is not refused by rclpy's type check: the session converts and range-checks it.
+    """
+    descriptor = ParameterDescriptor(description=f"{spec.description}; range {spec.range_text()}",
+                                     dynamic_typing=not spec.integer)
     if spec.integer:
         descriptor.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
     else:
@@ -218,10 +228,21 @@ class PredictorNode(Node):
                                                                       read_only=parameter.read_only))
         for name, spec in NUMERIC_PARAMETERS.items():
             self.declare_parameter(name, int(spec.default) if spec.integer else float(spec.default), _descriptor(spec))
+        self._warn_about_undeclared_parameters()
         values = {name: self.get_parameter_or(name).value
                   for name in (*NON_NUMERIC_PARAMETERS, *NUMERIC_PARAMETERS)}
         values["joint_names"] = values["joint_names"] or ()                  # unset: every joint
         return values
+
+    def _warn_about_undeclared_parameters(self) -> None:
+        """Warn of each parameter given for this node (params file, ``-p``) that it does not declare."""
+        declared = [*NON_NUMERIC_PARAMETERS, *NUMERIC_PARAMETERS]
+        for name in sorted(set(self._parameter_overrides) - set(declared)):
+            if name.startswith(IGNORED_OVERRIDE_PREFIXES):
+                continue
+            closest = difflib.get_close_matches(name, declared, n=1)
+            hint = f" (did you mean '{closest[0]}'?)" if closest else ""
+            self.get_logger().warning(f"parameter '{name}' is not a parameter of this node{hint}; it is ignored")
 
     def _check_joint_names(self, library: ProMPLibrary) -> None:
         names = self.session.joint_names
@@ -439,7 +460,8 @@ def params_file_text() -> str:
 
     lines = [f"# Defaults of the {NODE_NAME} node, written by `predictor_node --write-params FILE`.",
              "#   ros2 run promp_predictor_ros predictor_node --ros-args --params-file config/predictor.yaml",
-             f"{NODE_NAME}:", "  ros__parameters:"]
+             "# Keyed /** so that it applies to the node under any name and namespace (-r __node:=..., launch files).",
+             f"{PARAMS_FILE_KEY}:", "  ros__parameters:"]
     for name, parameter in NON_NUMERIC_PARAMETERS.items():
         text = ("read-only: " if parameter.read_only else "") + parameter.description
         if parameter.default is None:

@@ -30,7 +30,7 @@ from promp_predictor_ros import subscription_thread
 from promp_predictor_ros.bagtools import open_bag, read_markers
 from promp_predictor_ros.core import PARAMETERS, ProMPLibrary
 from promp_predictor_ros.messages import TIME_SEC_RANGE, time_message
-from promp_predictor_ros.node import INPUT_QOS, PredictorNode, main, params_file_text
+from promp_predictor_ros.node import INPUT_QOS, PARAMS_FILE_KEY, PredictorNode, main, params_file_text
 from promp_predictor_ros.node_interface import (
     ARRAY_TOPICS,
     DIAGNOSTICS_TOPIC,
@@ -189,7 +189,7 @@ OPEN_LOW = next(spec for spec in NUMERIC_PARAMETERS.values() if spec.low_open an
     ("method", "magic", "library, baseline"),
     ("start_mode", "never", "service"),
     ("library_path", "/elsewhere.npz", "read-only"),
-    ("band_sigma", "wide", "type"),
+    ("band_sigma", "wide", "must be a number"),
     ("input_thread", False, "read-only"),
 ])
 def test_bad_parameter_values_are_refused_with_a_reason_and_the_old_value_stays(harness_factory, name, value, reason):
@@ -201,6 +201,17 @@ def test_bad_parameter_values_are_refused_with_a_reason_and_the_old_value_stays(
     assert reason in result.reason
     assert harness.node.get_parameter(name).value == before
     assert harness.node.session.parameters == session_before
+
+
+def test_floating_point_parameters_take_integers_as_ros2_param_set_sends_them(harness_factory):
+    harness = harness_factory()
+    assert harness.set_parameter("band_sigma", 3).successful                # INTEGER 3, as `ros2 param set` sends
+    assert harness.node.session.parameters["band_sigma"] == 3.0
+    assert isinstance(harness.node.session.parameters["band_sigma"], float)
+    assert harness.set_parameter("approach_decay", 7).successful
+    assert harness.node.session.predictor.params["approach_decay"] == 7.0
+    result = harness.set_parameter("band_sigma", 1000)
+    assert not result.successful and "band_sigma" in result.reason
 
 
 def test_good_parameter_values_apply_live(harness_factory):
@@ -771,7 +782,7 @@ def test_params_file_holds_the_declared_defaults():
     assert text == params_file_text(), (
         "config/predictor.yaml is not the defaults the node declares; regenerate it: "
         ".venv/bin/python -m promp_predictor_ros.node --write-params config/predictor.yaml")
-    values = yaml.safe_load(text)[NODE_NAME]["ros__parameters"]
+    values = yaml.safe_load(text)[PARAMS_FILE_KEY]["ros__parameters"]
     assert {name: values[name] for name in NUMERIC_PARAMETERS} == {n: s.default for n, s in NUMERIC_PARAMETERS.items()}
     assert (values["method"], values["start_mode"], values["input_type"]) == ("library", "service", "joint_state")
 

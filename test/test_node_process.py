@@ -145,6 +145,32 @@ def test_sigterm_stops_a_running_node_cleanly():
     assert process.returncode == 0 and "Traceback" not in output and "error" not in output
 
 
+def test_a_renamed_namespaced_node_takes_the_params_file_and_names_a_misspelled_parameter(tmp_path):
+    """The shipped params file is keyed /**; integers are taken for floating-point parameters."""
+    params = tmp_path / "params.yaml"
+    params.write_text((ROOT / "config" / "predictor.yaml").read_text().replace('method: "library"',
+                                                                              'method: "baseline"')
+                      + "    band_sigmaa: 3\n")
+    process = start_node(MODULE, ["--ros-args", "--params-file", str(params), "-p", f"library_path:={ARM_LIBRARY}",
+                                  "-p", "band_sigma:=3", "-r", "__node:=left_arm_predictor", "-r", "__ns:=/left"],
+                         env=node_environment())
+    try:
+        output = ""
+        deadline = time.monotonic() + TIMEOUT
+        while "3 primitives" not in output and time.monotonic() < deadline:
+            output += process.stdout.readline()
+        process.send_signal(signal.SIGINT)
+        output += finish(process)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == 0, output
+    assert "[left.left_arm_predictor]" in output and "method baseline" in output
+    assert "parameter 'band_sigmaa' is not a parameter of this node (did you mean 'band_sigma'?)" in output
+    assert "Traceback" not in output
+
+
 # ------------------------------------------------------------- hostile samples
 class Peer:
     """An rclpy node of the test process that feeds the node process and listens to its mean and diagnostics."""
