@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from promp_predictor_ros.core import ProMPLibrary, RBFBasis, blend, condition, fit_weights, make_predictor, train_promp
+from promp_predictor_ros.core.library_method.conditioning import MIN_NOISE_RATIO
 from promp_predictor_ros.core.metrics import mahalanobis_error, mean_distance, novelty
 
 #: The library method's tests run with both kernels (numpy and compiled).
@@ -131,6 +132,30 @@ def test_eq2_zero_rows_are_no_observation():
     b = condition(mean, covariance, padded, np.array([[1.0, 2.0, 5, 6, 7]]), np.array([[0.1, 0.2, 1, 1, 1]]))
     np.testing.assert_allclose(a[0], b[0])
     np.testing.assert_allclose(a[1], b[1])
+
+
+def test_eq2_noise_far_below_the_prior_is_raised_to_the_bound_on_the_jitter():
+    """A via-point's variance counts as at least MIN_NOISE_RATIO times the prior's at it: the same posterior
+    as with the noise raised to that, finite and positive semi-definite where the prior is 1e22 times the noise."""
+    rng = np.random.default_rng(5)
+    n_dofs, n_basis, n_rows = 2, 8, 12                          # more via-points than weights: S is singular
+    root = rng.normal(size=(n_dofs, n_basis, n_basis))
+    covariance = 1e12 * (root @ np.swapaxes(root, 1, 2) + 0.1 * np.eye(n_basis))
+    mean = rng.normal(size=(n_dofs, n_basis)) * 1e6
+    rows = RBFBasis(n_basis)(rng.uniform(0, 1, n_rows))
+    values = rng.normal(size=(n_dofs, n_rows))
+    noise = np.full((n_dofs, n_rows), 1e-8)
+    prior_variance = np.einsum("km,dml,kl->dk", rows, covariance, rows)
+    raised = MIN_NOISE_RATIO * prior_variance
+    assert (raised > 1e3 * noise).all()
+    post_mean, post_cov = condition(mean, covariance, rows, values, noise)
+    expected_mean, expected_cov = condition(mean, covariance, rows, values, raised * (1 + 1e-12))
+    np.testing.assert_allclose(post_mean, expected_mean, rtol=0, atol=1e-9 * np.abs(mean).max())
+    np.testing.assert_allclose(post_cov, expected_cov, rtol=0, atol=1e-9 * np.abs(covariance).max())
+    assert np.isfinite(post_mean).all() and np.isfinite(post_cov).all()
+    assert (np.linalg.eigvalsh(post_cov).min(axis=1) >= -1e-9 * np.abs(post_cov).max(axis=(1, 2))).all()
+    # The observed values are met to within the raised noise's standard deviation (and the prior's 1e6 is gone).
+    assert np.abs(np.einsum("km,dm->dk", rows, post_mean) - values).max() < 10 * np.sqrt(raised.max())
 
 
 def test_eq13_14_blend_of_one_primitive_unscaled_is_that_primitive():

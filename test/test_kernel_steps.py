@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from promp_predictor_ros.core import ProMPLibrary
 from promp_predictor_ros.core.library_method import KERNELS, Kernel, LibraryArrays, LibraryState
+from promp_predictor_ros.core.library_method.conditioning import MIN_NOISE_RATIO, blend
 from promp_predictor_ros.core.library_method.update import STEP_NAMES
 from promp_predictor_ros.core.parameters import PARAMETERS, Method, validate_parameters
 
@@ -103,6 +104,15 @@ def test_each_step_agrees_with_its_compiled_twin(step_name, n_dofs, n_primitives
     rng = np.random.default_rng(seed)
     params = validate_parameters(Method.LIBRARY, params)
     arguments = random_arguments(rng, n_dofs, n_primitives, n_basis, horizon, params)
+    assert_twins_agree(step_name, arguments)
+
+
+def assert_twins_agree(step_name, arguments, rtol=1e-7, atol=None):
+    """Run the step's numpy code and its twin on copies of ``arguments``: both write the same finite arrays.
+
+    ``atol`` maps an array's name to its absolute tolerance (default 1e-9 times its largest value, or 1e-9).
+    Returns what the numpy code wrote, by name.
+    """
     written = {}
     for kernel in (Kernel.NUMPY, Kernel.COMPILED):
         step = getattr(KERNELS[kernel], step_name)
@@ -113,8 +123,74 @@ def test_each_step_agrees_with_its_compiled_twin(step_name, n_dofs, n_primitives
     for name, expected in written[Kernel.NUMPY].items():
         actual = written[Kernel.COMPILED][name]
         assert np.isfinite(expected).all(), f"{step_name}: {name} is not finite"
-        np.testing.assert_allclose(actual, expected, rtol=1e-7, atol=1e-9 * max(1.0, np.abs(expected).max()),
+        tolerance = (atol or {}).get(name, 1e-9 * max(1.0, np.abs(expected).max()))
+        np.testing.assert_allclose(actual, expected, rtol=rtol, atol=tolerance,
                                    err_msg=f"{step_name} wrote {name} differently")
+    return written[Kernel.NUMPY]
+
+
+@settings(max_examples=40, deadline=None)
+@given(n_dofs=st.integers(1, 4), n_primitives=st.integers(1, 4), n_basis=st.integers(2, 16),
+       seed=st.integers(0, 2**16), approach_decay=st.floats(80.0, 1000.0))
+def test_eq12_far_past_the_last_center_where_every_approach_coefficient_underflows(n_dofs, n_primitives, n_basis,
+                                                                                  seed, approach_decay):
+    """Issue 11, finding 2: b_m = a_m e^{-r |t_k - c_m|} is 0 at every center for r (t_k - 1) > 745 (t_k > 10.31 at
+    the default r = 80), and d_n was 0 / 0; the weights relative to the nearest center give finite d_n."""
+    rng = np.random.default_rng(seed)
+    params = validate_parameters(Method.LIBRARY, dict(approach_decay=approach_decay))
+    arguments = random_arguments(rng, n_dofs, n_primitives, n_basis, 5, params)
+    arguments["phase"] = rng.uniform(1.0 + 746.0 / approach_decay, 11.0 + 746.0 / approach_decay)
+    assert not np.exp(-approach_decay * np.abs(arguments["phase"] - arguments["model"].centers)).any()
+    written = assert_twins_agree("primitive_contributions", arguments)
+    assert written["contributions"].sum() == pytest.approx(1.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(n_dofs=st.integers(1, 4), n_primitives=st.integers(1, 4), n_basis=st.integers(2, 16),
+       seed=st.integers(0, 2**16), collinear=st.booleans(), magnitude=st.sampled_from([0.0, 1e-300, 1.0, 1e6]))
+def test_eq8_with_singular_information_falls_back_to_the_prior_in_both_twins(n_dofs, n_primitives, n_basis, seed,
+                                                                            collinear, magnitude):
+    """R of the fit worn to 0 (or to denormals) by forgetting, or of collinear rows (a constant primitive):
+    Cramer's rule would give 0 / 0 or a scale of 1e16; both twins add the prior back (fit.py)."""
+    rng = np.random.default_rng(seed)
+    arguments = random_arguments(rng, n_dofs, n_primitives, n_basis, 5, validate_parameters(Method.LIBRARY, {}))
+    value = rng.uniform(-2.0, 2.0, (n_primitives, n_dofs))
+    rows = np.stack([value, np.ones_like(value)], axis=-1) if collinear else np.zeros((n_primitives, n_dofs, 2))
+    arguments["state"].fit_information[:] = magnitude * rows[..., :, None] * rows[..., None, :]
+    arguments["state"].fit_vector[:] = magnitude * rows[..., 0:1] * rows * rng.uniform(0.5, 2.0)
+    arguments["step"] = 0.0                                    # no new rows: R stays singular
+    written = assert_twins_agree("fit_scale_shift", arguments)
+    if not collinear or magnitude == 0.0:                      # nothing informs (u, v): the prior (1, 0)
+        np.testing.assert_allclose(written["scale"], 1.0)
+        np.testing.assert_allclose(written["shift"], 0.0, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(n_dofs=st.integers(1, 4), n_primitives=st.integers(1, 4), n_basis=st.integers(2, 16),
+       seed=st.integers(0, 2**16), scale=st.sampled_from([1e6, 1e9, 1e12]))
+def test_eq15_with_a_blend_far_wider_than_the_noise_both_twins_bound_the_jitter(n_dofs, n_primitives, n_basis, seed,
+                                                                               scale):
+    """Scales u_n of 1e6..1e12 (a fit pulled by samples far outside the library) with the least noise: the
+    noise is raised to MIN_NOISE_RATIO times the prior variance, and the posterior blocks are PSD.
+
+    The posterior is the prior corrected by what the via-points explain, and the bound leaves the innovation
+    a condition number of up to K / MIN_NOISE_RATIO: the twins' rounding differs by a fraction (here 1e-9)
+    of the prior's size, not of the posterior's.
+    """
+    rng = np.random.default_rng(seed)
+    params = validate_parameters(Method.LIBRARY, dict(observation_noise=1e-4, noise_base=1e-4))
+    arguments = random_arguments(rng, n_dofs, n_primitives, n_basis, 5, params)
+    arguments["scale"] = arguments["scale"] * scale
+    model = arguments["model"]
+    blend_mean, blend_covariance = blend(arguments["contributions"], arguments["scale"], arguments["shift"],
+                                         model.means, model.blocks)
+    prior_variance = np.einsum("m,dmk,k->d", arguments["psi"], blend_covariance, arguments["psi"])
+    assert (MIN_NOISE_RATIO * prior_variance > model.observation_variance).all()     # the bound acts at y
+    written = assert_twins_agree("blend_and_condition", arguments,
+                                 atol={"weight_mean": 1e-9 * np.abs(blend_mean).max(),
+                                       "weight_covariance": 1e-9 * np.abs(blend_covariance).max()})
+    blocks = written["weight_covariance"]
+    assert (np.linalg.eigvalsh(blocks).min(axis=1) >= -1e-9 * np.abs(blocks).max(axis=(1, 2))).all()
 
 
 def test_step_arguments_are_the_ones_the_steps_take():

@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from promp_predictor_ros.core import PARAMETERS, ProMPLibrary, make_predictor, parameter_defaults
+from promp_predictor_ros.core.predictors import OutOfRangeError
 
 #: The library method's tests run with both kernels (numpy and compiled).
 pytestmark = pytest.mark.usefixtures("each_kernel")
@@ -89,18 +90,31 @@ def test_covariances_stay_symmetric_psd_over_ten_thousand_updates():
                 assert np.all(prediction.variance > 0) and np.all(np.isfinite(prediction.mean))
 
 
-finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
+finite = st.floats(allow_nan=False, allow_infinity=False)
+MAX_DEVIATION = next(spec for spec in PARAMETERS["library"] if spec.name == "max_deviation")
 
 
 @settings(max_examples=40, deadline=None)
 @given(method=st.sampled_from(["library", "baseline"]),
+       max_deviation=st.sampled_from([MAX_DEVIATION.low, MAX_DEVIATION.default, MAX_DEVIATION.high]),
        steps=st.lists(st.tuples(st.floats(min_value=0.0, max_value=0.2), finite, finite), min_size=1, max_size=25))
-def test_no_nan_and_nonnegative_variance_for_any_finite_input(method, steps):
-    predictor = make_predictor(method, LIBRARY)
+def test_no_nan_and_nonnegative_variance_for_any_finite_input(method, max_deviation, steps):
+    """Any finite sample is either refused as beyond max_deviation (and changes nothing) or predicted from."""
+    predictor = make_predictor(method, LIBRARY, max_deviation=max_deviation)
+    trajectories = np.einsum("tm,ndm->ntd", LIBRARY.basis(np.linspace(0, 1, 201)), LIBRARY.stacked_means())
+    lowest, highest = trajectories.min(axis=(0, 1)), trajectories.max(axis=(0, 1))
+    margin = max_deviation * (highest - lowest)
     phase = 0.0
     for step, a, b in steps:
         phase += step
-        prediction = predictor.update(phase, [a, b])
+        y = np.array([a, b])
+        if ((y < lowest - margin) | (y > highest + margin)).any():
+            n_observations = predictor.n_observations
+            with pytest.raises(OutOfRangeError, match="more than max_deviation"):
+                predictor.update(phase, y)
+            assert predictor.n_observations == n_observations
+            continue
+        prediction = predictor.update(phase, y)
         assert np.all(np.isfinite(prediction.mean)) and np.all(np.isfinite(prediction.variance))
         assert np.all(prediction.variance >= 0)
         assert np.isfinite(prediction.contributions).all() and prediction.contributions.sum() == pytest.approx(1)
@@ -114,5 +128,5 @@ def test_no_nan_and_nonnegative_variance_for_any_finite_input(method, steps):
 def test_any_valid_parameters_give_finite_predictions(params):
     predictor = make_predictor("library", LIBRARY, **params)
     for phase in np.linspace(0, 0.8, 30):
-        prediction = predictor.update(phase, [np.sin(3 * phase), np.cos(3 * phase)])
+        prediction = predictor.update(phase, [0.5 * np.sin(3 * phase), 0.5 * np.cos(3 * phase)])   # inside the library
     assert np.all(np.isfinite(prediction.mean)) and np.all(prediction.variance >= 0)

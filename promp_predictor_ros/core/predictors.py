@@ -14,13 +14,31 @@ import numpy as np
 
 from .basis import RBFBasis
 from .library import ProMPLibrary
-from .library_method import KERNEL_VARIABLE, KERNELS, Kernel, LibraryArrays, resolve_kernel
+from .library_method import (
+    KERNEL_VARIABLE,
+    KERNELS,
+    Kernel,
+    LibraryArrays,
+    LibraryOutput,
+    LibraryState,
+    resolve_kernel,
+)
 from .library_method.conditioning import blend, condition
 from .library_method.horizon import horizon_distribution
 from .parameters import PARAMETERS, Method, validate_parameters
 
 __all__ = ["Prediction", "LibraryPredictor", "BaselinePredictor", "PREDICTORS", "make_predictor",
-           "parameter_defaults", "blend", "condition", "resolve_kernel", "Kernel", "KERNEL_VARIABLE"]
+           "parameter_defaults", "blend", "condition", "resolve_kernel", "Kernel", "KERNEL_VARIABLE",
+           "OutOfRangeError", "PHASE_LIMIT", "value_range"]
+
+
+#: Largest magnitude of a phase the predictors take (a movement's phase is about [0, 1]).
+PHASE_LIMIT = 1e6
+
+
+class OutOfRangeError(ValueError):
+    """A sample beyond the plausibility bound ``max_deviation``: refused, and the predictor is unchanged."""
+
 
 @dataclass
 class Prediction:
@@ -76,8 +94,23 @@ class Prediction:
         return mean, variance + self.observation_variance
 
 
+def value_range(library: ProMPLibrary) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest value (each (D,)) of each DoF over the primitives' mean trajectories.
+
+    Their difference is the range :meth:`ProMPLibrary.data_scale` measures (on the same phase grid).
+    """
+    psi = library.basis(np.linspace(0.0, 1.0, 201))
+    trajectories = np.einsum("tm,ndm->ntd", psi, library.stacked_means())
+    return trajectories.min(axis=(0, 1)), trajectories.max(axis=(0, 1))
+
+
 class _OnlinePredictor:
-    """What both predictors share: parameters, input checks and the horizon grid."""
+    """What both predictors share: parameters, input checks and the horizon grid.
+
+    A sample is checked before anything changes, and an update either succeeds
+    or leaves the predictor exactly as it was (its state, ``last_phase`` and
+    ``n_observations``): a refused sample or a failed update changes nothing.
+    """
 
     method: Method
 
@@ -88,6 +121,7 @@ class _OnlinePredictor:
         self.basis = library.basis
         self.params = validate_parameters(self.method, params)
         self._scale = library.data_scale()
+        self._value_range = value_range(library)
         self._means = library.stacked_means()                      # (N, D, M)
         self._apply_parameters()
         self.reset()
@@ -108,6 +142,10 @@ class _OnlinePredictor:
         self.horizon_phase = np.linspace(0.0, 1.0, self.params["horizon"])
         self._horizon_basis = self.basis(self.horizon_phase)      # (T, M)
         self._observation_variance = (self.params["observation_noise"] * self._scale) ** 2
+        # The plausibility bound: the library's values widened by max_deviation ranges on either side
+        margin = self.params["max_deviation"] * self._scale
+        lowest, highest = self._value_range
+        self._lowest_sample, self._highest_sample = lowest - margin, highest + margin
 
     def _check_sample(self, phase, y) -> tuple[float, np.ndarray]:
         try:
@@ -116,16 +154,29 @@ class _OnlinePredictor:
             raise ValueError(f"phase must be a number, got {phase!r}") from None
         if not math.isfinite(phase):
             raise ValueError(f"phase must be finite, got {phase}")
+        if abs(phase) > PHASE_LIMIT:
+            raise ValueError(f"phase must be within +-{PHASE_LIMIT:g}, got {phase:g}")
         y = np.asarray(y, dtype=float).reshape(-1)
         if y.shape != (self.n_dofs,):
             raise ValueError(f"observation has {y.size} values, the library has {self.n_dofs} DoFs "
                              f"({', '.join(self.library.dof_names)})")
-        if not np.isfinite(y).all():
-            raise ValueError(f"observation contains NaN or Inf: {y.tolist()}")
+        if not ((y >= self._lowest_sample) & (y <= self._highest_sample)).all():   # also False for NaN
+            if not np.isfinite(y).all():
+                raise ValueError(f"observation contains NaN or Inf: {y.tolist()}")
+            raise self._out_of_range(y)
         if self.last_phase is not None and phase < self.last_phase:
             raise ValueError(f"phase went backwards: {phase:.6g} after {self.last_phase:.6g} "
                              "(call reset() to start a new movement)")
         return phase, y
+
+    def _out_of_range(self, y) -> OutOfRangeError:
+        d = int(np.flatnonzero((y < self._lowest_sample) | (y > self._highest_sample))[0])
+        lowest, highest = (bound[d] for bound in self._value_range)
+        return OutOfRangeError(
+            f"observation of DoF {d} ({self.library.dof_names[d]!r}) is {y[d]:.6g}, more than max_deviation="
+            f"{self.params['max_deviation']:g} ranges ({self._scale[d]:.6g}) outside the library's values "
+            f"[{lowest:.6g}, {highest:.6g}] of that DoF: the bound is "
+            f"[{self._lowest_sample[d]:.6g}, {self._highest_sample[d]:.6g}]")
 
     def _horizon(self, weight_mean, weight_blocks) -> tuple[np.ndarray, np.ndarray]:
         """Mean and variance (each (T, D)) on the horizon grid of the weight distribution."""
@@ -187,7 +238,10 @@ class LibraryPredictor(_OnlinePredictor):
         self._arrays = LibraryArrays(library)
         super().__init__(library, **params)
         if self.kernel == Kernel.COMPILED:                        # compile, or load from numba's cache, now
-            self._run_update(0.0, 0.0, np.zeros(self.n_dofs))
+            try:
+                self._run_update(0.0, 0.0, np.zeros(self.n_dofs))
+            except (ArithmeticError, np.linalg.LinAlgError):
+                pass         # compiled all the same: the library's numbers fail an update, and each will say so
             self.reset()
 
     def _apply_parameters(self) -> None:
@@ -200,28 +254,46 @@ class LibraryPredictor(_OnlinePredictor):
         """Forget the movement so far: the next update starts a new one."""
         self.last_phase = None
         self.n_observations = 0
-        self._state = self._arrays.new_state()
-        self._state_fields = tuple(self._state)
+        # The movement's state, and a second one that each update writes and that becomes the state
+        # only when the update succeeds.
+        self._state_fields = tuple(self._arrays.new_state())
+        self._next_state_fields = tuple(self._arrays.new_state())
+
+    @property
+    def state(self) -> LibraryState:
+        """A copy of the movement's state (the RLS of Eq. 5, the confidence sums of Eq. 6, the fit of Eq. 8)."""
+        return LibraryState(*(array.copy() for array in self._state_fields))
 
     @property
     def target_weights(self) -> np.ndarray:
         """The online estimate w-hat of the observed trajectory's weights (Eq. 5), shape (D, M)."""
-        return self._state.target_weights.copy()
+        return LibraryState(*self._state_fields).target_weights.copy()
 
     def update(self, phase, y) -> Prediction:
-        """Feed one observation ``y`` (D,) at ``phase`` and return the new prediction."""
+        """Feed one observation ``y`` (D,) at ``phase`` and return the new prediction.
+
+        Raises ValueError for a sample it refuses (:class:`OutOfRangeError` beyond ``max_deviation``),
+        FloatingPointError if the update gives non-finite values, and LinAlgError (a ValueError) if the
+        library's covariances are not positive semi-definite; whatever it raises, nothing changes.
+        """
         phase, y = self._check_sample(phase, y)
         step = 0.0 if self.last_phase is None else phase - self.last_phase
+        output = self._run_update(phase, step, y)
         self.last_phase = phase
         self.n_observations += 1
-        return self._run_update(phase, step, y)
-
-    def _run_update(self, phase, step, y) -> Prediction:
-        output = self._arrays.new_output(len(self.horizon_phase))
-        self._kernel.update_from_fields(self._model_fields, self._settings_fields, self._state_fields,
-                                        tuple(output), phase, step, y)
         return self._prediction(output.horizon_mean, output.horizon_variance, output.weight_mean,
                                 output.weight_covariance, output.contributions, output.scale, output.shift, None)
+
+    def _run_update(self, phase, step, y) -> LibraryOutput:
+        """The kernel's update of a copy of the state; the copy becomes the state if every output is finite."""
+        output = self._arrays.new_output(len(self.horizon_phase))
+        finite = self._kernel.update_from_fields(self._model_fields, self._settings_fields, self._state_fields,
+                                                 self._next_state_fields, tuple(output), phase, step, y)
+        if not finite:
+            raise FloatingPointError(f"the update at phase {phase:.6g} gave non-finite values; the sample "
+                                     "is dropped and the predictor is unchanged")
+        self._state_fields, self._next_state_fields = self._next_state_fields, self._state_fields
+        return output
 
 
 class BaselinePredictor(_OnlinePredictor):
@@ -234,14 +306,25 @@ class BaselinePredictor(_OnlinePredictor):
     the full D*M weight covariance. Eq. 2 is applied in its information form,
     the same posterior as stacking every observation as a via-point in the
     gain form, so its cost grows with the number of samples as the original's.
+
+    A library trained from few demonstrations, or read from a file, can have a
+    Sigma_w so nearly singular that its computed inverse is not positive
+    definite. Where Sigma_w, with each DoF's weights in units of the DoF's range,
+    has eigenvalues below ``MIN_EIGENVALUE_RATIO`` of its largest, Sigma_w^-1 is
+    taken from its eigendecomposition with those raised to that bound (for any
+    other, the plain inverse): every precision is then positive definite with a
+    bounded condition number in those units, and the posterior covariance
+    (L L^T)^-1 is positive semi-definite by construction.
     """
 
     method = Method.BASELINE
     #: The baseline has only its numpy code (its cost is the point of the comparison).
     kernel = Kernel.NUMPY
+    #: Eigenvalues of each primitive's scaled Sigma_w below this fraction of its largest are raised to it.
+    MIN_EIGENVALUE_RATIO = 1e-12
 
     def __init__(self, library: ProMPLibrary, **params):
-        self._precisions = np.linalg.inv(library.stacked_covariances())   # Sigma_w^-1 per primitive
+        self._precisions = _bounded_precisions(library, self.MIN_EIGENVALUE_RATIO)   # Sigma_w^-1 per primitive
         self._blocks = library.stacked_block_covariances()
         super().__init__(library, **params)
 
@@ -253,15 +336,18 @@ class BaselinePredictor(_OnlinePredictor):
         self._values = np.empty((64, self.n_dofs))
 
     def update(self, phase, y) -> Prediction:
-        """Feed one observation ``y`` (D,) at ``phase`` and return the new prediction."""
+        """Feed one observation ``y`` (D,) at ``phase`` and return the new prediction.
+
+        Raises ValueError for a sample it refuses (:class:`OutOfRangeError` beyond ``max_deviation``)
+        and FloatingPointError if the update gives non-finite values; either way nothing changes.
+        """
         phase, y = self._check_sample(phase, y)
         k = self.n_observations
-        if k == len(self._phases):
+        if k == len(self._phases):                  # more room; the observations so far stay as they are
             self._phases = np.concatenate([self._phases, np.empty(k)])
             self._values = np.concatenate([self._values, np.empty((k, self.n_dofs))])
+        # Written past the movement's observations, which count it only once the update has succeeded
         self._phases[k], self._values[k] = phase, y
-        self.last_phase = phase
-        self.n_observations = k + 1
         phases, values = self._phases[:k + 1], self._values[:k + 1]
         psi = self.basis(phases)                                     # (k, M)
 
@@ -281,15 +367,37 @@ class BaselinePredictor(_OnlinePredictor):
             block = slice(d * n_basis, (d + 1) * n_basis)
             precision[block, block] += gram / self._observation_variance[d]
             information[block] += psi.T @ values[:, d] / self._observation_variance[d]
-        factor = np.linalg.cholesky(precision)
-        covariance = _cholesky_inverse(factor)
+        covariance = _cholesky_inverse(np.linalg.cholesky(precision))
         weight_mean = (covariance @ information).reshape(n_dofs, n_basis)
         blocks = covariance.reshape(n_dofs, n_basis, n_dofs, n_basis)[np.arange(n_dofs), :, np.arange(n_dofs), :]
+        horizon_mean, horizon_variance = self._horizon(weight_mean, blocks)
+        if not (np.isfinite(horizon_mean).all() and np.isfinite(horizon_variance).all()
+                and np.isfinite(blocks).all()):
+            raise FloatingPointError(f"the update at phase {phase:.6g} gave non-finite values; the sample "
+                                     "is dropped and the predictor is unchanged")
+        self.last_phase = phase
+        self.n_observations = k + 1
         n_prims = len(self.library)
         contributions = np.zeros(n_prims)
         contributions[chosen] = 1.0
-        return self._prediction(*self._horizon(weight_mean, blocks), weight_mean, blocks, contributions,
+        return self._prediction(horizon_mean, horizon_variance, weight_mean, blocks, contributions,
                                 np.ones((n_prims, n_dofs)), np.zeros((n_prims, n_dofs)), chosen)
+
+
+def _bounded_precisions(library: ProMPLibrary, ratio: float) -> np.ndarray:
+    """Sigma_w^-1 of every primitive (N, D*M, D*M), its eigenvalues bounded as the baseline's docstring says."""
+    unit = np.repeat(library.data_scale(), library.basis.n_basis)           # each weight's DoF range
+    precisions = []
+    for primitive in library.primitives:
+        eigenvalues, vectors = np.linalg.eigh(primitive.covariance / np.outer(unit, unit))
+        if not eigenvalues[-1] > 0:
+            raise ValueError(f"primitive {primitive.name!r}: the weight covariance has no positive eigenvalue")
+        if eigenvalues[0] >= ratio * eigenvalues[-1]:
+            precisions.append(np.linalg.inv(primitive.covariance))
+        else:
+            floored = np.maximum(eigenvalues, ratio * eigenvalues[-1])
+            precisions.append(((vectors / floored) @ vectors.T) / np.outer(unit, unit))
+    return np.stack(precisions)
 
 
 def _cholesky_inverse(factor):

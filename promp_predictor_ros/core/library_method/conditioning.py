@@ -10,6 +10,16 @@ The compiled twin forms the rows at the centers from the precomputed
 Psi_c Sigma_n and Psi_c Sigma_n Psi_c^T, whose blends are sums over the
 primitives, and solves with a forward substitution; the numpy one inverts the
 Cholesky factors of the innovations with LAPACK's dtrtri. Both are exact.
+
+Both bound the jitter that keeps the solve safe the same way: a via-point's
+variance is at least MIN_NOISE_RATIO times the prior's variance Psi Sigma Psi^T
+at that point. This never acts on the noise of Eq. 15 for ordinary input; it
+acts where the blend is many orders of magnitude wider than the noise (a fit
+scaled by a sample far outside the library), and there bounds the condition
+number of the innovation S, scaled to a unit diagonal, by K / MIN_NOISE_RATIO,
+so that its Cholesky factorization cannot fail for a positive semi-definite
+prior. Should it fail nonetheless (a library whose covariances are not positive
+semi-definite), the update raises LinAlgError and the predictor is unchanged.
 """
 
 from __future__ import annotations
@@ -19,6 +29,9 @@ from scipy.linalg import lapack
 
 from .contributions import reached_centers
 from .twins import compiled_twin
+
+#: A via-point's variance is at least this fraction of the prior's variance at it (see the module's docstring).
+MIN_NOISE_RATIO = 1e-10
 
 
 def blend(contributions, scale, shift, means, blocks):
@@ -72,11 +85,13 @@ def condition(mean, covariance, rows, values, noise):
     K = Sigma Psi^T (Sigma_y + Psi Sigma Psi^T)^-1, mu' = mu + K (y - Psi mu),
     Sigma' = Sigma - K Psi Sigma, computed with the Cholesky factor L of the
     innovation S = Sigma_y + Psi Sigma Psi^T (S is positive definite: Sigma_y is).
+    Sigma_y is taken at least MIN_NOISE_RATIO diag(Psi Sigma Psi^T).
     """
     cross = rows @ covariance                                      # Psi Sigma, (D, K, M)
     # S = Sigma_y + Psi Sigma Psi^T
     innovation = cross @ rows.T
-    innovation.reshape(len(innovation), -1)[:, ::len(rows) + 1] += noise
+    diagonal = innovation.reshape(len(innovation), -1)[:, ::len(rows) + 1]      # a view of diag(S)
+    diagonal += np.maximum(noise, MIN_NOISE_RATIO * diagonal)
     # S = L L^T; A = L^-1 Psi Sigma and a = L^-1 (y - Psi mu)
     inverse_factor = _inverse_cholesky_factors(innovation)
     whitened = inverse_factor @ cross                              # A, (D, K, M)
@@ -168,10 +183,12 @@ def blend_and_condition_compiled(model, settings, phase, psi, y, target_values, 
             for k in range(n_basis):
                 total += cross[i, k] * psi[k]
             innovation[i, n_past] = innovation[n_past, i] = total
-        # S = Psi Sigma_f Psi^T + Sigma_y: r1 e^{r2 (t_k - c_m)} at the centers, Sigma_y at y
+        # S = Psi Sigma_f Psi^T + Sigma_y: r1 e^{r2 (t_k - c_m)} at the centers, Sigma_y at y, each at least
+        # MIN_NOISE_RATIO times the prior variance Psi Sigma_f Psi^T at its point
         for i in range(n_past):
-            innovation[i, i] += model.noise_base_variance[d] * np.exp(noise_growth[i])
-        innovation[n_past, n_past] += model.observation_variance[d]
+            innovation[i, i] += max(model.noise_base_variance[d] * np.exp(noise_growth[i]),
+                                    MIN_NOISE_RATIO * innovation[i, i])
+        innovation[n_past, n_past] += max(model.observation_variance[d], MIN_NOISE_RATIO * innovation[n_past, n_past])
         # y - Psi mu_f
         for i in range(n_past):
             total = 0.0
@@ -220,7 +237,8 @@ def cholesky_factor(matrix, factor):
         for k in range(j):
             total -= factor[j, k] * factor[j, k]
         if not total > 0.0:
-            raise np.linalg.LinAlgError("the innovation matrix of Eq. 15 is not positive definite")
+            raise np.linalg.LinAlgError("the innovation matrix of Eq. 15 is not positive definite (are the "
+                                        "library's covariances positive semi-definite?)")
         pivot = np.sqrt(total)
         factor[j, j] = pivot
         for i in range(j + 1, size):

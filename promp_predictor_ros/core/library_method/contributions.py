@@ -7,6 +7,11 @@ primitives at each center, and Eq. 12 sums it over the centers already reached
 (c_m <= t_k; ahead of t_k w-hat is the RLS extrapolation towards w_0 = 0, not
 an observation), weighted by the approach coefficients. For D > 1 the
 log-likelihoods of the DoFs add.
+
+The normalization of Eq. 12 cancels any factor common to the approach
+coefficients b_m = a_m e^{-r |t_k - c_m|}, so they are taken relative to the
+nearest center summed over, e^{-r (|t_k - c_m| - min_j |t_k - c_j|)}: far past
+the last center (r |t_k - c_m| > 745) b_m itself underflows to 0 at every center.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import numpy as np
 from .twins import compiled_twin
 
 
-def primitive_contributions(model, settings, state, phase, approach, scale, shift, target_values, contributions):
+def primitive_contributions(model, settings, state, phase, scale, shift, target_values, contributions):
     """Write Psi(c_m) w-hat (D, M) into ``target_values`` and d_n (N,) into ``contributions``."""
     target_values[:] = state.target_weights @ model.center_basis.T
     # Eq. 9 at the centers: u_n Psi(c_m) mu_n + v_n; Eq. 11: u_n^2 Psi(c_m) Sigma_n Psi(c_m)^T + sigma_w-hat^2
@@ -36,18 +41,23 @@ def primitive_contributions(model, settings, state, phase, approach, scale, shif
     log_posterior -= log_posterior.max(axis=0, keepdims=True)
     posterior = np.exp(log_posterior)
     posterior /= posterior.sum(axis=0, keepdims=True)              # (N, M)
-    # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n
-    past = model.centers <= phase
-    contributions[:] = posterior @ (approach * past if past.any() else approach)
+    # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n (every center before the first)
+    summed = model.centers <= phase
+    if not summed.any():
+        summed[:] = True
+    distance = np.abs(phase - model.centers)
+    # b_m e^{r min_j |t_k - c_j|} sum_j sum_k Psi_j(t_k) = sum_k Psi_m(t_k) e^{-r (|t_k - c_m| - min_j |t_k - c_j|)},
+    # the minimum over the centers summed
+    evidence = state.confidence_sum * np.exp(-settings.approach_decay * (distance - distance[summed].min()))
+    contributions[:] = posterior @ (evidence * summed)
     contributions /= contributions.sum()
 
 
 @compiled_twin
-def primitive_contributions_compiled(model, settings, state, phase, approach, scale, shift, target_values,
-                                     contributions):
+def primitive_contributions_compiled(model, settings, state, phase, scale, shift, target_values, contributions):
     """Write Psi(c_m) w-hat (D, M) into ``target_values`` and d_n (N,) into ``contributions``."""
     n_prims, n_dofs = scale.shape
-    n_basis = approach.size
+    n_basis = model.centers.size
     target_values[:, :] = state.target_weights @ model.center_basis.T
     log_posterior = np.zeros((n_prims, n_basis))
     for n in range(n_prims):
@@ -68,11 +78,18 @@ def primitive_contributions_compiled(model, settings, state, phase, approach, sc
         column = log_posterior[:, m]
         column = np.exp(column - column.max())
         log_posterior[:, m] = column / column.sum()                 # now the posterior, (N, M)
-    # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n (the centers are sorted)
-    n_past = reached_centers(model.centers, phase)
-    evidence = approach.copy()
-    if n_past > 0:
-        evidence[n_past:] = 0.0
+    # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n (every center before the first;
+    # the centers are sorted)
+    n_summed = reached_centers(model.centers, phase)
+    if n_summed == 0:
+        n_summed = n_basis
+    nearest = np.abs(phase - model.centers[:n_summed]).min()
+    # b_m e^{r min_j |t_k - c_j|} sum_j sum_k Psi_j(t_k) = sum_k Psi_m(t_k) e^{-r (|t_k - c_m| - min_j |t_k - c_j|)},
+    # the minimum over the centers summed
+    evidence = np.zeros(n_basis)
+    for m in range(n_summed):
+        evidence[m] = state.confidence_sum[m] * np.exp(-settings.approach_decay * (abs(phase - model.centers[m])
+                                                                                   - nearest))
     contributions[:] = log_posterior @ evidence
     contributions /= contributions.sum()
 

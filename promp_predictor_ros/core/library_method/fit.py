@@ -7,6 +7,14 @@ h2 (u - scale_penalty_target), the soft constraint on u. Each sample adds its
 rows weighted by the phase it covers, after forgetting the old ones per
 ``phase_unit`` of phase. h2 is multiplied by the DoF's range, so that a unit
 of scale costs as much as a range of value.
+
+Where R has become numerically singular, det R <= SINGULAR_FIT R_uu R_vv
+(forgetting has worn away every row that informs v, as with ``continuity_weight``
+0 far past the last center, or the rows are collinear, as for a constant
+primitive with a negligible ``scale_penalty``), (u, v) is solved with the
+fit's prior added back at FIT_PRIOR_FLOOR of the information it is added to:
+theta_0 = (1, 0) with information lambda diag(range^2, 1),
+lambda = FIT_PRIOR_FLOOR (1 + R_uu / range^2 + R_vv). The state keeps R as it is.
 """
 
 from __future__ import annotations
@@ -14,6 +22,11 @@ from __future__ import annotations
 import numpy as np
 
 from .twins import compiled_twin
+
+#: R of the fit is singular where det R <= SINGULAR_FIT R_uu R_vv (where 1 - rho^2 of its two rows is).
+SINGULAR_FIT = 1e-12
+#: Weight of the prior added back to a singular R, relative to R's own (see the module's docstring).
+FIT_PRIOR_FLOOR = 1e-9
 
 
 def fit_scale_shift(model, settings, state, psi, approach, step, y, scale, shift):
@@ -41,9 +54,18 @@ def fit_scale_shift(model, settings, state, psi, approach, step, y, scale, shift
     # (u, v) = R^-1 q, by Cramer's rule
     information, vector = state.fit_information, state.fit_vector
     a, b, c, d = information[..., 0, 0], information[..., 0, 1], information[..., 1, 0], information[..., 1, 1]
+    scale_vector, shift_vector = vector[..., 0], vector[..., 1]
     determinant = a * d - b * c
-    scale[:] = (d * vector[..., 0] - b * vector[..., 1]) / determinant
-    shift[:] = (a * vector[..., 1] - c * vector[..., 0]) / determinant
+    singular = ~(determinant > SINGULAR_FIT * a * d)
+    if singular.any():
+        # The prior theta_0 = (1, 0) with information lambda diag(range^2, 1) where R is singular
+        squared_range = model.data_scale ** 2
+        floor = np.where(singular, FIT_PRIOR_FLOOR * (1.0 + a / squared_range + d), 0.0)
+        a, d = a + floor * squared_range, d + floor
+        scale_vector = scale_vector + floor * squared_range
+        determinant = a * d - b * c
+    scale[:] = (d * scale_vector - b * shift_vector) / determinant
+    shift[:] = (a * shift_vector - c * scale_vector) / determinant
 
 
 @compiled_twin
@@ -81,6 +103,15 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, step, y, sca
                 products + continuity * y[d] + h2 * settings.scale_penalty_target)
             vector[1] = fit_forgetting * vector[1] + weight * (target_sum + h1 * y[d])
             # (u, v) = R^-1 q, by Cramer's rule
-            determinant = information[0, 0] * information[1, 1] - information[0, 1] * information[1, 0]
-            scale[n, d] = (information[1, 1] * vector[0] - information[0, 1] * vector[1]) / determinant
-            shift[n, d] = (information[0, 0] * vector[1] - information[1, 0] * vector[0]) / determinant
+            a, b, c, e = information[0, 0], information[0, 1], information[1, 0], information[1, 1]
+            scale_vector, shift_vector = vector[0], vector[1]
+            determinant = a * e - b * c
+            if not determinant > SINGULAR_FIT * a * e:
+                # The prior theta_0 = (1, 0) with information lambda diag(range^2, 1) where R is singular
+                squared_range = model.data_scale[d] ** 2
+                floor = FIT_PRIOR_FLOOR * (1.0 + a / squared_range + e)
+                a, e = a + floor * squared_range, e + floor
+                scale_vector += floor * squared_range
+                determinant = a * e - b * c
+            scale[n, d] = (e * scale_vector - b * shift_vector) / determinant
+            shift[n, d] = (a * shift_vector - c * scale_vector) / determinant

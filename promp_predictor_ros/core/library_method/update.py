@@ -35,21 +35,32 @@ def library_update(model, settings, state, output, phase, step, y):
     rls_update(model, settings, state, psi, step, y)                                       # Eq. 5
     approach_coefficients(model, settings, state, psi, phase, approach)                    # Eqs. 6-7
     fit_scale_shift(model, settings, state, psi, approach, step, y, output.scale, output.shift)      # Eq. 8
-    primitive_contributions(model, settings, state, phase, approach, output.scale, output.shift,   # Eqs. 9-12
-                            target_values, output.contributions)
+    primitive_contributions(model, settings, state, phase, output.scale, output.shift, target_values,  # Eqs. 9-12
+                            output.contributions)
     blend_and_condition(model, settings, phase, psi, y, target_values, output.contributions,      # Eqs. 13-15
                         output.scale, output.shift, output.weight_mean, output.weight_covariance)
     horizon(model, output.weight_mean, output.weight_covariance, output.horizon_mean, output.horizon_variance)
 
 
-def update_from_fields(model, settings, state, output, phase, step, y):
-    """:func:`library_update` on the records given as plain tuples of their fields.
+def update_from_fields(model, settings, state, next_state, output, phase, step, y):
+    """:func:`library_update` of a copy of ``state`` written into ``next_state``, on the records as tuples.
 
-    numba checks the types of a plain tuple of arrays at the call several times
+    ``state`` is only read, so a caller whose update fails (raises, or returns
+    False: an output is not finite) still has the state from before it. numba
+    checks the types of a plain tuple of arrays at the call several times
     faster than those of a named tuple, so the predictor calls this.
     """
-    library_update(LibraryModel(*model), LibrarySettings(*settings), LibraryState(*state), LibraryOutput(*output),
-                   phase, step, y)
+    state, next_state, output = LibraryState(*state), LibraryState(*next_state), LibraryOutput(*output)
+    next_state.rls_covariance[...] = state.rls_covariance
+    next_state.target_weights[...] = state.target_weights
+    next_state.confidence_sum[...] = state.confidence_sum
+    next_state.fit_information[...] = state.fit_information
+    next_state.fit_vector[...] = state.fit_vector
+    library_update(LibraryModel(*model), LibrarySettings(*settings), next_state, output, phase, step, y)
+    return (np.isfinite(output.horizon_mean).all() and np.isfinite(output.horizon_variance).all()
+            and np.isfinite(output.weight_mean).all() and np.isfinite(output.weight_covariance).all()
+            and np.isfinite(output.contributions).all() and np.isfinite(output.scale).all()
+            and np.isfinite(output.shift).all())
 
 
 def bound_to(function, name, **functions):
