@@ -44,8 +44,9 @@ def assert_same_predictions(numpy_prediction, compiled_prediction, where):
 def test_compiled_kernel_gives_the_numpy_predictions(n_dofs, n_primitives, n_basis, seed, n_samples, horizon,
                                                      forgetting_factor, noise_growth, continuity_weight, offset):
     library = make_library(n_dofs, n_primitives, n_basis, seed)
+    # The offset takes samples many library ranges away (with M = 2 a mean trajectory hardly moves).
     params = dict(horizon=horizon, forgetting_factor=forgetting_factor, noise_growth=noise_growth,
-                  continuity_weight=continuity_weight)
+                  continuity_weight=continuity_weight, max_deviation=1e9)
     reference = make_predictor("library", library, kernel="numpy", **params)
     compiled = make_predictor("library", library, kernel="compiled", **params)
     assert (reference.kernel, compiled.kernel) == ("numpy", "compiled")

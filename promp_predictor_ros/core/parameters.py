@@ -63,8 +63,8 @@ _COMMON = (
     ParameterSpec("horizon", 100, 2, 100000,
                   "number of phases in [0, 1] at which the prediction is returned", integer=True),
     ParameterSpec("max_deviation", 10.0, 0.0, 1e9,
-                  "plausibility bound: a sample farther than this many of a DoF's ranges outside the "
-                  "library's values of that DoF is refused (ValueError) and changes nothing"),
+                  "plausibility bound: a sample more than this many of a DoF's ranges outside the library's "
+                  "values of that DoF is refused and changes nothing"),
 )
 
 _LIBRARY = (
