@@ -57,4 +57,4 @@ promp_predictor:
     # number of phases in [0, 1] at which the prediction is returned; range [2, 100000]
     horizon: 100
     # plausibility bound: a sample more than this many of a DoF's ranges outside the library's values of that DoF is refused and changes nothing; range [0, 1e+09]
-    max_deviation: 10.0
+    max_deviation: 1000.0

@@ -17,7 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from promp_predictor_ros.core import PARAMETERS, ProMP, ProMPLibrary, RBFBasis, make_predictor
-from promp_predictor_ros.core.library_method import KERNELS, Kernel, LibraryArrays, LibraryState
+from promp_predictor_ros.core.library_method import KERNELS, Kernel, LibraryArrays, LibraryModel, LibraryState
 from promp_predictor_ros.core.parameters import Method, validate_parameters
 from promp_predictor_ros.core.predictors import PHASE_LIMIT, OutOfRangeError
 from promp_predictor_ros.session import NUMERIC_PARAMETERS
@@ -196,17 +196,17 @@ def test_baseline_stays_sane_over_a_stream_with_spikes(params):
 def test_refusal_names_the_dof_and_the_bound_and_configure_moves_the_bound(method, kernel):
     library = small_library(n_dofs=3)
     predictor = predictor_for(method, kernel, library)
-    lowest, highest = plausible_interval(library, 10.0)
+    lowest, highest = plausible_interval(library, MAX_DEVIATION.default)
     predictor.update(0.1, movement_value(0.1, 3))
     y = movement_value(0.2, 3)
-    y[2] = highest[2] * 1.001 if highest[2] > 0 else highest[2] + 1.0
+    y[2] = highest[2] * 1.001
     with pytest.raises(OutOfRangeError) as refusal:
         predictor.update(0.2, y)
-    assert str(refusal.value).startswith(f"observation of DoF 2 ('dof2') is {y[2]:.6g}, more than max_deviation=10 "
-                                         "ranges")
+    assert str(refusal.value).startswith(f"observation of DoF 2 ('dof2') is {y[2]:.6g}, more than max_deviation="
+                                         f"{MAX_DEVIATION.default:g} ranges")
     assert str(refusal.value).endswith(f"the bound is [{lowest[2]:.6g}, {highest[2]:.6g}]")
     assert isinstance(refusal.value, ValueError) and predictor.n_observations == 1
-    predictor.configure(max_deviation=20)
+    predictor.configure(max_deviation=2 * MAX_DEVIATION.default)
     assert predictor.update(0.2, y).n_observations == 2
     predictor.configure(max_deviation=0)
     with pytest.raises(OutOfRangeError, match="more than max_deviation=0 ranges"):
@@ -252,24 +252,30 @@ def test_far_past_the_end_the_fit_falls_back_to_its_prior():
         np.testing.assert_allclose(prediction.shift, 0.0, atol=1e-6)
 
 
+@pytest.mark.parametrize("failure", ["raises", "nan"])
 @pytest.mark.parametrize("kernel", ["numpy", "compiled"])
-def test_an_update_that_fails_inside_the_kernel_changes_nothing(kernel):
-    """The kernel writes the next state, then fails: the predictor keeps the state from before the call."""
+def test_an_update_that_fails_in_its_last_step_changes_nothing(kernel, failure):
+    """The horizon's basis rows, which only the last step reads, are given a column too many (the step raises)
+    or a NaN (the outputs are not finite): every other step has run (RLS, confidence sums, fit), and the predictor
+    keeps the state from before the call, bit for bit, and goes on as a twin that never saw it."""
     subject = make_predictor("library", LIBRARY, kernel=kernel)
     twin = make_predictor("library", LIBRARY, kernel=kernel)
-    real = subject._kernel                    # the kernel the predictor calls, replaced by one that fails
-
-    def update_then_fail(*arguments):
-        real.update_from_fields(*arguments)
-        raise FloatingPointError("failed after the kernel wrote the next state")
-
+    model = subject._model_fields                    # the model the predictor passes its kernel
+    horizon_field = LibraryModel._fields.index("horizon_basis")
+    horizon_basis = model[horizon_field]
+    if failure == "raises":
+        poisoned = np.hstack([horizon_basis, horizon_basis[:, :1]])
+    else:
+        poisoned = horizon_basis.copy()
+        poisoned[0, 0] = np.nan
+    failing = model[:horizon_field] + (poisoned,) + model[horizon_field + 1:]
     for k, phase in enumerate(np.linspace(0.0, 1.0, 30)):
         y = movement_value(phase, 2)
         if k % 7 == 3:
-            subject._kernel = real._replace(update_from_fields=update_then_fail)
-            with pytest.raises(FloatingPointError):
+            subject._model_fields = failing
+            with pytest.raises(ValueError if failure == "raises" else FloatingPointError):
                 subject.update(phase, y)
-            subject._kernel = real
+            subject._model_fields = model
             assert_same_predictor(subject, twin, f"sample {k}")
         assert_identical(subject.update(phase, y), twin.update(phase, y), f"sample {k}")
 
@@ -320,27 +326,24 @@ def test_a_library_with_negative_covariances_fails_the_update_and_changes_nothin
 
 
 @pytest.mark.parametrize("kernel", ["numpy", "compiled"])
-def test_update_from_fields_only_reads_the_state_and_says_whether_the_outputs_are_finite(kernel):
+def test_update_from_fields_changes_the_state_only_when_every_output_is_finite(kernel):
     library_kernel = KERNELS[Kernel(kernel)]
     params = validate_parameters(Method.LIBRARY, {})
     arrays = LibraryArrays(LIBRARY)
     model = arrays.model(params, LIBRARY.basis(np.linspace(0.0, 1.0, 20)),
                          (params["observation_noise"] * arrays.data_scale) ** 2)
-    state, next_state = arrays.new_state(), arrays.new_state()
-    state.target_weights[:] = 0.3
-    before = LibraryState(*(array.copy() for array in state))
-    output = arrays.new_output(20)
-    arguments = (tuple(model), tuple(arrays.settings(params)), tuple(state), tuple(next_state), tuple(output))
+    state = arrays.new_state()
+    arguments = (tuple(model), tuple(arrays.settings(params)), tuple(state), tuple(arrays.new_output(20)))
     assert library_kernel.update_from_fields(*arguments, 0.4, 0.01, np.array([0.2, -0.1]))
-    assert not np.array_equal(next_state.target_weights, before.target_weights)
-    state.fit_information[0, 0] = np.nan                     # a state that can only give NaN
+    assert state.target_weights.any()                       # a successful update changed the state
+    state.fit_information[0, 0, 0, 0] = np.nan              # a state that can only give NaN
+    before = LibraryState(*(array.copy() for array in state))
     with np.errstate(all="ignore"):
         try:                                                 # numpy: NaN all the way, compiled: Cholesky refuses it
-            finite = library_kernel.update_from_fields(*arguments, 0.4, 0.01, np.array([0.2, -0.1]))
+            finite = library_kernel.update_from_fields(*arguments, 0.5, 0.01, np.array([0.2, -0.1]))
         except np.linalg.LinAlgError:
             finite = kernel == "numpy"
     assert not finite
-    state.fit_information[0, 0] = before.fit_information[0, 0]
     for field, array in state._asdict().items():
         np.testing.assert_array_equal(array, getattr(before, field), err_msg=field)
 

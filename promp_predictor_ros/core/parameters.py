@@ -62,7 +62,7 @@ _COMMON = (
                   "library (Sigma_y of Eq. 2, Sigma_o of Eq. 16)"),
     ParameterSpec("horizon", 100, 2, 100000,
                   "number of phases in [0, 1] at which the prediction is returned", integer=True),
-    ParameterSpec("max_deviation", 10.0, 0.0, 1e9,
+    ParameterSpec("max_deviation", 1000.0, 0.0, 1e9,
                   "plausibility bound: a sample more than this many of a DoF's ranges outside the library's "
                   "values of that DoF is refused and changes nothing"),
 )

@@ -254,20 +254,18 @@ class LibraryPredictor(_OnlinePredictor):
         """Forget the movement so far: the next update starts a new one."""
         self.last_phase = None
         self.n_observations = 0
-        # The movement's state, and a second one that each update writes and that becomes the state
-        # only when the update succeeds.
-        self._state_fields = tuple(self._arrays.new_state())
-        self._next_state_fields = tuple(self._arrays.new_state())
+        self._state = self._arrays.new_state()
+        self._state_fields = tuple(self._state)
 
     @property
     def state(self) -> LibraryState:
         """A copy of the movement's state (the RLS of Eq. 5, the confidence sums of Eq. 6, the fit of Eq. 8)."""
-        return LibraryState(*(array.copy() for array in self._state_fields))
+        return LibraryState(*(array.copy() for array in self._state))
 
     @property
     def target_weights(self) -> np.ndarray:
         """The online estimate w-hat of the observed trajectory's weights (Eq. 5), shape (D, M)."""
-        return LibraryState(*self._state_fields).target_weights.copy()
+        return self._state.target_weights.copy()
 
     def update(self, phase, y) -> Prediction:
         """Feed one observation ``y`` (D,) at ``phase`` and return the new prediction.
@@ -285,14 +283,12 @@ class LibraryPredictor(_OnlinePredictor):
                                 output.weight_covariance, output.contributions, output.scale, output.shift, None)
 
     def _run_update(self, phase, step, y) -> LibraryOutput:
-        """The kernel's update of a copy of the state; the copy becomes the state if every output is finite."""
+        """The kernel's update, which changes the state only if it succeeds."""
         output = self._arrays.new_output(len(self.horizon_phase))
-        finite = self._kernel.update_from_fields(self._model_fields, self._settings_fields, self._state_fields,
-                                                 self._next_state_fields, tuple(output), phase, step, y)
-        if not finite:
+        if not self._kernel.update_from_fields(self._model_fields, self._settings_fields, self._state_fields,
+                                               tuple(output), phase, step, y):
             raise FloatingPointError(f"the update at phase {phase:.6g} gave non-finite values; the sample "
                                      "is dropped and the predictor is unchanged")
-        self._state_fields, self._next_state_fields = self._next_state_fields, self._state_fields
         return output
 
 

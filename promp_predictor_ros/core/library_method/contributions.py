@@ -10,8 +10,9 @@ log-likelihoods of the DoFs add.
 
 The normalization of Eq. 12 cancels any factor common to the approach
 coefficients b_m = a_m e^{-r |t_k - c_m|}, so they are taken relative to the
-nearest center summed over, e^{-r (|t_k - c_m| - min_j |t_k - c_j|)}: far past
-the last center (r |t_k - c_m| > 745) b_m itself underflows to 0 at every center.
+nearest center c_j summed over: e^{-r (|t_k - c_m| - |t_k - c_j|)} = e^{-r |c_m - c_j|}
+(all the centers summed over lie on one side of t_k). Far past the last center
+(r |t_k - c_m| > 745) b_m itself underflows to 0 at every center.
 """
 
 from __future__ import annotations
@@ -41,15 +42,15 @@ def primitive_contributions(model, settings, state, phase, scale, shift, target_
     log_posterior -= log_posterior.max(axis=0, keepdims=True)
     posterior = np.exp(log_posterior)
     posterior /= posterior.sum(axis=0, keepdims=True)              # (N, M)
-    # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n (every center before the first)
-    summed = model.centers <= phase
-    if not summed.any():
-        summed[:] = True
-    distance = np.abs(phase - model.centers)
-    # b_m e^{r min_j |t_k - c_j|} sum_j sum_k Psi_j(t_k) = sum_k Psi_m(t_k) e^{-r (|t_k - c_m| - min_j |t_k - c_j|)},
-    # the minimum over the centers summed
-    evidence = state.confidence_sum * np.exp(-settings.approach_decay * (distance - distance[summed].min()))
-    contributions[:] = posterior @ (evidence * summed)
+    # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n (every center before the first;
+    # the centers are sorted)
+    past = model.centers <= phase
+    n_past = np.count_nonzero(past)
+    nearest = model.centers[max(n_past - 1, 0)]
+    # b_m e^{r |t_k - c_j|} sum_i sum_k Psi_i(t_k) = sum_k Psi_m(t_k) e^{-r |c_m - c_j|}, c_j the nearest center
+    # summed over
+    evidence = state.confidence_sum * np.exp(-settings.approach_decay * np.abs(model.centers - nearest))
+    contributions[:] = posterior @ (evidence * past if n_past > 0 else evidence)
     contributions /= contributions.sum()
 
 
@@ -80,16 +81,14 @@ def primitive_contributions_compiled(model, settings, state, phase, scale, shift
         log_posterior[:, m] = column / column.sum()                 # now the posterior, (N, M)
     # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n (every center before the first;
     # the centers are sorted)
-    n_summed = reached_centers(model.centers, phase)
-    if n_summed == 0:
-        n_summed = n_basis
-    nearest = np.abs(phase - model.centers[:n_summed]).min()
-    # b_m e^{r min_j |t_k - c_j|} sum_j sum_k Psi_j(t_k) = sum_k Psi_m(t_k) e^{-r (|t_k - c_m| - min_j |t_k - c_j|)},
-    # the minimum over the centers summed
+    n_past = reached_centers(model.centers, phase)
+    n_summed = n_past if n_past > 0 else n_basis
+    nearest = model.centers[max(n_past - 1, 0)]
+    # b_m e^{r |t_k - c_j|} sum_i sum_k Psi_i(t_k) = sum_k Psi_m(t_k) e^{-r |c_m - c_j|}, c_j the nearest center
+    # summed over
     evidence = np.zeros(n_basis)
     for m in range(n_summed):
-        evidence[m] = state.confidence_sum[m] * np.exp(-settings.approach_decay * (abs(phase - model.centers[m])
-                                                                                   - nearest))
+        evidence[m] = state.confidence_sum[m] * np.exp(-settings.approach_decay * abs(model.centers[m] - nearest))
     contributions[:] = log_posterior @ evidence
     contributions /= contributions.sum()
 

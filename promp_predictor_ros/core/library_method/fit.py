@@ -23,7 +23,8 @@ import numpy as np
 
 from .twins import compiled_twin
 
-#: R of the fit is singular where det R <= SINGULAR_FIT R_uu R_vv (where 1 - rho^2 of its two rows is).
+#: R of the fit is singular where det R <= SINGULAR_FIT R_uu R_vv, i.e. where 1 - rho^2 <= SINGULAR_FIT for the
+#: correlation rho of u and v (it is 0.003 or more on ordinary input).
 SINGULAR_FIT = 1e-12
 #: Weight of the prior added back to a singular R, relative to R's own (see the module's docstring).
 FIT_PRIOR_FLOOR = 1e-9
@@ -56,11 +57,11 @@ def fit_scale_shift(model, settings, state, psi, approach, step, y, scale, shift
     a, b, c, d = information[..., 0, 0], information[..., 0, 1], information[..., 1, 0], information[..., 1, 1]
     scale_vector, shift_vector = vector[..., 0], vector[..., 1]
     determinant = a * d - b * c
-    singular = ~(determinant > SINGULAR_FIT * a * d)
-    if singular.any():
+    regular = determinant > SINGULAR_FIT * a * d
+    if not regular.all():
         # The prior theta_0 = (1, 0) with information lambda diag(range^2, 1) where R is singular
         squared_range = model.data_scale ** 2
-        floor = np.where(singular, FIT_PRIOR_FLOOR * (1.0 + a / squared_range + d), 0.0)
+        floor = np.where(regular, 0.0, FIT_PRIOR_FLOOR * (1.0 + a / squared_range + d))
         a, d = a + floor * squared_range, d + floor
         scale_vector = scale_vector + floor * squared_range
         determinant = a * d - b * c

@@ -42,25 +42,29 @@ def library_update(model, settings, state, output, phase, step, y):
     horizon(model, output.weight_mean, output.weight_covariance, output.horizon_mean, output.horizon_variance)
 
 
-def update_from_fields(model, settings, state, next_state, output, phase, step, y):
-    """:func:`library_update` of a copy of ``state`` written into ``next_state``, on the records as tuples.
+def update_from_fields(model, settings, state, output, phase, step, y):
+    """:func:`library_update` on the records given as plain tuples; ``state`` changes only if it succeeds.
 
-    ``state`` is only read, so a caller whose update fails (raises, or returns
-    False: an output is not finite) still has the state from before it. numba
-    checks the types of a plain tuple of arrays at the call several times
-    faster than those of a named tuple, so the predictor calls this.
+    The update runs on a copy of the state, written back only when every output
+    is finite: if a step raises, or an output is not finite (the return value is
+    then False), ``state`` is as it was. numba checks the types of a plain tuple
+    of arrays at the call several times faster than those of a named tuple, so
+    the predictor calls this.
     """
-    state, next_state, output = LibraryState(*state), LibraryState(*next_state), LibraryOutput(*output)
-    next_state.rls_covariance[...] = state.rls_covariance
-    next_state.target_weights[...] = state.target_weights
-    next_state.confidence_sum[...] = state.confidence_sum
-    next_state.fit_information[...] = state.fit_information
-    next_state.fit_vector[...] = state.fit_vector
-    library_update(LibraryModel(*model), LibrarySettings(*settings), next_state, output, phase, step, y)
-    return (np.isfinite(output.horizon_mean).all() and np.isfinite(output.horizon_variance).all()
-            and np.isfinite(output.weight_mean).all() and np.isfinite(output.weight_covariance).all()
-            and np.isfinite(output.contributions).all() and np.isfinite(output.scale).all()
-            and np.isfinite(output.shift).all())
+    state, output = LibraryState(*state), LibraryOutput(*output)
+    working = LibraryState(state.rls_covariance.copy(), state.target_weights.copy(), state.confidence_sum.copy(),
+                           state.fit_information.copy(), state.fit_vector.copy())
+    library_update(LibraryModel(*model), LibrarySettings(*settings), working, output, phase, step, y)
+    # Every other output and every state array feeds the horizon, and NaN and Inf propagate through its sums
+    # (as they do through these two: the predictions are far below the 1e308 at which a finite sum overflows).
+    if not np.isfinite(output.horizon_mean.sum() + output.horizon_variance.sum()):
+        return False
+    state.rls_covariance[...] = working.rls_covariance
+    state.target_weights[...] = working.target_weights
+    state.confidence_sum[...] = working.confidence_sum
+    state.fit_information[...] = working.fit_information
+    state.fit_vector[...] = working.fit_vector
+    return True
 
 
 def bound_to(function, name, **functions):
