@@ -174,8 +174,8 @@ def test_eq15_with_a_blend_far_wider_than_the_noise_both_twins_bound_the_jitter(
     noise is raised to MIN_NOISE_RATIO times the prior variance, and the posterior blocks are PSD.
 
     The posterior is the prior corrected by what the via-points explain, and the bound leaves the innovation
-    a condition number of up to K / MIN_NOISE_RATIO: the twins' rounding differs by a fraction (here 1e-9)
-    of the prior's size, not of the posterior's.
+    a condition number of up to K / MIN_NOISE_RATIO: the twins' rounding differs by up to that times eps of
+    the prior's size (not of the posterior's); the test allows 1e-6 of it.
     """
     rng = np.random.default_rng(seed)
     params = validate_parameters(Method.LIBRARY, dict(observation_noise=1e-4, noise_base=1e-4))
@@ -187,8 +187,8 @@ def test_eq15_with_a_blend_far_wider_than_the_noise_both_twins_bound_the_jitter(
     prior_variance = np.einsum("m,dmk,k->d", arguments["psi"], blend_covariance, arguments["psi"])
     assert (MIN_NOISE_RATIO * prior_variance > model.observation_variance).all()     # the bound acts at y
     written = assert_twins_agree("blend_and_condition", arguments,
-                                 atol={"weight_mean": 1e-9 * np.abs(blend_mean).max(),
-                                       "weight_covariance": 1e-9 * np.abs(blend_covariance).max()})
+                                 atol={"weight_mean": 1e-6 * np.abs(blend_mean).max(),
+                                       "weight_covariance": 1e-6 * np.abs(blend_covariance).max()})
     blocks = written["weight_covariance"]
     assert (np.linalg.eigvalsh(blocks).min(axis=1) >= -1e-9 * np.abs(blocks).max(axis=(1, 2))).all()
 
