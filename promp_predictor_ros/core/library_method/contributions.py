@@ -46,10 +46,9 @@ def primitive_contributions(model, settings, state, phase, scale, shift, target_
     # the centers are sorted)
     past = model.centers <= phase
     n_past = np.count_nonzero(past)
-    nearest = model.centers[max(n_past - 1, 0)]
     # b_m e^{r |t_k - c_j|} sum_i sum_k Psi_i(t_k) = sum_k Psi_m(t_k) e^{-r |c_m - c_j|}, c_j the nearest center
     # summed over
-    evidence = state.confidence_sum * np.exp(-settings.approach_decay * np.abs(model.centers - nearest))
+    evidence = state.confidence_sum * model.center_approach[max(n_past - 1, 0)]
     contributions[:] = posterior @ (evidence * past if n_past > 0 else evidence)
     contributions /= contributions.sum()
 
@@ -83,12 +82,12 @@ def primitive_contributions_compiled(model, settings, state, phase, scale, shift
     # the centers are sorted)
     n_past = reached_centers(model.centers, phase)
     n_summed = n_past if n_past > 0 else n_basis
-    nearest = model.centers[max(n_past - 1, 0)]
+    nearest = max(n_past - 1, 0)
     # b_m e^{r |t_k - c_j|} sum_i sum_k Psi_i(t_k) = sum_k Psi_m(t_k) e^{-r |c_m - c_j|}, c_j the nearest center
     # summed over
     evidence = np.zeros(n_basis)
     for m in range(n_summed):
-        evidence[m] = state.confidence_sum[m] * np.exp(-settings.approach_decay * abs(model.centers[m] - nearest))
+        evidence[m] = state.confidence_sum[m] * model.center_approach[nearest, m]
     contributions[:] = log_posterior @ evidence
     contributions /= contributions.sum()
 

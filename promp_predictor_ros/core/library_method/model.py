@@ -42,6 +42,7 @@ LibraryModel = namedtuple("LibraryModel", (
     "center_gram",           # Psi_c Sigma_n Psi_c^T, (N, D, M, M)
     "horizon_basis",         # Psi on the horizon grid, (T, M)
     "horizon_pairs",         # Psi_m Psi_k on the horizon, m <= k, (T, M (M + 1) / 2)
+    "center_approach",       # e^{-r |c_j - c_m|}, row j: the approach coefficients of Eq. 12 relative to c_j, (M, M)
     "data_scale",            # each DoF's range in the library, (D,)
     "noise_base_variance",   # r1 of Eq. 15, (D,)
     "target_variance",       # sigma_w-hat^2 of Eq. 11, (D,)
@@ -99,10 +100,12 @@ class LibraryArrays:
     def model(self, params, horizon_basis, observation_variance) -> LibraryModel:
         """The model for the validated library-method ``params``, the horizon's basis rows and Sigma_y (D,)."""
         scale = self.data_scale
+        basis = self.basis
         return LibraryModel(
             **self.fields,
             horizon_basis=horizon_basis,
             horizon_pairs=basis_pair_products(horizon_basis),
+            center_approach=np.exp(-params["approach_decay"] * np.abs(basis.centers[:, None] - basis.centers)),
             data_scale=scale,
             noise_base_variance=(params["noise_base"] * scale) ** 2,
             target_variance=(params["target_noise"] * scale) ** 2,
