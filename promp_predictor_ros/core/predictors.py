@@ -287,8 +287,7 @@ class LibraryPredictor(_OnlinePredictor):
         output = self._arrays.new_output(len(self.horizon_phase))
         if not self._kernel.update_from_fields(self._model_fields, self._settings_fields, self._state_fields,
                                                tuple(output), phase, step, y):
-            raise FloatingPointError(f"the update at phase {phase:.6g} gave non-finite values; the sample "
-                                     "is dropped and the predictor is unchanged")
+            raise FloatingPointError(f"the update at phase {phase:.6g} gave non-finite values and was not applied")
         return output
 
 
@@ -369,8 +368,7 @@ class BaselinePredictor(_OnlinePredictor):
         horizon_mean, horizon_variance = self._horizon(weight_mean, blocks)
         if not (np.isfinite(horizon_mean).all() and np.isfinite(horizon_variance).all()
                 and np.isfinite(blocks).all()):
-            raise FloatingPointError(f"the update at phase {phase:.6g} gave non-finite values; the sample "
-                                     "is dropped and the predictor is unchanged")
+            raise FloatingPointError(f"the update at phase {phase:.6g} gave non-finite values and was not applied")
         self.last_phase = phase
         self.n_observations = k + 1
         n_prims = len(self.library)
