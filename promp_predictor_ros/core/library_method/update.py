@@ -35,21 +35,36 @@ def library_update(model, settings, state, output, phase, step, y):
     rls_update(model, settings, state, psi, step, y)                                       # Eq. 5
     approach_coefficients(model, settings, state, psi, phase, approach)                    # Eqs. 6-7
     fit_scale_shift(model, settings, state, psi, approach, step, y, output.scale, output.shift)      # Eq. 8
-    primitive_contributions(model, settings, state, phase, approach, output.scale, output.shift,   # Eqs. 9-12
-                            target_values, output.contributions)
+    primitive_contributions(model, settings, state, phase, output.scale, output.shift, target_values,  # Eqs. 9-12
+                            output.contributions)
     blend_and_condition(model, settings, phase, psi, y, target_values, output.contributions,      # Eqs. 13-15
                         output.scale, output.shift, output.weight_mean, output.weight_covariance)
     horizon(model, output.weight_mean, output.weight_covariance, output.horizon_mean, output.horizon_variance)
 
 
 def update_from_fields(model, settings, state, output, phase, step, y):
-    """:func:`library_update` on the records given as plain tuples of their fields.
+    """:func:`library_update` on the records given as plain tuples; ``state`` changes only if it succeeds.
 
-    numba checks the types of a plain tuple of arrays at the call several times
-    faster than those of a named tuple, so the predictor calls this.
+    The update runs on a copy of the state, written back only when every output
+    is finite: if a step raises, or an output is not finite (the return value is
+    then False), ``state`` is as it was. numba checks the types of a plain tuple
+    of arrays at the call several times faster than those of a named tuple, so
+    the predictor calls this.
     """
-    library_update(LibraryModel(*model), LibrarySettings(*settings), LibraryState(*state), LibraryOutput(*output),
-                   phase, step, y)
+    state, output = LibraryState(*state), LibraryOutput(*output)
+    working = LibraryState(state.rls_covariance.copy(), state.target_weights.copy(), state.confidence_sum.copy(),
+                           state.fit_information.copy(), state.fit_vector.copy())
+    library_update(LibraryModel(*model), LibrarySettings(*settings), working, output, phase, step, y)
+    # Every other output and every state array feeds the horizon, and NaN and Inf propagate through its sums
+    # (as they do through these two: the predictions are far below the 1e308 at which a finite sum overflows).
+    if not np.isfinite(output.horizon_mean.sum() + output.horizon_variance.sum()):
+        return False
+    state.rls_covariance[...] = working.rls_covariance
+    state.target_weights[...] = working.target_weights
+    state.confidence_sum[...] = working.confidence_sum
+    state.fit_information[...] = working.fit_information
+    state.fit_vector[...] = working.fit_vector
+    return True
 
 
 def bound_to(function, name, **functions):
