@@ -56,3 +56,9 @@ promp_predictor:
     observation_noise: 0.01
     # number of phases in [0, 1] at which the prediction is returned; range [2, 100000]
     horizon: 100
+    # scale the predicted variance, per DoF and growing with how far ahead, by what the movement's own samples said of the earlier predictions; the mean is never changed; range {false, true} (or 0, 1)
+    calibration: 0.0
+    # forgetting factor of the calibration's statistics of standardized errors, per 1 % of phase; range [0.5, 1]
+    calibration_forgetting: 0.99
+    # weight of the calibration's prior (the raw variance), in standardized errors of one sample per 1 % of phase; range [0, 10000]
+    calibration_prior_weight: 30.0

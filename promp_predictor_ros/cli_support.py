@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
+import os
 from pathlib import Path
 
 import yaml
@@ -78,3 +80,11 @@ def import_command_module(name: str, needed_by: str = "this command"):
     except ImportError as error:
         raise UsageError(f"{needed_by} needs {error.name or error}, which is not installed here "
                          f"({INSTALL_HINT})") from None
+
+
+def write_json_atomically(path, document) -> None:
+    """Write ``document`` as indented JSON to ``path`` through a temporary file in its folder and a rename."""
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_text(json.dumps(document, indent=2), encoding="utf-8")
+    os.replace(temporary, path)

@@ -10,7 +10,6 @@ Figs. 2-4, its Table I and the errors (``promp-predictor experiments``).
 
 from __future__ import annotations
 
-import json
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -19,11 +18,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .cli_support import UsageError, load_params_file
+from .cli_support import UsageError, load_params_file, write_json_atomically
 from .core import METHODS, ProMPLibrary, fit_weights, make_predictor, novelty
-from .core.evaluation import observed_index
-from .core.metrics import mahalanobis_error, mean_distance
-from .core.parameters import method_parameters
+from .core.evaluation import band_table_text, observed_index, score_predictions, score_variants, summarize_scores
+from .core.metrics import RELIABILITY_LEVELS, mahalanobis_error, mean_distance
+from .core.parameters import TOOL_DEFAULTS, method_parameters
 from .core.promp import DEFAULT_RIDGE
 
 #: Samples of every test trajectory, uniform over phase [0, 1].
@@ -61,6 +60,8 @@ TRAJECTORY_KINDS = {
     "Tr7": ("inverted right side", "primitive 1's bell, its right-hand side mirrored about the peak"),
     "Tr8": ("periodic", "1 + 4 sin(4 pi z)"),
 }
+#: The trajectories the library knows; the others are novel (the groups of the band table and calibration.png).
+IN_LIBRARY_TRAJECTORIES = ("Tr1",)
 TR2_SHIFT = 2.0
 TR3_SCALE = 1.7
 TR5_SHIFT = 1.5
@@ -225,7 +226,7 @@ def novelty_markdown(table: Mapping) -> str:
 
 
 def error_table_text(errors: Mapping, fractions) -> str:
-    """Both methods' errors side by side, one trajectory a line."""
+    """Both methods' errors side by side, one trajectory a line; then the band's coverage and CRPS."""
     columns = [f"{metric}@{f:g}" for metric in ("dist", "mahal") for f in fractions]
     header = f"{'trajectory':<12}{'method':<10}" + "".join(f"{c:>12}" for c in columns)
     lines = [header]
@@ -234,7 +235,19 @@ def error_table_text(errors: Mapping, fractions) -> str:
             scores = errors[method][key]
             lines.append(f"{key:<12}{method:<10}"
                          + "".join(f"{v:>12.3f}" for v in scores["mean_distance"] + scores["mahalanobis"]))
+    entries = [(key, method, errors[method][key]) for key in errors[METHODS[0]] for method in METHODS]
+    entries += [(label, method, summarize_scores([errors[method][key] for key in keys]))
+                for label, keys in trajectory_groups(errors[METHODS[0]]).items() for method in METHODS]
+    lines += ["", "the band: fraction of the remainder within ±2 sd (cov2), its lowest over a group's trajectories "
+              "(worst2), CRPS (lower is better)", band_table_text(entries, fractions, worst=True)]
     return "\n".join(lines)
+
+
+def trajectory_groups(keys) -> dict:
+    """``{"in library": [...], "novel": [...]}``: the trajectory keys of each group (empty groups left out)."""
+    groups = {"in library": [k for k in keys if k in IN_LIBRARY_TRAJECTORIES],
+              "novel": [k for k in keys if k not in IN_LIBRARY_TRAJECTORIES]}
+    return {label: members for label, members in groups.items() if members}
 
 
 def run_experiments(out_dir, seed: int = 0, params: Mapping | None = None, progress: bool = True) -> dict:
@@ -244,12 +257,14 @@ def run_experiments(out_dir, seed: int = 0, params: Mapping | None = None, progr
     ----------
     out_dir : path
         Created if missing. Receives ``figure2.png``, ``figure3.png``,
-        ``figure4.png``, ``table1.md``, ``table1.json`` and ``errors.json``.
+        ``figure4.png``, ``calibration.png``, ``table1.md``, ``table1.json``
+        and ``errors.json``.
     seed : int
         Seed of :func:`paper_setup`.
     params : mapping, optional
-        Predictor parameters (see :func:`method_parameters`); the core's
-        defaults otherwise.
+        Predictor parameters (see :func:`method_parameters`) over the tools'
+        defaults (:data:`~.core.parameters.TOOL_DEFAULTS`: calibration on, so
+        that the errors hold the raw and the calibrated band) and the core's.
     progress : bool
         Show a progress bar on stderr.
 
@@ -261,12 +276,12 @@ def run_experiments(out_dir, seed: int = 0, params: Mapping | None = None, progr
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     library, trajectories = paper_setup(seed)
-    per_method = method_parameters(params or {})
+    per_method = method_parameters({**TOOL_DEFAULTS, **(params or {})})
     predictors = {method: make_predictor(method, library, **per_method[method]) for method in METHODS}
     n_samples = len(next(iter(trajectories.values())))
     weight_snapshots = [observed_index(n_samples, f) for f in FIGURE_4_FRACTIONS]
 
-    steps = len(METHODS) * len(trajectories) + 3
+    steps = len(METHODS) * len(trajectories) + 4
     with tqdm(total=steps, desc="experiments", unit="step", file=sys.stderr, disable=not progress) as bar:
         runs = {method: {} for method in METHODS}
         for method, predictor in predictors.items():
@@ -275,6 +290,11 @@ def run_experiments(out_dir, seed: int = 0, params: Mapping | None = None, progr
                 keep = weight_snapshots if method == "library" and key in FIGURE_4_TRAJECTORIES else ()
                 runs[method][key] = run_trajectory(predictor, values, keep)
                 bar.update()
+        stops = [observed_index(n_samples, f) for f in ERROR_FRACTIONS]
+        phase = np.linspace(0.0, 1.0, n_samples)
+        errors = {method: {key: score_predictions([run.predictions[i] for i in stops], phase, trajectories[key])
+                           for key, run in runs[method].items()}
+                  for method in METHODS}
         bar.set_postfix_str("figures")
         figure_2(out / "figure2.png", library, trajectories, runs)
         bar.update()
@@ -282,23 +302,26 @@ def run_experiments(out_dir, seed: int = 0, params: Mapping | None = None, progr
         bar.update()
         figure_4(out / "figure4.png", library, trajectories, runs)
         bar.update()
+        reliability_figure(out / "calibration.png", {
+            label: {method: [errors[method][key] for key in keys] for method in METHODS}
+            for label, keys in trajectory_groups(trajectories).items()},
+            f"Reliability on the paper reconstruction (seed {seed}), {', '.join(f'{f:.0%}' for f in ERROR_FRACTIONS)} "
+            "observed")
+        bar.update()
 
     observation_noise = predictors["library"].params["observation_noise"]
     table = novelty_table(library, trajectories, observation_noise)
-    (out / "table1.json").write_text(json.dumps(
-        {"observation_noise": observation_noise, "trajectories": {k: v[1] for k, v in TRAJECTORY_KINDS.items()},
-         "novelty": table}, indent=2))
+    write_json_atomically(out / "table1.json", {
+        "observation_noise": observation_noise, "trajectories": {k: v[1] for k, v in TRAJECTORY_KINDS.items()},
+        "novelty": table})
     (out / "table1.md").write_text(novelty_markdown(table))
 
-    stops = [observed_index(n_samples, f) for f in ERROR_FRACTIONS]
-    errors = {method: {key: {"mean_distance": run.mean_distance[stops].tolist(),
-                             "mahalanobis": run.mahalanobis[stops].tolist()}
-                       for key, run in runs[method].items()}
-              for method in METHODS}
     report = {"seed": seed, "fractions": list(ERROR_FRACTIONS),
               "parameters": {method: dict(p.params) for method, p in predictors.items()},
-              "errors": errors}
-    (out / "errors.json").write_text(json.dumps(report, indent=2))
+              "errors": errors,
+              "groups": {label: {method: summarize_scores([errors[method][key] for key in keys]) for method in METHODS}
+                         for label, keys in trajectory_groups(trajectories).items()}}
+    write_json_atomically(out / "errors.json", report)
     return report
 
 
@@ -525,6 +548,47 @@ def figure_4(path, library, trajectories, runs):
     figure.savefig(path, dpi=100)
 
 
+#: Line style of each variant in the reliability figure.
+VARIANT_STYLES = {"calibrated": "-", "raw": "--"}
+
+
+def reliability_figure(path, groups: Mapping, title: str) -> None:
+    """Nominal against observed coverage of the band, per group of trajectories: both methods, raw and calibrated.
+
+    Parameters
+    ----------
+    path : path
+        PNG to write.
+    groups : mapping of str to mapping of method to list of scores
+        Per group (a panel), per method, the scores of each trajectory
+        (:func:`~.core.evaluation.score_predictions`); every fraction of every
+        trajectory counts the same.
+    title : str
+    """
+    figure, axes = _figure(1, len(groups), width_per_col=4.0, height_per_row=3.8)
+    levels = np.array(RELIABILITY_LEVELS)
+    for ax, (label, methods) in zip(axes[0], groups.items()):
+        ax.plot([0, 1], [0, 1], color="0.6", linewidth=0.8)
+        for method, per_trajectory in methods.items():
+            for variant, style in VARIANT_STYLES.items():
+                observed = [score_variants(scores).get(variant) for scores in per_trajectory]
+                if any(o is None for o in observed):
+                    continue
+                curve = np.mean([np.mean(o["reliability"], axis=0) for o in observed], axis=0)
+                ax.plot(levels, curve, style, color=COLORS[method], marker="o", markersize=3,
+                        label=f"{METHOD_LABELS[method]}, {variant}")
+        ax.set_xlim(0.0, 1.0)
+        ax.set_ylim(0.0, 1.0)
+        ax.set_aspect("equal")
+        ax.grid(True, alpha=0.3)
+        ax.set_title(f"{label} ({len(next(iter(methods.values())))})")
+        ax.set_xlabel("nominal coverage of the band")
+    axes[0, 0].set_ylabel("observed coverage of the remainder")
+    axes[0, 0].legend(fontsize=7, loc="upper left")
+    figure.suptitle(title, fontsize=10)
+    figure.savefig(path, dpi=100)
+
+
 # --------------------------------------------------------------------------- CLI
 def cmd_experiments(args) -> int:
     """``promp-predictor experiments``: see :func:`run_experiments`."""
@@ -533,7 +597,8 @@ def cmd_experiments(args) -> int:
     params = load_params_file(args.params, predictor_only=True) if args.params else {}
     report = run_experiments(args.out, seed=args.seed, params=params)
     print(error_table_text(report["errors"], report["fractions"]))
-    print(f"wrote figure2.png, figure3.png, figure4.png, table1.md, table1.json, errors.json to {args.out}")
+    print(f"wrote figure2.png, figure3.png, figure4.png, calibration.png, table1.md, table1.json, errors.json "
+          f"to {args.out}")
     return 0
 
 
@@ -542,7 +607,8 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "experiments", help="the paper's Sec. IV on rebuilt Tr1-Tr8: figures, Table I, errors",
         description="Run the library method and the baseline on a reconstruction of the paper's two 1-D "
-                    "primitives and Tr1-Tr8; write Figs. 2-4 (PNG), Table I (Markdown, JSON) and errors.json.")
+                    "primitives and Tr1-Tr8; write Figs. 2-4 (PNG), Table I (Markdown, JSON), errors.json with "
+                    "the errors and the band's calibration (raw and calibrated), and calibration.png.")
     parser.add_argument("--out", required=True, help="folder for the figures and tables (created if missing)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the demonstrations and Tr1 (default 0)")
     parser.add_argument("--params", help="YAML mapping of predictor parameters (each method takes the ones it has)")

@@ -6,16 +6,15 @@ no rclpy).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from .cli_support import UsageError, import_command_module, load_params_file, parse_fractions
+from .cli_support import UsageError, import_command_module, load_params_file, parse_fractions, write_json_atomically
 from .core import METHODS, ProMPLibrary, make_predictor
 from .core.datasets import load_demos, load_trajectories
-from .core.evaluation import evaluate_trajectory
-from .core.parameters import method_parameters
+from .core.evaluation import band_table_text, evaluate_trajectory, summarize_scores
+from .core.parameters import TOOL_DEFAULTS, method_parameters
 
 
 def cmd_train(args) -> int:
@@ -39,12 +38,12 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    """``promp-predictor evaluate``: errors of one method at observed fractions, as a table and JSON."""
+    """``promp-predictor evaluate``: errors and band metrics of one method at observed fractions, table and JSON."""
     library = ProMPLibrary.load(args.library)
     trajectories = load_trajectories(args.trajectories)
     fractions = parse_fractions(args.fractions)
     params = load_params_file(args.params, predictor_only=True) if args.params else {}
-    predictor = make_predictor(args.method, library, **method_parameters(params)[args.method])
+    predictor = make_predictor(args.method, library, **method_parameters({**TOOL_DEFAULTS, **params})[args.method])
     for key, values in trajectories.items():
         if values.shape[1] != library.n_dofs:
             raise UsageError(f"trajectory '{key}' has {values.shape[1]} DoFs, the library has "
@@ -52,18 +51,24 @@ def cmd_evaluate(args) -> int:
     results = {}
     for key, values in trajectories.items():
         results[key] = evaluate_trajectory(predictor, values, fractions)
-    report = {"method": args.method, "fractions": fractions, "trajectories": results}
+    calibration = predictor.params["calibration"]
+    report = {"method": args.method, "fractions": fractions, "calibration": calibration,
+              "parameters": dict(predictor.params), "trajectories": results}
     out = Path(args.json)
-    out.write_text(json.dumps(report, indent=2))
+    write_json_atomically(out, report)
     header = f"{'trajectory':<20}" + "".join(f"{'dist@' + format(f, 'g'):>12}{'mahal@' + format(f, 'g'):>12}"
                                             for f in fractions)
-    print(f"method: {args.method}")
+    print(f"method: {args.method}, calibration {'on' if calibration else 'off'}")
     print(header)
     for key, scores in results.items():
         print(f"{key:<20}" + "".join(f"{d:>12.4f}{m:>12.4f}"
                                      for d, m in zip(scores["mean_distance"], scores["mahalanobis"])))
     mean_distance = np.mean([s["mean_distance"] for s in results.values()], axis=0)
     print(f"{'mean':<20}" + "".join(f"{d:>12.4f}{'':>12}" for d in mean_distance))
+    print("\nthe band: fraction of the remainder within ±2 sd (cov2), CRPS (data units; lower is better)")
+    entries = [(key, args.method, scores) for key, scores in results.items()]
+    entries.append(("mean", args.method, summarize_scores(list(results.values()))))
+    print(band_table_text(entries, fractions))
     print(f"wrote {out}")
     return 0
 

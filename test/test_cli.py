@@ -68,11 +68,27 @@ def test_evaluate_writes_json_and_table(tmp_path, library_path, capsys):
         assert code == 0, err
         report = json.loads(out_json.read_text())
         assert report["method"] == method and report["fractions"] == [0.3, 0.6]
+        assert report["calibration"] is True and report["parameters"]["calibration"] is True   # the tools' default
         assert set(report["trajectories"]) == {"near", "far"}
         for scores in report["trajectories"].values():
             assert len(scores["mean_distance"]) == len(scores["mahalanobis"]) == 2
             assert all(np.isfinite(scores["mean_distance"]))
+            for variant in (scores, scores["raw"]):               # calibrated, then raw
+                assert set(variant["coverage"]) == {"1", "2", "3"}
+                assert all(0.0 <= c <= 1.0 for c in variant["coverage"]["2"])
+                assert len(variant["coverage_per_dof"]["2"]) == 2 and all(c > 0 for c in variant["crps"])
+                assert len(variant["reliability"]) == 2 and np.all(np.isfinite(variant["nll"]))
         assert "near" in out and "dist@0.3" in out
+        assert "cov2@0.3" in out and "crps@0.6" in out and "calibrated" in out and " raw " in out
+
+    # calibration off: the raw method as published, no raw duplicate
+    (tmp_path / "off.yaml").write_text("calibration: false\n")
+    code, out, err = run_cli(["evaluate", "--library", library_path, tmp_path / "test.npz", "--method", "library",
+                              "--params", tmp_path / "off.yaml", "--json", tmp_path / "off.json"], capsys)
+    assert code == 0, err
+    report = json.loads((tmp_path / "off.json").read_text())
+    assert report["calibration"] is False and "raw" not in report["trajectories"]["near"]
+    assert "calibration off" in out and "calibrated" not in out
 
 
 def test_evaluate_reads_the_nodes_params_file(tmp_path, library_path, capsys):

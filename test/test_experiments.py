@@ -151,6 +151,7 @@ def test_experiments_writes_figures_and_tables(experiments_run):
         assert data[:8] == PNG_SIGNATURE
         width, height = struct.unpack(">II", data[16:24])             # the IHDR chunk
         assert (width, height) == (300 * columns, row_height * rows + 80), name
+    assert (out / "calibration.png").read_bytes()[:8] == PNG_SIGNATURE
     markdown = (out / "table1.md").read_text()
     assert markdown.count("| primitive_") == 4              # two primitives x (n_d, n_m)
     table = json.loads((out / "table1.json").read_text())
@@ -171,6 +172,14 @@ def test_experiments_errors_json_holds_both_methods_with_the_given_parameters(ex
             assert np.all(np.isfinite(scores["mean_distance"] + scores["mahalanobis"]))
     assert report["parameters"]["library"]["forgetting_factor"] == 0.9
     assert report["parameters"]["baseline"]["observation_noise"] == 0.02
+    assert report["parameters"]["library"]["calibration"] is True          # the tools' default
+    for method in METHODS:
+        assert set(report["groups"]) == {"in library", "novel"}
+        novel, raw = report["groups"]["novel"][method], report["groups"]["novel"][method]["raw"]
+        assert novel["mean_distance"] == pytest.approx(np.mean([report["errors"][method][f"Tr{i}"]["mean_distance"]
+                                                                for i in range(2, 9)], axis=0).tolist())
+        coverages = novel["coverage"]["2"] + novel["worst_coverage"]["2"] + raw["coverage"]["2"]
+        assert all(0.0 <= c <= 1.0 for c in coverages)
     defaults = {spec.name: spec.default for spec in PARAMETERS["library"]}
     assert report["parameters"]["library"]["approach_decay"] == defaults["approach_decay"]
 
@@ -182,10 +191,13 @@ def test_experiments_errors_match_the_evaluate_path(experiments_run):
     _, out = experiments_run
     report = json.loads((out / "errors.json").read_text())
     library, trajectories = paper_setup(seed=3)
-    predictor = make_predictor("baseline", library, observation_noise=0.02)
+    predictor = make_predictor("baseline", library, observation_noise=0.02, calibration=True)
     scores = evaluate_trajectory(predictor, trajectories["Tr4"], report["fractions"])
-    np.testing.assert_allclose(report["errors"]["baseline"]["Tr4"]["mean_distance"], scores["mean_distance"])
-    np.testing.assert_allclose(report["errors"]["baseline"]["Tr4"]["mahalanobis"], scores["mahalanobis"])
+    reported = report["errors"]["baseline"]["Tr4"]
+    np.testing.assert_allclose(reported["mean_distance"], scores["mean_distance"])
+    np.testing.assert_allclose(reported["mahalanobis"], scores["mahalanobis"])
+    np.testing.assert_allclose(reported["crps"], scores["crps"])
+    np.testing.assert_allclose(reported["raw"]["coverage"]["2"], scores["raw"]["coverage"]["2"])
 
 
 @pytest.mark.parametrize("content, message", [

@@ -49,6 +49,11 @@ def test_small_run_gives_finite_errors_for_both_methods(small_report):
             assert len(errors["mean_distance"]) == len(errors["mahalanobis"]) == len(FRACTIONS)
             assert np.all(np.isfinite(errors["mean_distance"])) and np.all(np.isfinite(errors["mahalanobis"]))
             assert min(errors["mean_distance"]) > 0
+            for variant in (errors, errors["raw"]):                 # calibrated (the default), then raw
+                assert all(0.0 <= c <= 1.0 for c in variant["coverage"]["2"] + variant["worst_coverage"]["2"])
+                assert min(variant["worst_coverage"]["2"][i] - variant["coverage"]["2"][i] for i in range(3)) <= 0
+                assert np.all(np.isfinite(variant["crps"])) and min(variant["crps"]) > 0
+            assert set(small_report["scores"][method][group]) == set(small_report["trajectories"][group])
     assert set(small_report["shapes"]) == {"Angle", "Line"}
 
 
@@ -85,6 +90,13 @@ def test_cli_writes_json_only_where_asked(tmp_path, monkeypatch, capsys):
     report = json.loads(target.read_text())
     assert report["library_shapes"] == ["Angle"] and report["fractions"] == list(FRACTIONS)
     assert report["parameters"]["baseline"]["observation_noise"] == 0.05
+    assert "cov2@0.25" in capsys.readouterr().out
+
+    figure = tmp_path / "calibration.png"
+    assert main(["benchmark", "lasa", "--library-shapes", "Angle", "--novel-shapes", "Line",
+                 "--samples", "40", "--figure", str(figure)]) == 0
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["calibration.png", "params.yaml", "report.json"]
 
 
 def _params(folder):
@@ -100,6 +112,7 @@ def _params(folder):
     (["--samples", "5"], "n_samples must be at least 10, got 5"),
     (["--library-shapes", ","], "give at least one library shape and one novel shape"),
     (["--json", "/no/such/folder/report.json"], "--json: folder /no/such/folder does not exist"),
+    (["--figure", "/no/such/folder/c.png"], "--figure: folder /no/such/folder does not exist"),
 ])
 def test_cli_bad_arguments_exit_2_with_one_line(capsys, argv, message):
     assert main(["benchmark", "lasa", *argv]) == 2

@@ -34,6 +34,14 @@ def test_every_parameter_range_is_enforced_with_its_name(method):
             make_predictor(method, LIBRARY, **{spec.name: "abc"})
 
 
+def test_a_switch_takes_booleans_and_zero_or_one_and_nothing_else():
+    spec = next(spec for spec in PARAMETERS["library"] if spec.boolean)
+    assert [spec.validate(v) for v in (True, False, 1, 0, 1.0, 0.0)] == [True, False, True, False, True, False]
+    for bad in (0.5, 2, "on", None):
+        with pytest.raises(ValueError, match=rf"parameter '{spec.name}' must be in \{{false, true\}}"):
+            spec.validate(bad)
+
+
 def test_open_lower_bounds_and_unknown_names():
     with pytest.raises(ValueError, match=r"parameter 'forgetting_factor' must be in \[0.5, 1\], got 0.4"):
         make_predictor("library", LIBRARY, forgetting_factor=0.4)
@@ -106,11 +114,17 @@ def test_no_nan_and_nonnegative_variance_for_any_finite_input(method, steps):
         assert np.isfinite(prediction.contributions).all() and prediction.contributions.sum() == pytest.approx(1)
 
 
+def parameter_values(spec):
+    """Every valid value of a parameter (integers capped at 300 to keep the horizon small)."""
+    if spec.boolean:
+        return st.booleans()
+    if spec.integer:
+        return st.integers(spec.low, min(spec.high, 300))
+    return st.floats(spec.low, spec.high, exclude_min=spec.low_open)
+
+
 @settings(max_examples=25, deadline=None)
-@given(params=st.fixed_dictionaries({
-    spec.name: (st.integers(spec.low, min(spec.high, 300)) if spec.integer else
-                st.floats(spec.low, spec.high, exclude_min=spec.low_open))
-    for spec in PARAMETERS["library"]}))
+@given(params=st.fixed_dictionaries({spec.name: parameter_values(spec) for spec in PARAMETERS["library"]}))
 def test_any_valid_parameters_give_finite_predictions(params):
     predictor = make_predictor("library", LIBRARY, **params)
     for phase in np.linspace(0, 0.8, 30):

@@ -6,7 +6,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .metrics import mahalanobis_error, mean_distance
+from .metrics import band_scores, mahalanobis_error, mean_distance
+
+#: The band metrics of :func:`evaluate_trajectory` (:func:`~.metrics.band_scores_of`), each a list over fractions
+#: (``coverage`` and ``coverage_per_dof`` a map of such lists keyed by sigma).
+BAND_METRICS = ("coverage", "coverage_per_dof", "half_width", "half_width_per_dof", "crps", "crps_per_dof", "nll",
+                "reliability")
+#: What the ``raw`` entry of a calibrated predictor's scores holds: every metric that depends on the variance.
+RAW_METRICS = ("mahalanobis", *BAND_METRICS)
 
 
 def observed_index(n_samples: int, fraction: float) -> int:
@@ -14,12 +21,74 @@ def observed_index(n_samples: int, fraction: float) -> int:
     return int(round(fraction * (n_samples - 1)))
 
 
+def score_predictions(predictions: Sequence, phase, values) -> dict:
+    """Every metric of each prediction against the movement ``values`` at ``phase``, one entry per prediction.
+
+    Returns
+    -------
+    dict
+        ``mean_distance`` and ``mahalanobis``: a list of floats; the band
+        metrics (:data:`BAND_METRICS`): ``coverage`` as {sigma: list}, the
+        ``*_per_dof`` entries as lists of per-DoF lists, the rest as lists. When
+        the predictions are calibrated, ``raw`` holds the band metrics and the
+        Mahalanobis error of their raw predictions (the mean is the same).
+    """
+    scores = _scores(predictions, phase, values)
+    raw = [getattr(p, "raw", None) for p in predictions]
+    if all(r is not None for r in raw) and raw:
+        raw_scores = _scores(raw, phase, values)
+        scores["raw"] = {name: raw_scores[name] for name in RAW_METRICS}
+    return scores
+
+
+def _scores(predictions, phase, values) -> dict:
+    bands = [band_scores(p, phase, values) for p in predictions]
+    scores = {"mean_distance": [mean_distance(p, phase, values) for p in predictions],
+              "mahalanobis": [mahalanobis_error(p, phase, values) for p in predictions]}
+    for name in BAND_METRICS:
+        if name in ("coverage", "coverage_per_dof"):
+            scores[name] = {sigma: [band[name][sigma] for band in bands] for sigma in bands[0][name]}
+        else:
+            scores[name] = [band[name] for band in bands]
+    return scores
+
+
+def summarize_scores(per_trajectory: Sequence) -> dict:
+    """The mean over trajectories of every metric of :func:`evaluate_trajectory`, and the worst coverage.
+
+    Returns
+    -------
+    dict
+        The same keys as one trajectory's scores (``raw`` when all have it),
+        each the mean over the trajectories, plus ``worst_coverage``: {sigma:
+        the lowest coverage of any trajectory at each fraction} (also in ``raw``).
+    """
+    summary = _mean_of(per_trajectory)
+    if all("raw" in scores for scores in per_trajectory):
+        summary["raw"] = _mean_of([scores["raw"] for scores in per_trajectory])
+    return summary
+
+
+def _mean_of(per_trajectory) -> dict:
+    summary = {}
+    for name, first in per_trajectory[0].items():
+        if name == "raw":
+            continue
+        if isinstance(first, dict):
+            summary[name] = {key: np.mean([s[name][key] for s in per_trajectory], axis=0).tolist() for key in first}
+        else:
+            summary[name] = np.mean([s[name] for s in per_trajectory], axis=0).tolist()
+    summary["worst_coverage"] = {key: np.min([s["coverage"][key] for s in per_trajectory], axis=0).tolist()
+                                 for key in per_trajectory[0]["coverage"]}
+    return summary
+
+
 def evaluate_trajectory(predictor, values, fractions: Sequence[float], phase=None) -> dict:
     """Feed ``values`` sample by sample from a reset predictor; score it at each fraction.
 
     Parameters
     ----------
-    predictor : LibraryPredictor or BaselinePredictor
+    predictor : LibraryPredictor, BaselinePredictor or CalibratedPredictor
     values : array_like, shape (T,) or (T, D)
     fractions : sequence of float in (0, 1)
         Observed fractions of the movement at which the errors are recorded.
@@ -29,7 +98,9 @@ def evaluate_trajectory(predictor, values, fractions: Sequence[float], phase=Non
     Returns
     -------
     dict
-        ``mean_distance`` and ``mahalanobis``: one error per fraction.
+        One entry per fraction of every metric (:func:`score_predictions`):
+        ``mean_distance``, ``mahalanobis``, the band metrics and, for a
+        calibrated predictor, ``raw``.
     """
     x = np.asarray(values, dtype=float)
     x = x[:, None] if x.ndim == 1 else x
@@ -49,7 +120,40 @@ def evaluate_trajectory(predictor, values, fractions: Sequence[float], phase=Non
         prediction = predictor.update(phase[k], x[k])
         for fraction in stops.get(k, ()):
             at_fraction[fraction] = prediction
-    return {
-        "mean_distance": [mean_distance(at_fraction[f], phase, x) for f in fractions],
-        "mahalanobis": [mahalanobis_error(at_fraction[f], phase, x) for f in fractions],
-    }
+    return score_predictions([at_fraction[f] for f in fractions], phase, x)
+
+
+def score_variants(scores) -> dict:
+    """The scores of each variant of a predictor: ``{"calibrated": ..., "raw": ...}``, or ``{"raw": ...}`` alone
+    when the predictor was not calibrated (the raw entry then holds every metric)."""
+    if "raw" not in scores:
+        return {"raw": scores}
+    return {"calibrated": scores, "raw": scores["raw"]}
+
+
+def band_table_text(entries, fractions, label_title: str = "trajectory", worst: bool = False) -> str:
+    """A table of ±2 sd coverage and CRPS at each fraction, a line per entry and variant (calibrated, raw).
+
+    Parameters
+    ----------
+    entries : iterable of (label, method, scores)
+        ``scores`` as :func:`evaluate_trajectory` or :func:`summarize_scores` give them.
+    fractions : sequence of float
+    label_title : str
+        Heading of the first column.
+    worst : bool
+        Also the lowest coverage of any trajectory (``scores`` from :func:`summarize_scores`; the scores of one
+        trajectory show their own coverage there).
+    """
+    names = [("cov2", "coverage")] + ([("worst2", "worst_coverage")] if worst else []) + [("crps", "crps")]
+    columns = [f"{short}@{f:g}" for short, _ in names for f in fractions]
+    width = max([len(label_title)] + [len(label) for label, _, _ in entries]) + 2
+    lines = [f"{label_title:<{width}}{'method':<10}{'variant':<12}" + "".join(f"{c:>12}" for c in columns)]
+    for label, method, scores in entries:
+        for variant, values in score_variants(scores).items():
+            cells = []
+            for _, key in names:
+                series = values[key] if key == "crps" else values.get(key, values["coverage"])["2"]
+                cells += [f"{v:>12.3g}" if key == "crps" else f"{v:>12.3f}" for v in series]
+            lines.append(f"{label:<{width}}{method:<10}{variant:<12}" + "".join(cells))
+    return "\n".join(lines)

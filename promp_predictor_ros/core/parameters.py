@@ -25,7 +25,12 @@ METHODS = tuple(Method)
 
 @dataclass(frozen=True)
 class ParameterSpec:
-    """One predictor parameter: its default, closed range and meaning."""
+    """One predictor parameter: its default, closed range and meaning.
+
+    A ``boolean`` parameter is an on/off switch: its range is [0, 1] and it
+    takes True/False or the numbers 0 and 1 (a ROS double parameter set to 0.0
+    or 1.0 passes), and :meth:`validate` returns a bool.
+    """
 
     name: str
     default: float
@@ -34,9 +39,14 @@ class ParameterSpec:
     description: str
     integer: bool = False
     low_open: bool = False
+    boolean: bool = False
 
     def validate(self, value):
         """Return ``value`` converted, or raise ValueError naming the parameter and its range."""
+        if self.boolean:
+            if isinstance(value, bool) or (isinstance(value, (int, float)) and value in (0, 1)):
+                return bool(value)
+            raise ValueError(f"parameter '{self.name}' must be in {self.range_text()}, got {value!r}")
         kind = "an integer" if self.integer else "a number"
         if isinstance(value, bool):
             raise ValueError(f"parameter '{self.name}' must be {kind} in {self.range_text()}, got {value!r}")
@@ -53,6 +63,8 @@ class ParameterSpec:
         return converted
 
     def range_text(self) -> str:
+        if self.boolean:
+            return "{false, true} (or 0, 1)"
         return f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}]"
 
 
@@ -93,10 +105,27 @@ _LIBRARY = (
                   "(sigma_w-hat of Eq. 11)"),
 )
 
+#: The calibration layer (:mod:`.calibration`), the same for both methods. Off by default: the core's
+#: default is each method as published; the tools turn it on (:data:`TOOL_DEFAULTS`).
+_CALIBRATION = (
+    ParameterSpec("calibration", False, 0, 1,
+                  "scale the predicted variance, per DoF and growing with how far ahead, by what the movement's "
+                  "own samples said of the earlier predictions; the mean is never changed", boolean=True),
+    ParameterSpec("calibration_forgetting", 0.99, 0.5, 1.0,
+                  "forgetting factor of the calibration's statistics of standardized errors, per 1 % of phase"),
+    ParameterSpec("calibration_prior_weight", 30.0, 0.0, 10000.0,
+                  "weight of the calibration's prior (the raw variance), in standardized errors of one sample "
+                  "per 1 % of phase"),
+)
+
 PARAMETERS: Mapping[Method, tuple] = {
-    Method.LIBRARY: _LIBRARY + _COMMON,
-    Method.BASELINE: _COMMON,
+    Method.LIBRARY: _LIBRARY + _COMMON + _CALIBRATION,
+    Method.BASELINE: _COMMON + _CALIBRATION,
 }
+
+#: Values the tools use where the core's default is the method as published: the command line
+#: (``evaluate``, ``experiments``, ``benchmark lasa``) applies them under the user's parameters.
+TOOL_DEFAULTS: Mapping[str, object] = {"calibration": True}
 
 
 def validate_parameters(method: str, values: Mapping, current: Mapping | None = None) -> dict:

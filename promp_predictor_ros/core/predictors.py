@@ -99,9 +99,14 @@ class _OnlinePredictor:
     def configure(self, **params) -> None:
         """Change parameters; all are checked first, and none changes if one is invalid.
 
-        The movement under way goes on with the new values.
+        The movement under way goes on with the new values. ``calibration`` cannot be switched on here: the
+        calibration layer wraps the predictor (:func:`make_predictor` with ``calibration=True``).
         """
-        self.params = validate_parameters(self.method, params, self.params)
+        merged = validate_parameters(self.method, params, self.params)
+        if merged["calibration"] and not self.params["calibration"]:
+            raise ValueError("parameter 'calibration' cannot be switched on in a raw predictor: build it with "
+                             "make_predictor(..., calibration=True)")
+        self.params = merged
         self._apply_parameters()
 
     def _apply_parameters(self) -> None:
@@ -304,13 +309,21 @@ def make_predictor(method: str, library: ProMPLibrary, kernel: str | None = None
     """Build the predictor for ``method`` ('library' or 'baseline') with ``params``.
 
     ``kernel`` (see :func:`resolve_kernel`) applies to the library method; the
-    baseline always runs in numpy.
+    baseline always runs in numpy. With ``calibration`` on, the predictor comes
+    wrapped in a :class:`~.calibration.CalibratedPredictor`; off (the default),
+    it is the method as published.
     """
     if method not in PREDICTORS:
         raise ValueError(f"unknown method {method!r} (use one of: {', '.join(PREDICTORS)})")
     if method == Method.LIBRARY:
-        return LibraryPredictor(library, kernel=kernel, **params)
-    return PREDICTORS[method](library, **params)
+        predictor = LibraryPredictor(library, kernel=kernel, **params)
+    else:
+        predictor = PREDICTORS[method](library, **params)
+    if not predictor.params["calibration"]:
+        return predictor
+    from .calibration import CalibratedPredictor  # it builds on this module's Prediction
+
+    return CalibratedPredictor(predictor)
 
 
 def parameter_defaults(method: str) -> Mapping:
