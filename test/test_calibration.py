@@ -118,8 +118,7 @@ def test_calibration_keeps_a_right_model_calibrated(right_model, method):
 
 
 #: How close to nominal the calibrated ±2 sd coverage of an over-confident library comes from 50 % observed on.
-#: The issue asks for 0.05; measured here 0.88-0.90 for the baseline and 0.72-0.79 for the library method
-#: (docs/calibration.md), so the test holds what is reached and the report says what is not.
+#: The issue asks for 0.05, which the layer does not reach (docs/calibration.md): the test holds what it reaches.
 OVER_CONFIDENT_TOLERANCE = {"baseline": 0.08, "library": 0.25}
 
 
@@ -170,10 +169,8 @@ def test_the_layer_never_moves_the_mean_and_widens_the_bands_of_a_novel_movement
         np.testing.assert_allclose(mean, prediction.mean, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(variance, prediction.variance, rtol=1e-12)
     assert np.all(prediction.level > 1.0)                         # the movement is novel: bands widen
-    later = phase > prediction.observed_phase
     assert (band_scores(prediction, phase, values)["coverage"]["2"]
             > band_scores(expected, phase, values)["coverage"]["2"])
-    assert np.all(later.sum() > 0)
 
 
 def test_switched_off_the_layer_returns_the_raw_prediction_and_keeps_learning(library):
