@@ -54,7 +54,7 @@ FIRST_SNAPSHOT_PHASE = 0.1
 MAX_LEAD = 0.5
 #: The growth rates g (per unit of phase ahead) among which the calibration chooses.
 GROWTH_RATES = (0.0, 1.0, 3.0, 10.0, 30.0)
-#: Bounds of the level a: the weight part of the band shrinks or widens at most this much in variance.
+#: Bounds of the level a: the band's variance shrinks or widens at most this much.
 LEVEL_BOUNDS = (1e-3, 1e6)
 
 _N_SNAPSHOTS = int(round(MAX_LEAD / SNAPSHOT_SPACING)) + 1
@@ -123,6 +123,8 @@ class CalibratedPredictor:
         self.reset()
 
     def __getattr__(self, name):
+        if name == "predictor":                                 # not set yet: no wrapped predictor to ask
+            raise AttributeError(name)
         return getattr(self.predictor, name)
 
     @property
