@@ -63,3 +63,9 @@
     horizon: 100
     # plausibility bound: a sample more than this many of a DoF's ranges outside the library's values of that DoF is refused and changes nothing; range [0, 1e+09]
     max_deviation: 1000.0
+    # scale the predicted variance, per DoF and growing with how far ahead, by what the movement's own samples said of the earlier predictions; the mean is never changed; range {false, true} (or 0, 1)
+    calibration: true
+    # forgetting factor of the calibration's statistics of standardized errors, per 1 % of phase; range [0.5, 1]
+    calibration_forgetting: 0.99
+    # weight of the calibration's prior (the raw variance), in standardized errors of one sample per 1 % of phase; range [0, 10000]
+    calibration_prior_weight: 30.0

@@ -55,7 +55,16 @@ from .node_interface import (
     message_class,
     prediction_topics,
 )
-from .session import CHOICES, DROP_REASONS, NUMERIC_PARAMETERS, EndReason, PredictionSession, StartMode, Status
+from .session import (
+    CHOICES,
+    DROP_REASONS,
+    NUMERIC_DEFAULTS,
+    NUMERIC_PARAMETERS,
+    EndReason,
+    PredictionSession,
+    StartMode,
+    Status,
+)
 from .subscription_thread import InputPath, ThreadOrExecutorSubscription
 
 PACKAGE = "promp_predictor_ros"
@@ -144,6 +153,11 @@ def resolve_library_path(path: str) -> Path:
                              f"share directory to look in: {why})")
 
 
+def _ros_value(spec, value):
+    """``value`` of a core ParameterSpec as the ROS parameter holds it: bool, int or float."""
+    return bool(value) if spec.boolean else int(value) if spec.integer else float(value)
+
+
 def _descriptor(spec) -> ParameterDescriptor:
     """A ParameterDescriptor with the range of a core ParameterSpec.
 
@@ -151,7 +165,9 @@ def _descriptor(spec) -> ParameterDescriptor:
     INTEGER to ROS) is not refused by rclpy's type check: the session converts and range-checks it.
     """
     descriptor = ParameterDescriptor(description=f"{spec.description}; range {spec.range_text()}",
-                                     dynamic_typing=not spec.integer)
+                                     dynamic_typing=not (spec.integer or spec.boolean))
+    if spec.boolean:
+        return descriptor
     if spec.integer:
         descriptor.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
     else:
@@ -227,7 +243,7 @@ class PredictorNode(Node):
             self.declare_parameter(name, default, ParameterDescriptor(description=parameter.description,
                                                                       read_only=parameter.read_only))
         for name, spec in NUMERIC_PARAMETERS.items():
-            self.declare_parameter(name, int(spec.default) if spec.integer else float(spec.default), _descriptor(spec))
+            self.declare_parameter(name, _ros_value(spec, NUMERIC_DEFAULTS[name]), _descriptor(spec))
         self._warn_about_undeclared_parameters()
         values = {name: self.get_parameter_or(name).value
                   for name in (*NON_NUMERIC_PARAMETERS, *NUMERIC_PARAMETERS)}
@@ -448,8 +464,8 @@ def usage() -> str:
         default = "unset" if parameter.default is None else json.dumps(parameter.default)
         lines.append(f"  {name}{' (read-only)' if parameter.read_only else ''}: {parameter.description} "
                      f"(default {default})")
-    lines += [f"  {name}: {spec.description} (default {spec.default:g}, range {spec.range_text()})"
-              for name, spec in NUMERIC_PARAMETERS.items()]
+    lines += [f"  {name}: {spec.description} (default {json.dumps(_ros_value(spec, NUMERIC_DEFAULTS[name]))}, "
+              f"range {spec.range_text()})" for name, spec in NUMERIC_PARAMETERS.items()]
     return "\n".join(lines)
 
 
@@ -469,7 +485,7 @@ def params_file_text() -> str:
         else:
             lines += entry(name, parameter.default, text)
     for name, spec in NUMERIC_PARAMETERS.items():
-        value = int(spec.default) if spec.integer else float(spec.default)
+        value = _ros_value(spec, NUMERIC_DEFAULTS[name])
         lines += entry(name, value, f"{spec.description}; range {spec.range_text()}")
     return "\n".join(lines) + "\n"
 

@@ -22,6 +22,7 @@ from enum import StrEnum
 import numpy as np
 
 from .core import METHODS, PARAMETERS, LibraryFormatError, Method, ParameterSpec, ProMPLibrary, make_predictor
+from .core.parameters import TOOL_DEFAULTS
 from .core.predictors import Prediction
 from .node_interface import InputType
 
@@ -110,6 +111,10 @@ SESSION_PARAMETERS = (
 NUMERIC_PARAMETERS = {spec.name: spec for spec in SESSION_PARAMETERS}
 for _method in METHODS:
     NUMERIC_PARAMETERS.update({spec.name: spec for spec in PARAMETERS[_method]})
+
+#: The session's default of each numeric parameter: the spec's, but the tools' where they differ (the node
+#: calibrates its bands by default; the core's default is the method as published).
+NUMERIC_DEFAULTS = {name: TOOL_DEFAULTS.get(name, spec.default) for name, spec in NUMERIC_PARAMETERS.items()}
 
 #: Samples in a row whose stamps follow each other but not the stream before them (each dropped as
 #: stamp_not_increasing or stamp_jump) after which the session takes the stream to run on a new clock: it
@@ -360,7 +365,7 @@ class PredictionSession:
         self._check_input_fits(library)
         self._set_library(library)
         self.parameters = {"method": Method.LIBRARY, "start_mode": StartMode.SERVICE}
-        self.parameters.update({name: spec.default for name, spec in NUMERIC_PARAMETERS.items()})
+        self.parameters.update(NUMERIC_DEFAULTS)
         self.counts = {"received": 0, "processed": 0, "published": 0, "idle": 0, "movements": 0}
         self.drops = dict.fromkeys(DROP_REASONS, 0)
         self._predictor = None
@@ -412,7 +417,7 @@ class PredictionSession:
     def configure(self, **changes) -> None:
         """Change parameters live; every value is checked first and none changes if one is invalid.
 
-        A change of ``method`` or ``duration`` rebuilds the predictor and feeds
+        A change of ``method``, ``duration`` or ``calibration`` rebuilds the predictor and feeds
         it the current movement's samples again, so the movement goes on.
 
         Raises
@@ -436,7 +441,8 @@ class PredictionSession:
         method = merged["method"]
         core_values = {spec.name: merged[spec.name] for spec in PARAMETERS[method]}
         rebuild = (self._predictor is None or method != self.method
-                   or merged["duration"] != self.parameters["duration"])
+                   or merged["duration"] != self.parameters["duration"]
+                   or merged["calibration"] != self.parameters["calibration"])
         if rebuild:
             predictor = make_predictor(method, self.library, **core_values)
             if self._predictor is not None:
