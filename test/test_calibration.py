@@ -244,7 +244,7 @@ finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
 def test_calibrated_variances_stay_positive_and_finite_for_any_finite_input(method, forgetting, prior_weight, steps):
     library = LIBRARY_FOR_PROPERTIES
     predictor = make_predictor(method, library, calibration=True, calibration_forgetting=forgetting,
-                               calibration_prior_weight=prior_weight)
+                               calibration_prior_weight=prior_weight, max_deviation=1e9)
     phase = 0.0
     for step, a, b, c in steps:
         phase += step

@@ -105,7 +105,7 @@ def test_evaluate_prints_the_table_without_json(tmp_path, library_path, capsys):
                              capsys)
     assert code == 0, err
     lines = out.splitlines()
-    assert lines[0] == "method: library" and lines[1].split() == [
+    assert lines[0] == "method: library, calibration on" and lines[1].split() == [
         "trajectory", "dist@0.25", "mahal@0.25", "dist@0.5", "mahal@0.5", "dist@0.75", "mahal@0.75"]
     assert lines[2].split()[0] == "near" and len(lines[2].split()) == 7 and lines[3].split()[0] == "mean"
     assert "wrote" not in out and sorted(p.name for p in tmp_path.iterdir()) == ["demos.npz", "lib.yaml", "test.npz"]

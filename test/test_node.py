@@ -44,7 +44,7 @@ from promp_predictor_ros.node_interface import (
     message_class,
     prediction_topics,
 )
-from promp_predictor_ros.session import DROP_REASONS, NUMERIC_PARAMETERS, PredictionSession
+from promp_predictor_ros.session import DROP_REASONS, NUMERIC_DEFAULTS, NUMERIC_PARAMETERS, PredictionSession
 from promp_predictor_ros.subscription_thread import InputPath
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -173,7 +173,7 @@ def test_parameters_are_declared_with_descriptions_and_ranges(harness_factory):
     assert (horizon.integer_range[0].from_value, horizon.integer_range[0].to_value) == (2, 100000)
     assert forgetting.floating_point_range[0].to_value == 1.0 and "Eq. 5" in forgetting.description
     assert library_path.read_only
-    defaults = {spec.name: spec.default for spec in PARAMETERS["library"]}
+    defaults = {spec.name: NUMERIC_DEFAULTS[spec.name] for spec in PARAMETERS["library"]}
     assert node.session.predictor.params == defaults
     assert node.get_parameter("forgetting_factor").value == defaults["forgetting_factor"]
 
@@ -783,7 +783,7 @@ def test_params_file_holds_the_declared_defaults():
         "config/predictor.yaml is not the defaults the node declares; regenerate it: "
         ".venv/bin/python -m promp_predictor_ros.node --write-params config/predictor.yaml")
     values = yaml.safe_load(text)[PARAMS_FILE_KEY]["ros__parameters"]
-    assert {name: values[name] for name in NUMERIC_PARAMETERS} == {n: s.default for n, s in NUMERIC_PARAMETERS.items()}
+    assert {name: values[name] for name in NUMERIC_PARAMETERS} == NUMERIC_DEFAULTS
     assert (values["method"], values["start_mode"], values["input_type"]) == ("library", "service", "joint_state")
 
 

@@ -57,7 +57,7 @@ def joint_state(stamp, names, positions):
 
 def test_predictions_equal_the_core_fed_directly(library):
     session = PredictionSession(library)
-    core = make_predictor("library", library)
+    core = make_predictor("library", library, calibration=True)           # the session calibrates by default
     stamps, values = movement()
     for stamp, sample in zip(stamps, values):
         outcome = session.step(stamp, sample)
