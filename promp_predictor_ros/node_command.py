@@ -112,9 +112,10 @@ def main(args=None) -> int:
     with SignalGuard() as guard:
         try:
             from .node import run
-        except StartUpInterrupted as interrupted:
+
+            return run(argv, guard)
+        except StartUpInterrupted as interrupted:              # while importing, or before run's own guard
             return report(program_name(argv), interrupted)
-        return run(argv, guard)
 
 
 if __name__ == "__main__":
