@@ -13,7 +13,9 @@ from .basis import RBFBasis
 from .promp import DEFAULT_RIDGE, ProMP, train_promp
 
 FORMAT_NAME = "promp_predictor_ros/library"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions the reader knows: version 1 has no ``duration_stds`` (read as 0).
+READABLE_VERSIONS = (1, 2)
 
 
 class LibraryFormatError(ValueError):
@@ -67,6 +69,11 @@ class ProMPLibrary:
     def duration(self) -> float:
         """Mean of the primitives' durations in seconds: the a-priori movement duration."""
         return float(np.mean([p.duration for p in self.primitives]))
+
+    def durations(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each primitive's mean duration and its standard deviation over the demonstrations, s, each (N,)."""
+        return (np.array([p.duration for p in self.primitives]),
+                np.array([p.duration_std for p in self.primitives]))
 
     def __len__(self) -> int:
         return len(self.primitives)
@@ -123,6 +130,7 @@ class ProMPLibrary:
             "dof_names": list(self.dof_names),
             "names": list(self.names),
             "durations": np.array([p.duration for p in self.primitives]),
+            "duration_stds": np.array([p.duration_std for p in self.primitives]),
             "n_demos": np.array([p.n_demos for p in self.primitives]),
             "means": self.stacked_means(),
             "covariances": self.stacked_covariances(),
@@ -143,7 +151,8 @@ class ProMPLibrary:
                 "basis": {"type": "normalized_gaussian_rbf", "n_basis": content["n_basis"]},
                 "dof_names": content["dof_names"],
                 "primitives": [
-                    {"name": p.name, "duration": float(p.duration), "n_demos": int(p.n_demos),
+                    {"name": p.name, "duration": float(p.duration), "duration_std": float(p.duration_std),
+                     "n_demos": int(p.n_demos),
                      "n_basis": p.n_basis,
                      "mean": p.mean.tolist(), "covariance": p.covariance.tolist()}
                     for p in self.primitives],
@@ -218,6 +227,7 @@ def _read_yaml(path: Path) -> dict:
         "dof_names": _field(document, "dof_names"),
         "names": [entry["name"] for entry in primitives],
         "durations": stacked("duration"),
+        **({"duration_stds": stacked("duration_std")} if all("duration_std" in e for e in primitives) else {}),
         "n_demos": stacked("n_demos"),
         "means": stacked("mean"),
         "covariances": stacked("covariance"),
@@ -241,9 +251,9 @@ def _from_content(content: dict) -> ProMPLibrary:
         version = int(np.asarray(content["format_version"]))
     except (TypeError, ValueError):
         raise LibraryFormatError("field 'format_version': not an integer") from None
-    if version != FORMAT_VERSION:
+    if version not in READABLE_VERSIONS:
         raise LibraryFormatError(f"field 'format_version': version {version} is not supported "
-                                 f"(this reader knows {FORMAT_VERSION})")
+                                 f"(this reader knows {', '.join(map(str, READABLE_VERSIONS))})")
     try:
         n_basis = int(np.asarray(content["n_basis"]))
         basis = RBFBasis(n_basis)
@@ -260,8 +270,11 @@ def _from_content(content: dict) -> ProMPLibrary:
     if len(set(names)) != n_prims:
         raise LibraryFormatError(f"field 'names': primitive names are not unique: {names}")
     size = n_dofs * n_basis
-    expected = {"durations": (n_prims,), "n_demos": (n_prims,), "means": (n_prims, n_dofs, n_basis),
-                "covariances": (n_prims, size, size)}
+    expected = {"durations": (n_prims,), "duration_stds": (n_prims,), "n_demos": (n_prims,),
+                "means": (n_prims, n_dofs, n_basis), "covariances": (n_prims, size, size)}
+    if version == 1:                                   # no duration spread in version 1
+        content = {**content, "duration_stds": np.zeros(n_prims)}
+    _field(content, "duration_stds")
     arrays = {}
     for key, shape in expected.items():
         try:
@@ -277,6 +290,8 @@ def _from_content(content: dict) -> ProMPLibrary:
         arrays[key] = value
     if np.any(arrays["durations"] <= 0):
         raise LibraryFormatError("field 'durations': every duration must be > 0 s")
+    if np.any(arrays["duration_stds"] < 0):
+        raise LibraryFormatError("field 'duration_stds': every duration standard deviation must be >= 0 s")
     primitives = []
     for i, name in enumerate(names):
         covariance = arrays["covariances"][i]
@@ -288,5 +303,6 @@ def _from_content(content: dict) -> ProMPLibrary:
             raise LibraryFormatError(f"field 'covariances[{i}]' ({name}): not positive definite") from None
         primitives.append(ProMP(name=name, mean=arrays["means"][i], covariance=covariance,
                                 dof_names=tuple(dof_names), duration=float(arrays["durations"][i]),
-                                n_demos=int(arrays["n_demos"][i])))
+                                n_demos=int(arrays["n_demos"][i]),
+                                duration_std=float(arrays["duration_stds"][i])))
     return ProMPLibrary(primitives, basis)

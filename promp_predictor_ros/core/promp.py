@@ -36,6 +36,9 @@ class ProMP:
         Mean demonstration duration in seconds (1.0 when demos had no time stamps).
     n_demos : int
         Number of demonstrations it was trained from.
+    duration_std : float
+        Standard deviation of the demonstrations' durations in seconds (the sample
+        standard deviation; 0 without time stamps or with one demonstration).
     """
 
     name: str
@@ -44,6 +47,7 @@ class ProMP:
     dof_names: tuple
     duration: float
     n_demos: int
+    duration_std: float = 0.0
 
     @property
     def n_dofs(self) -> int:
@@ -105,7 +109,7 @@ def train_promp(name: str, demos: Sequence[np.ndarray], basis: RBFBasis,
         The shared basis.
     timestamps : sequence of array_like (T_j,), optional
         Time stamps in seconds, one array per demo; they set the phase of each
-        sample and the primitive's duration.
+        sample and the primitive's duration (mean and standard deviation).
     dof_names : sequence of str, optional
         DoF names (default ``dof0``, ``dof1``, ...).
     ridge : float
@@ -162,4 +166,5 @@ def train_promp(name: str, demos: Sequence[np.ndarray], basis: RBFBasis,
     return ProMP(name=str(name), mean=mean.reshape(n_dofs, basis.n_basis), covariance=covariance,
                  dof_names=tuple(str(n) for n in dof_names),
                  duration=float(np.mean(durations)) if durations else 1.0,
-                 n_demos=len(arrays))
+                 n_demos=len(arrays),
+                 duration_std=float(np.std(durations, ddof=1)) if len(durations) > 1 else 0.0)

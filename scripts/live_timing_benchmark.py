@@ -1,0 +1,220 @@
+"""LASA handwriting fed by time: live duration estimate vs the true duration, both methods, one run.
+
+    .venv/bin/python scripts/live_timing_benchmark.py [--json out/live_timing.json] [--params P.yaml]
+
+The library of :mod:`promp_predictor_ros.lasa` (5 shapes, 5 demos each, trained
+with their recorded time stamps) and its test sets (held-out demos of the
+library shapes; every demo of the novel shapes) are fed sample by sample with
+their recorded stamps through ``TimedPredictor.observe``:
+
+* ``true``: the duration is the movement's own (phase = t / duration);
+* ``live``: the duration is estimated online (SpeedBank for the library
+  method, Dermy et al.'s maximum-likelihood time modulation for the baseline);
+* ``fixed``: the library's mean duration for every movement (the node before
+  live timing).
+
+Errors are over the true remainder in time at 25/50/75 % observed. Printed:
+per group and method the mean errors, the live/true ratio per movement (its
+geometric mean over the group and the worst movement), ±2 sd coverage and CRPS,
+and the estimated duration's error. Nothing read from LASA is written anywhere
+but stdout and ``--json`` (its licence forbids redistribution).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from timing_designs import DESIGNS
+
+from promp_predictor_ros.cli_support import load_params_file
+from promp_predictor_ros.core import METHODS, ProMPLibrary
+from promp_predictor_ros.core.parameters import method_parameters
+from promp_predictor_ros.core.timed_evaluation import evaluate_in_time
+from promp_predictor_ros.core.timing import TIMING_NAMES, make_timed_predictor, split_timing_parameters
+from promp_predictor_ros.lasa import (
+    DOF_NAMES,
+    FRACTIONS,
+    LIBRARY_SHAPES,
+    N_SAMPLES,
+    NOVEL_SHAPES,
+    TRAIN_DEMOS,
+    load_lasa,
+    load_shape,
+)
+
+TIMINGS = ("true", "live", "fixed")
+DATASETS = ("lasa", "bags")
+#: Replay speeds of the bundled test bags' movements (their stamps divided by the speed).
+BAG_SPEEDS = (0.7, 1.0, 1.4)
+#: The bundled bags: demonstrations, test movements, observation topic.
+BAGS = (("arm_demos", "arm_test", "/joint_states"), ("point_demos", "point_test", "/tool_tip"))
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclass
+class TestMovement:
+    name: str
+    times: np.ndarray
+    values: np.ndarray
+
+
+def lasa_data(n_samples: int = N_SAMPLES):
+    """The LASA benchmark's library (trained with stamps) and test sets: ``held_out`` and ``novel``."""
+    dataset = load_lasa()
+    shapes = {s: load_shape(dataset, s, n_samples) for s in (*LIBRARY_SHAPES, *NOVEL_SHAPES)}
+    library = ProMPLibrary.train({s: [d.positions for d in shapes[s][:TRAIN_DEMOS]] for s in LIBRARY_SHAPES},
+                                 n_basis=25,
+                                 timestamps={s: [d.times for d in shapes[s][:TRAIN_DEMOS]] for s in LIBRARY_SHAPES},
+                                 dof_names=DOF_NAMES)
+    tests = {"held_out": [d for s in LIBRARY_SHAPES for d in shapes[s][TRAIN_DEMOS:]],
+             "novel": [d for s in NOVEL_SHAPES for d in shapes[s]]}
+    return [(library, {group: [TestMovement(f"{d.shape}#{d.index}", d.times, d.positions) for d in demos]
+                       for group, demos in tests.items()})]
+
+
+def bag_data(stride: int = 1):
+    """Per bundled bag pair: the library retrained from its demo bag with stamps, and its test movements
+    replayed at each of :data:`BAG_SPEEDS`, grouped ``in_library`` / ``novel`` (every ``stride``-th sample)."""
+    from promp_predictor_ros.bagtools import demos_from_bag, movements_from_bag
+
+    data = []
+    for demos_bag, test_bag, topic in BAGS:
+        demos, stamps, names = demos_from_bag(ROOT / "bags" / demos_bag, topic, marker_topic="/movement_markers")
+        library = ProMPLibrary.train(demos, n_basis=25, timestamps=stamps, dof_names=names)
+        movements, _ = movements_from_bag(ROOT / "bags" / test_bag, topic, marker_topic="/movement_markers",
+                                          dof_names=names)
+        tests = {}
+        for movement in movements:
+            group = "in_library" if movement.primitive in library.names else "novel"
+            for speed in BAG_SPEEDS:
+                times = (movement.stamps[::stride] - movement.stamps[0]) / speed
+                tests.setdefault(f"{group}@{speed:g}", []).append(
+                    TestMovement(f"{movement.primitive}@{speed:g}", times, movement.values[::stride]))
+        data.append((library, tests))
+    return data
+
+
+def run(params: dict, data: str = "lasa", timings=TIMINGS, methods=METHODS, n_samples: int = N_SAMPLES,
+        stride: int = 1, design: str = "bank", progress: bool = True) -> dict:
+    """Every test movement of ``data``, per method and timing; see the module's description."""
+    timing_params, predictor_params = split_timing_parameters(params)
+    per_method = method_parameters(predictor_params)
+    sets = lasa_data(n_samples) if data == "lasa" else bag_data(stride)
+    results = {}
+    libraries = {}
+    for library, tests in sets:
+        libraries.update({name: [float(d), float(s)] for name, d, s in zip(library.names, *library.durations())})
+        for method in methods:
+            predictor = make_timed_predictor(method, library, **per_method[method], **timing_params)
+            estimator, layer = DESIGNS[design] if method == "library" else (None, None)
+            if layer is not None:
+                predictor = layer(predictor.predictor, **predictor.timing)
+            if estimator is not None:
+                predictor.estimator = estimator(library, predictor.timing)
+            for timing in timings:
+                for group, movements in tests.items():
+                    rows = results.setdefault((method, timing, group), [])
+                    for movement in movements:
+                        predictor.configure(duration=library.duration if timing == "fixed" else 0.0)
+                        scores = evaluate_in_time(predictor, movement.times, movement.values, FRACTIONS,
+                                                  "true" if timing == "true" else "live")
+                        rows.append({"movement": movement.name, **scores})
+                        if progress:
+                            print(f"\r{method} {timing} {group} {movement.name}   ", end="", file=sys.stderr)
+    if progress:
+        print(file=sys.stderr)
+    return {"data": data, "library": libraries, "fractions": list(FRACTIONS),
+            "groups": list(dict.fromkeys(key[2] for key in results)),
+            "timing_parameters": {k: v for k, v in predictor.params.items() if k in TIMING_NAMES and k != "duration"},
+            "results": {"/".join(key): rows for key, rows in results.items()}}
+
+
+def _column(rows, name):
+    return np.array([row[name] for row in rows])          # (movements, fractions)
+
+
+def summary(report: dict) -> dict:
+    """Per group and method: mean scores per timing, live/true ratios (geometric mean, worst), duration errors."""
+    out = {}
+    results = report["results"]
+    for group in report["groups"]:
+        for method in METHODS:
+            def key(timing, method=method, group=group):
+                return f"{method}/{timing}/{group}"
+            if key("true") not in results:
+                continue
+            entry = {}
+            for timing in TIMINGS:
+                if key(timing) not in results:
+                    continue
+                rows = results[key(timing)]
+                entry[timing] = {name: _column(rows, name).mean(axis=0).tolist()
+                                 for name in ("mean_distance", "coverage", "crps")}
+                true_duration = np.array([row["true_duration"] for row in rows])[:, None]
+                entry[timing]["duration_error"] = np.mean(np.abs(_column(rows, "duration") / true_duration - 1),
+                                                          axis=0).tolist()
+            for timing in ("live", "fixed"):
+                if key(timing) not in results:
+                    continue
+                ratio = _column(results[key(timing)], "mean_distance") / _column(results[key("true")], "mean_distance")
+                worst = np.argmax(ratio, axis=0)
+                entry[f"{timing}_ratio"] = {
+                    "geometric_mean": np.exp(np.log(ratio).mean(axis=0)).tolist(),
+                    "worst": ratio.max(axis=0).tolist(),
+                    "worst_movement": [results[key(timing)][i]["movement"] for i in worst]}
+            out[f"{group}/{method}"] = entry
+    return out
+
+
+def table(report: dict) -> str:
+    """The summary as text."""
+    lines = [f"library: {', '.join(f'{n} {d:.2f}±{s:.2f} s' for n, (d, s) in report['library'].items())}",
+             "timing: " + ", ".join(
+                 f"{k}={v:g}" for k, v in report["timing_parameters"].items()), ""]
+    fmt = " / ".join(["{:.3g}"] * len(report["fractions"]))
+    for name, entry in summary(report).items():
+        lines.append(f"== {name}")
+        for timing in TIMINGS:
+            if timing in entry:
+                e = entry[timing]
+                lines.append(f"  {timing:<6} dist {fmt.format(*e['mean_distance'])}  cov2 {fmt.format(*e['coverage'])}"
+                             f"  crps {fmt.format(*e['crps'])}  |dur err| {fmt.format(*e['duration_error'])}")
+        for timing in ("live", "fixed"):
+            if f"{timing}_ratio" in entry:
+                r = entry[f"{timing}_ratio"]
+                lines.append(f"  {timing}/true ratio: geomean {fmt.format(*r['geometric_mean'])}  worst "
+                             f"{fmt.format(*r['worst'])} ({', '.join(r['worst_movement'])})")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--params", help="YAML mapping of predictor and timing parameters")
+    parser.add_argument("--json", help="write the per-movement results here (outside the repository)")
+    parser.add_argument("--data", choices=DATASETS, default="lasa",
+                        help="lasa (recorded stamps) or the bundled test bags replayed at 0.7x, 1x and 1.4x")
+    parser.add_argument("--samples", type=int, default=N_SAMPLES, help=f"LASA: samples per demo (default {N_SAMPLES})")
+    parser.add_argument("--stride", type=int, default=1, help="bags: keep every stride-th sample (default 1)")
+    parser.add_argument("--design", choices=tuple(DESIGNS), default="bank",
+                        help="library method's duration estimator: bank (kept) or one of scripts/timing_designs.py")
+    parser.add_argument("--timings", default=",".join(TIMINGS), help="comma-separated subset of true,live,fixed")
+    parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of library,baseline")
+    args = parser.parse_args(argv)
+    params = load_params_file(args.params, predictor_only=False) if args.params else {}
+    report = run(params, data=args.data, timings=tuple(args.timings.split(",")),
+                 methods=tuple(args.methods.split(",")), n_samples=args.samples, stride=args.stride,
+                 design=args.design)
+    print(table(report))
+    if args.json:
+        Path(args.json).write_text(json.dumps({**report, "summary": summary(report)}, indent=1))
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,178 @@
+"""The duration estimators compared with the library method's SpeedBank (docs/timing.md).
+
+Used by ``scripts/live_timing_benchmark.py --design``; the kept design lives in
+``promp_predictor_ros/core/timing.py``. Each class has the estimator interface
+``reset()``, ``propose(t, y) -> step``, ``commit(step)``, ``estimate(step) ->
+(duration, std, speed)``.
+
+* ``shared_scale``: the SpeedBank with one scale a for all DoFs of a candidate
+  (a shift b per DoF), instead of one per DoF.
+* ``integrated``: the SpeedBank, but the phase fed to the library method is
+  integrated, ``z_k = z_{k-1} + (t_k - t_{k-1}) / T_k``, instead of
+  ``max(z_{k-1}, t_k / T_k)``.
+* ``raw``: the SpeedBank with its affine map pinned to a = 1, b = 0 (priors of
+  std 0.003): the candidates scored on the raw values.
+* ``filter``: a phase filter. Per primitive an extended Kalman filter whose
+  state is the phase z, the phase rate r (1/s) and the affine map a_d, b_d of
+  every DoF (2 + 2D states), observing y = a * mu_n(z) + b; the rate drifts as
+  a random walk. The primitives are weighed by their filters' innovation
+  likelihoods; a primitive's duration is t + (1 - z) / r.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.special import logsumexp
+
+import promp_predictor_ros.core.timing as timing
+from promp_predictor_ros.core.timing import SpeedBank, TimedPredictor
+
+#: Prior std of the raw-value bank's affine map: pinned.
+PINNED_STD = 0.003
+#: Random-walk intensity of the filter's phase rate, relative to the rate, per second.
+RATE_DRIFT = 0.05
+
+
+class RawValueBank(SpeedBank):
+    """The SpeedBank scoring raw values: the affine map's priors pinned to a = 1, b = 0."""
+
+    def configure(self, params):
+        super().configure(params)
+        noise = self._noise_floor / timing.NOISE_PRIOR_WEIGHT
+        self._scale_penalty = self._shift_penalty = noise / PINNED_STD ** 2
+
+
+class SharedScaleBank(SpeedBank):
+    """The SpeedBank with one scale a per candidate for all DoFs (samples in each DoF's range)."""
+
+    def _log_likelihood(self, sums):
+        rho_a, rho_b = self._scale_penalty, self._shift_penalty
+        d = self._offsets[None, None, :, None]
+        r = sums.m[:, :, None] + d * sums.g[:, :, None]
+        rr = sums.mm[:, :, None] + 2 * d * sums.gm[:, :, None] + d * d * sums.gg[:, :, None]
+        ry = sums.my[:, :, None] + d * sums.gy[:, :, None]
+        beta = sums.total_weight + rho_b
+        cyy = (sums.yy - sums.y ** 2 / beta).sum()
+        cry = (ry - r * sums.y / beta).sum(axis=3)
+        crr = (rr - r * r / beta).sum(axis=3)
+        residual = np.maximum(cyy + rho_a - (cry + rho_a) ** 2 / (crr + rho_a), 0.0)
+        count = sums.total_weight * len(sums.y)
+        log_likelihood = (-0.5 * (timing.NOISE_PRIOR_WEIGHT + count) * np.log(self._noise_floor + residual)
+                          - 0.5 * np.log((crr + rho_a) / rho_a))
+        return log_likelihood[:, :, ::-1].reshape(log_likelihood.shape[0], -1)
+
+
+class IntegratedPhasePredictor(TimedPredictor):
+    """The TimedPredictor feeding the library method an integrated phase z_k = z_(k-1) + dt / T_k."""
+
+    def _observe_library(self, t, y, fixed):
+        step = None if fixed > 0 else self.estimator.propose(t, y)
+        duration, std, speed = (fixed, 0.0, 1.0) if fixed > 0 else self.estimator.estimate(step)
+        phase = t / duration if self._phase is None else self._phase + (t - self.last_time) / duration
+        prediction = self.predictor.update(phase, y)
+        self.estimator.commit(step)
+        self._phase = phase
+        return prediction, duration, std, speed
+
+
+class PhaseFilter:
+    """Per primitive an EKF on (phase, phase rate, a_d, b_d); see the module's description."""
+
+    def __init__(self, library, params):
+        self.library = library
+        self.basis = library.basis
+        self._scale = library.data_scale()
+        self._means = library.stacked_means() / self._scale[:, None]          # in ranges
+        step = 1e-4
+        self._durations, stds = library.durations()
+        self._log_spread = np.sqrt((stds / self._durations) ** 2 + params["speed_prior_std"] ** 2)
+        self._noise = params["timing_noise"] ** 2                             # in ranges^2
+        self._interval = params["timing_interval"] * library.duration
+        self._unit = library.duration / params["timing_evidence"]
+        self._step = step
+        self.reset()
+
+    def reset(self):
+        n, d = len(self.library), self.library.n_dofs
+        size = 2 + 2 * d
+        self._x = np.zeros((n, size))
+        self._x[:, 1] = 1.0 / self._durations
+        self._x[:, 2:2 + d] = 1.0
+        self._P = np.zeros((n, size, size))
+        self._P[:, 0, 0] = 1e-6
+        self._P[:, 1, 1] = (self._x[:, 1] * self._log_spread) ** 2
+        self._P[:, 2:2 + d, 2:2 + d] = np.eye(d) * timing.AFFINE_SCALE_PRIOR_STD ** 2
+        self._P[:, 2 + d:, 2 + d:] = np.eye(d) * timing.AFFINE_SHIFT_PRIOR_STD ** 2
+        self._log_weight = np.full(n, -math.log(n))
+        self._time = 0.0
+        self._last_scored = None
+        self._summary = self._summarize(self._x, self._P, self._log_weight, 0.0)
+
+    def propose(self, t, y):
+        if self._last_scored is not None and t - self._last_scored < self._interval:
+            return None
+        covered = self._interval if self._last_scored is None else t - self._last_scored
+        weight = max(covered, 1e-9) / self._unit
+        dt = t - self._time
+        n, d = len(self.library), self.library.n_dofs
+        x, P = self._x.copy(), self._P.copy()
+        x[:, 0] += x[:, 1] * dt                                               # predict
+        F = np.eye(2 + 2 * d)
+        F[0, 1] = dt
+        P = F @ P @ F.T
+        q = (RATE_DRIFT * x[:, 1]) ** 2
+        P[:, 0, 0] += q * dt ** 3 / 3
+        P[:, 0, 1] += q * dt ** 2 / 2
+        P[:, 1, 0] += q * dt ** 2 / 2
+        P[:, 1, 1] += q * dt
+        z = np.clip(x[:, 0], 0.0, 1.0)
+        psi = self.basis(z)                                                   # (N, M)
+        slope = (self.basis(np.minimum(z + self._step, 1.0)) - self.basis(np.maximum(z - self._step, 0.0)))
+        slope /= (np.minimum(z + self._step, 1.0) - np.maximum(z - self._step, 0.0))[:, None]
+        mean = np.einsum("nm,ndm->nd", psi, self._means)                     # (N, D)
+        derivative = np.einsum("nm,ndm->nd", slope, self._means)
+        a, b = x[:, 2:2 + d], x[:, 2 + d:]
+        innovation = y / self._scale - (a * mean + b)                          # (N, D)
+        H = np.zeros((n, d, 2 + 2 * d))
+        H[:, :, 0] = a * derivative
+        H[:, np.arange(d), 2 + np.arange(d)] = mean
+        H[:, np.arange(d), 2 + d + np.arange(d)] = 1.0
+        S = H @ P @ H.transpose(0, 2, 1) + np.eye(d) * self._noise / weight
+        gain = P @ H.transpose(0, 2, 1) @ np.linalg.inv(S)
+        x = x + np.einsum("nsd,nd->ns", gain, innovation)
+        P = P - gain @ H @ P
+        P = 0.5 * (P + P.transpose(0, 2, 1))
+        x[:, 1] = np.maximum(x[:, 1], 1e-3 / self._durations)
+        sign, logdet = np.linalg.slogdet(S)
+        quadratic = np.einsum("nd,nd->n", innovation, np.linalg.solve(S, innovation[..., None])[..., 0])
+        log_weight = self._log_weight - 0.5 * (logdet + quadratic)
+        log_weight -= logsumexp(log_weight)
+        return (x, P, log_weight, t, self._summarize(x, P, log_weight, t))
+
+    def _summarize(self, x, P, log_weight, t):
+        weights = np.exp(log_weight)
+        rate = x[:, 1]
+        durations = np.clip(t + (1.0 - np.minimum(x[:, 0], 1.0)) / rate, self._durations / 2, self._durations * 2)
+        variance = (np.sqrt(np.maximum(P[:, 1, 1], 0)) / rate * (durations - t)) ** 2
+        duration = float(weights @ durations)
+        std = math.sqrt(float(weights @ (variance + (durations - duration) ** 2)))
+        speed = float(weights @ (rate * self._durations))
+        return duration, std, speed
+
+    def commit(self, step):
+        if step is not None:
+            self._x, self._P, self._log_weight, self._time, self._summary = step
+            self._last_scored = self._time
+
+    def estimate(self, step=None):
+        return self._summary if step is None else step[4]
+
+    def configure(self, params):
+        pass
+
+
+#: design name: (estimator class or None for the kept SpeedBank, predictor class or None for TimedPredictor)
+DESIGNS = {"bank": (None, None), "shared_scale": (SharedScaleBank, None),
+           "integrated": (None, IntegratedPhasePredictor), "raw": (RawValueBank, None), "filter": (PhaseFilter, None)}
