@@ -134,6 +134,39 @@ def run(params: dict, data: str = "lasa", timings=TIMINGS, methods=METHODS, n_sa
             "results": {"/".join(key): rows for key, rows in results.items()}}
 
 
+def layer_cost(n_dofs: int = 7, n_primitives: int = 5, n_basis: int = 25, horizon: int = 100, rate: float = 1000.0,
+               seconds: float = 2.0, repeats: int = 5) -> dict:
+    """Per-sample wall time (us, median and p99) of the compiled library update alone and fed through
+    ``observe`` (default ``timing_interval``, and every sample scored), interleaved in one process,
+    over ``repeats`` movements of ``seconds`` at ``rate`` Hz of a synthetic library (the bench's)."""
+    import time
+
+    from promp_predictor_ros.bench.core_timing import synthetic_library
+    from promp_predictor_ros.core import make_predictor
+
+    library, _, movement = synthetic_library(n_primitives, n_dofs, n_basis)
+    times = np.arange(int(seconds * rate)) / rate
+    values = np.ascontiguousarray(movement(times / library.duration))
+    variants = {
+        "update (known phase)": make_predictor("library", library, kernel="compiled", horizon=horizon),
+        "observe": make_timed_predictor("library", library, kernel="compiled", horizon=horizon),
+        "observe, every sample scored": make_timed_predictor("library", library, kernel="compiled", horizon=horizon,
+                                                             timing_interval=0.0),
+    }
+    elapsed = {name: [] for name in variants}
+    for _ in range(repeats):
+        for name, predictor in variants.items():
+            predictor.reset()
+            feed = predictor.update if name.startswith("update") else predictor.observe
+            argument = times / library.duration if name.startswith("update") else times
+            for k in range(len(times)):
+                start = time.perf_counter_ns()
+                feed(argument[k], values[k])
+                elapsed[name].append(time.perf_counter_ns() - start)
+    return {name: {"median_us": float(np.median(ns)) / 1e3, "p99_us": float(np.percentile(ns, 99)) / 1e3}
+            for name, ns in elapsed.items()}
+
+
 def _column(rows, name):
     return np.array([row[name] for row in rows])          # (movements, fractions)
 
@@ -204,7 +237,13 @@ def main(argv=None) -> int:
                         help="library method's duration estimator: bank (kept) or one of scripts/timing_designs.py")
     parser.add_argument("--timings", default=",".join(TIMINGS), help="comma-separated subset of true,live,fixed")
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of library,baseline")
+    parser.add_argument("--cost", action="store_true",
+                        help="instead: the per-update cost of observe at D=7, N=5, M=25, T=100, 1 kHz")
     args = parser.parse_args(argv)
+    if args.cost:
+        for name, stats in layer_cost().items():
+            print(f"{name:<32} median {stats['median_us']:7.1f} us   p99 {stats['p99_us']:7.1f} us")
+        return 0
     params = load_params_file(args.params, predictor_only=False) if args.params else {}
     report = run(params, data=args.data, timings=tuple(args.timings.split(",")),
                  methods=tuple(args.methods.split(",")), n_samples=args.samples, stride=args.stride,

@@ -26,8 +26,9 @@ import math
 import numpy as np
 from scipy.special import logsumexp
 
-import promp_predictor_ros.core.timing as timing
-from promp_predictor_ros.core.timing import SpeedBank, TimedPredictor
+import promp_predictor_ros.core.speed_bank as bank
+from promp_predictor_ros.core.speed_bank import SpeedBank, accumulate, summarize
+from promp_predictor_ros.core.timing import TimedPredictor
 
 #: Prior std of the raw-value bank's affine map: pinned.
 PINNED_STD = 0.003
@@ -40,28 +41,36 @@ class RawValueBank(SpeedBank):
 
     def configure(self, params):
         super().configure(params)
-        noise = self._noise_floor / timing.NOISE_PRIOR_WEIGHT
-        self._scale_penalty = self._shift_penalty = noise / PINNED_STD ** 2
+        noise = self.model.noise_floor / self.model.prior_weight
+        self.model = self.model._replace(scale_penalty=noise / PINNED_STD ** 2, shift_penalty=noise / PINNED_STD ** 2)
+
+
+def shared_scale_step(model, state, next_state, t, y, weight, log_posterior, summary):
+    """:func:`bank_step` with one scale a per candidate for all DoFs (samples in each DoF's range)."""
+    accumulate(model, state, next_state, t, y, weight)
+    total = next_state.total[0]
+    sy, syy = next_state.y_sums
+    sm, smm, smy, sg, sgg, sgm, sgy = next_state.candidate_sums[:, :, :, None]
+    d = model.offsets[::-1][None, None, :, None]
+    r, rr, ry = sm + d * sg, smm + 2 * d * sgm + d * d * sgg, smy + d * sgy
+    rho_a, beta = model.scale_penalty, total + model.shift_penalty
+    cyy = (syy - sy * sy / beta).sum() + rho_a
+    cry = (ry - r * sy / beta).sum(axis=3) + rho_a
+    crr = (rr - r * r / beta).sum(axis=3) + rho_a
+    residual = np.maximum(cyy - cry * cry / crr, 0.0)
+    count = total * len(sy)
+    log_likelihood = (-0.5 * (model.prior_weight + count) * np.log(model.noise_floor + residual)
+                      - 0.5 * np.log(crr / rho_a))
+    log_posterior[:] = model.log_prior + log_likelihood.reshape(log_posterior.shape)
+    summarize(model, log_posterior, summary)
 
 
 class SharedScaleBank(SpeedBank):
-    """The SpeedBank with one scale a per candidate for all DoFs (samples in each DoF's range)."""
+    """The SpeedBank with one scale a per candidate for all DoFs."""
 
-    def _log_likelihood(self, sums):
-        rho_a, rho_b = self._scale_penalty, self._shift_penalty
-        d = self._offsets[None, None, :, None]
-        r = sums.m[:, :, None] + d * sums.g[:, :, None]
-        rr = sums.mm[:, :, None] + 2 * d * sums.gm[:, :, None] + d * d * sums.gg[:, :, None]
-        ry = sums.my[:, :, None] + d * sums.gy[:, :, None]
-        beta = sums.total_weight + rho_b
-        cyy = (sums.yy - sums.y ** 2 / beta).sum()
-        cry = (ry - r * sums.y / beta).sum(axis=3)
-        crr = (rr - r * r / beta).sum(axis=3)
-        residual = np.maximum(cyy + rho_a - (cry + rho_a) ** 2 / (crr + rho_a), 0.0)
-        count = sums.total_weight * len(sums.y)
-        log_likelihood = (-0.5 * (timing.NOISE_PRIOR_WEIGHT + count) * np.log(self._noise_floor + residual)
-                          - 0.5 * np.log((crr + rho_a) / rho_a))
-        return log_likelihood[:, :, ::-1].reshape(log_likelihood.shape[0], -1)
+    def __init__(self, library, params):
+        super().__init__(library, params, kernel="numpy")
+        self._step = shared_scale_step
 
 
 class IntegratedPhasePredictor(TimedPredictor):
@@ -103,8 +112,8 @@ class PhaseFilter:
         self._P = np.zeros((n, size, size))
         self._P[:, 0, 0] = 1e-6
         self._P[:, 1, 1] = (self._x[:, 1] * self._log_spread) ** 2
-        self._P[:, 2:2 + d, 2:2 + d] = np.eye(d) * timing.AFFINE_SCALE_PRIOR_STD ** 2
-        self._P[:, 2 + d:, 2 + d:] = np.eye(d) * timing.AFFINE_SHIFT_PRIOR_STD ** 2
+        self._P[:, 2:2 + d, 2:2 + d] = np.eye(d) * bank.AFFINE_SCALE_PRIOR_STD ** 2
+        self._P[:, 2 + d:, 2 + d:] = np.eye(d) * bank.AFFINE_SHIFT_PRIOR_STD ** 2
         self._log_weight = np.full(n, -math.log(n))
         self._time = 0.0
         self._last_scored = None

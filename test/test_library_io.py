@@ -43,7 +43,7 @@ def test_npz_yaml_round_trip_is_exact(library, tmp_path):
 def test_yaml_is_human_readable(library, tmp_path):
     library.save(tmp_path / "lib.yaml")
     document = yaml.safe_load((tmp_path / "lib.yaml").read_text())
-    assert document["format_version"] == 1 and document["basis"]["n_basis"] == 9
+    assert document["format_version"] == 2 and document["basis"]["n_basis"] == 9
     assert [p["name"] for p in document["primitives"]] == ["reach", "wave"]
     assert len(document["primitives"][0]["mean"]) == 2 and len(document["primitives"][0]["mean"][0]) == 9
 

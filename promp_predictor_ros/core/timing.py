@@ -5,42 +5,22 @@ movement's first sample. :class:`TimedPredictor` wraps either predictor and adds
 ``observe(t, y)``, which maps time to phase with an online estimate of the
 movement's duration and returns a :class:`TimedPrediction`: the prediction with
 the times of its horizon, the estimated duration and its uncertainty, and
-``evaluate_time(times)``.
+``evaluate_time(times)``. ``update(phase, y)`` stays the known-phase mode.
 
 The duration estimators:
 
-* :class:`SpeedBank` (library method), recursive: per primitive n a bank of K
-  candidate durations ``T_nk = D_n / s_k``, the speeds ``s_k`` log-spaced over
-  ``[speed_min, speed_max]`` around the primitive's mean demonstration duration
-  D_n, each scored by how well the primitive's mean, replayed at that duration,
-  fits the observed samples **after its best affine map per DoF**
-  (``y ~ a mu_n(t / T_nk) + b``, a and b with weak Gaussian priors around 1 and
-  0), so that a scaled or shifted movement is scored on its shape. Each
-  hypothesis keeps the sufficient statistics of its affine fit (sums of w m,
-  w m^2, w m y per DoF), so a sample costs the same however many came before,
-  and no sample is ever re-fed. Samples are scored at most every
-  ``timing_interval`` of the library's mean duration, each weighted by the time
-  it covers, so the cost and the evidence per second do not depend on the
-  sample rate. The evidence of a hypothesis is the Student-t marginal
-  likelihood of its affine fit with unknown noise: per DoF,
-  ``-(nu0 + W)/2 log(nu0 s0^2 + SSE) - 1/2 log det`` of the fit's normal
-  matrix (the Occam factor of a and b), ``W`` the total weight, ``s0`` the
-  prior noise (``timing_noise`` of each DoF's range) with ``nu0`` =
-  :data:`NOISE_PRIOR_WEIGHT` pseudo-samples. The prior on log s_k is Gaussian
-  with the primitive's duration spread (``duration_std / duration``, combined
-  with ``speed_prior_std``); primitives are a priori equally likely. The
-  duration estimate is the posterior mean over primitives of each primitive's
-  best duration (its posterior mean of log s, refined to the vertex of the
-  log-posterior's parabola when the posterior is sharper than the grid).
-* :class:`SpeedGrid` (baseline), Dermy et al. 2017's own time modulation: the
+* library method: :class:`~.speed_bank.SpeedBank`, recursive, a bank of
+  candidate speeds per primitive scored on the movement's shape (see
+  :mod:`.speed_bank`); its cost per sample is fixed by the library's size;
+* baseline: :class:`SpeedGrid`, Dermy et al. 2017's own time modulation, the
   maximum-likelihood (primitive, duration) over the same candidate grid, every
   observation so far scored under the primitive's marginal at its phase t / T
-  (raw values, samples independent, as the baseline's recognition), recomputed
-  from scratch at each sample, as the baseline is.
+  (raw values, samples independent, as the baseline's recognition),
+  recomputed from scratch at each sample, as the baseline is.
 
 Phase from time: the library method is fed ``z_k = max(z_{k-1}, t_k / T_k)``
-(the phase may stall while the estimate grows, it never goes back), once per
-sample. The baseline conditions on every observation anyway, so when its
+once per sample (the phase may stall while the estimate grows, it never goes
+back). The baseline conditions on every observation anyway, so when its
 maximum-likelihood duration changes it is reset and fed the history again at
 the phases ``min(t_i / T, 1)`` of the new duration.
 """
@@ -53,24 +33,15 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from scipy.special import logsumexp
 
 from .library import ProMPLibrary
-from .parameters import PARAMETERS, Method, ParameterSpec
+from .parameters import Method, ParameterSpec
 from .predictors import Prediction, make_predictor
+from .speed_bank import SpeedBank, speed_candidates
 
-__all__ = ["TIMING_PARAMETERS", "TimedPrediction", "SpeedBank", "SpeedGrid", "TimedPredictor",
-           "make_timed_predictor", "validate_timing_parameters", "split_timing_parameters"]
+__all__ = ["TIMING_PARAMETERS", "TIMING_NAMES", "TimedPrediction", "SpeedGrid", "TimedPredictor",
+           "make_timed_predictor", "validate_timing_parameters", "split_timing_parameters", "timing_variance"]
 
-#: Pseudo-samples of the noise prior of the bank's shape likelihood (nu0): how much its
-#: ``timing_noise`` counts against the residuals of the observed samples.
-NOISE_PRIOR_WEIGHT = 4.0
-#: Prior standard deviation of the bank's affine map: the scale a around 1, and the shift b around
-#: 0 as a fraction of each DoF's range.
-AFFINE_SCALE_PRIOR_STD = 0.2
-AFFINE_SHIFT_PRIOR_STD = 1.0
-#: Offsets at which each candidate duration's likelihood is evaluated across its cell of the grid.
-SUBSTEPS = 5
 #: Phases of the baseline's primitive marginals tabulated for its time-modulation likelihood.
 MARGINAL_TABLE_SIZE = 2001
 
@@ -84,7 +55,7 @@ TIMING_PARAMETERS = (
                   "fastest speed considered, relative to each primitive's mean demonstration duration"),
     ParameterSpec("speed_candidates", 15, 3, 201,
                   "candidate speeds per primitive, log-spaced over [speed_min, speed_max]", integer=True),
-    ParameterSpec("speed_prior_std", 0.1, 1e-3, 10.0,
+    ParameterSpec("speed_prior_std", 0.15, 1e-3, 10.0,
                   "standard deviation of the prior on the log speed added (in quadrature) to each "
                   "primitive's relative duration spread in the library"),
     ParameterSpec("timing_noise", 0.02, 1e-4, 10.0,
@@ -125,8 +96,13 @@ def split_timing_parameters(params: Mapping) -> tuple[dict, dict]:
 class TimedPrediction(Prediction):
     """A :class:`Prediction` placed in time.
 
-    The fields of the wrapped prediction are those of :class:`Prediction` (``mean``
-    and ``variance`` on the phase grid ``phase``); in addition:
+    The fields are those of the wrapped prediction (:class:`Prediction`, ``mean``
+    on the phase grid ``phase``), but for ``variance``, which adds the timing's
+    own uncertainty: ahead of the last observation, a phase z is reached at a
+    time uncertain by the duration's std, so its value is uncertain by
+    ``(dmu/dz * sigma_z)^2`` with ``sigma_z = (t - t_k) * phase_rate^2 * duration_std``
+    (first order; :meth:`evaluate_time` adds the same, :meth:`evaluate` does
+    not: it is the wrapped prediction's, at known phases). In addition:
 
     Attributes
     ----------
@@ -173,227 +149,40 @@ class TimedPrediction(Prediction):
         return np.minimum(phase, max(1.0, z_k))
 
     def evaluate_time(self, times) -> tuple[np.ndarray, np.ndarray]:
-        """Mean and variance (each (len(times), D)) at times >= 0 (s since the movement's start)."""
-        return self.evaluate(self.phase_at(times))
+        """Mean and variance (each (len(times), D)) at times >= 0 (s since the movement's start).
+
+        The variance includes the timing's (see the class description).
+        """
+        times = np.asarray(times, dtype=float).reshape(-1)
+        phase = self.phase_at(times)
+        mean, variance = self.evaluate(phase)
+        return mean, variance + self.timing_variance(times, phase)
+
+    def timing_variance(self, times, phase) -> np.ndarray:
+        """The variance (len(times), D) the duration's uncertainty adds at ``times`` reached at ``phase``."""
+        phase = np.asarray(phase, dtype=float).reshape(-1)
+        _, slope = basis_and_slope(self.basis, np.minimum(phase, 1.0))
+        return timing_variance(slope, self.weight_mean, self.observed_time, self.phase_rate, self.duration_std,
+                               np.asarray(times, dtype=float).reshape(-1))
+
+
+def timing_variance(slope, weight_mean, observed_time, phase_rate, duration_std, times) -> np.ndarray:
+    """``(dmu/dz * sigma_z)^2`` (len(times), D) of the weights (D, M) with the basis slope rows (len(times), M),
+    sigma_z = (t - t_k) phase_rate^2 duration_std after the last observation t_k, else 0."""
+    sigma = np.maximum(times - observed_time, 0.0) * (phase_rate ** 2 * duration_std)
+    return (slope @ weight_mean.T * sigma[:, None]) ** 2
 
 
 def _times_of(phase_grid, observed_time, observed_phase, phase_rate) -> np.ndarray:
     """Time of each phase of the horizon: the inverse of :meth:`TimedPrediction.phase_at` below phase 1."""
-    ahead = observed_time + (phase_grid - observed_phase) / phase_rate
+    times = observed_time + (phase_grid - observed_phase) / phase_rate
     if observed_phase > 0:
-        behind = phase_grid * (observed_time / observed_phase)
-    else:
-        behind = np.zeros_like(phase_grid)
-    return np.where(phase_grid >= observed_phase, ahead, behind)
+        behind = phase_grid < observed_phase
+        times[behind] = phase_grid[behind] * (observed_time / observed_phase)
+    return times
 
 
-# -------------------------------------------------------- the candidate speeds
-def speed_candidates(params: Mapping) -> np.ndarray:
-    """The K candidate speeds s_k, log-spaced over [speed_min, speed_max] (1 among them for odd K)."""
-    return np.geomspace(params["speed_min"], params["speed_max"], params["speed_candidates"])
-
-
-def log_speed_prior(library: ProMPLibrary, log_speeds: np.ndarray, prior_std: float) -> np.ndarray:
-    """log p(n, s) on a grid of log speeds (L,): primitives equally likely, log s ~ N(0, spread_n^2), (N, L).
-
-    ``spread_n^2 = (std_n / D_n)^2 + prior_std^2``, the primitive's relative duration spread in the library
-    and ``speed_prior_std`` in quadrature.
-    """
-    durations, stds = library.durations()
-    spread = np.sqrt((stds / durations) ** 2 + prior_std ** 2)[:, None]
-    log_prior = -0.5 * (log_speeds[None, :] / spread) ** 2
-    log_prior -= logsumexp(log_prior, axis=1, keepdims=True)
-    return log_prior - math.log(len(library))
-
-
-def summarize_posterior(log_posterior: np.ndarray, log_speeds: np.ndarray, durations: np.ndarray,
-                        spacing: float) -> tuple[float, float, float, np.ndarray]:
-    """(duration, its std, speed, each primitive's weight (N,)) from log p(n, s | data) on a grid (N, L).
-
-    Primitive n's duration is D_n exp(-E[log s | n]); the total is their mean
-    over the primitives' posterior weights, its variance the weighted spread of
-    the primitives' durations plus each one's own (the variance of log s given
-    n, at least that of the grid's spacing, times its duration squared).
-    """
-    primitive_log = logsumexp(log_posterior, axis=1)
-    weights = np.exp(primitive_log - logsumexp(primitive_log))
-    within = np.exp(log_posterior - primitive_log[:, None])                    # p(s | n)
-    mean_log = within @ log_speeds
-    var_log = np.maximum(within @ log_speeds ** 2 - mean_log ** 2, spacing ** 2 / 12.0)
-    primitive_durations = durations * np.exp(-mean_log)
-    duration = float(weights @ primitive_durations)
-    variance = weights @ (primitive_durations ** 2 * var_log + (primitive_durations - duration) ** 2)
-    speed = float(weights @ np.exp(mean_log))
-    return duration, float(math.sqrt(max(variance, 0.0))), speed, weights
-
-
-class _BankSums(NamedTuple):
-    """The bank's sufficient statistics, weighted sums over the scored samples.
-
-    Of 1 (``total_weight``), y and y^2 per DoF (D,); per candidate and DoF (N, K, D)
-    of the primitive's mean m = mu_n(t / T_nk) and of its derivative along the
-    log duration g = -(t / T_nk) mu_n'(t / T_nk): m, m^2, m y, g, g^2, g m, g y.
-    """
-
-    total_weight: float
-    y: np.ndarray
-    yy: np.ndarray
-    m: np.ndarray
-    mm: np.ndarray
-    my: np.ndarray
-    g: np.ndarray
-    gg: np.ndarray
-    gm: np.ndarray
-    gy: np.ndarray
-    last_scored: float | None
-
-
-class BankStep(NamedTuple):
-    """A scored sample's new sums, log-posterior and summary, before :meth:`SpeedBank.commit` takes them."""
-
-    sums: _BankSums
-    log_posterior: np.ndarray
-    summary: tuple
-
-
-class SpeedBank:
-    """The library method's recursive duration estimate (see the module's description).
-
-    Each of the N K candidates ``T_nk`` also keeps the sums of its first-order
-    expansion in the log duration, ``mu_n(t / (T_nk e^d)) ~ m + d g``, so that
-    its likelihood is evaluated at :data:`SUBSTEPS` offsets d across its cell of
-    the grid: the posterior lives on a grid K x SUBSTEPS fine, at the cost of
-    the K basis evaluations.
-
-    Parameters
-    ----------
-    library : ProMPLibrary
-    params : mapping
-        Validated timing parameters (:func:`validate_timing_parameters`).
-    """
-
-    def __init__(self, library: ProMPLibrary, params: Mapping):
-        self.library = library
-        self.basis = library.basis
-        self._scale = library.data_scale()
-        self._scaled_means = library.stacked_means() / self._scale[:, None]    # (N, D, M), in each DoF's range
-        self._mean_durations = library.durations()[0]                          # D_n
-        self.configure(params)
-        self.reset()
-
-    def configure(self, params: Mapping) -> None:
-        """Take new timing parameters; a change of the candidates starts the estimate over."""
-        speeds = speed_candidates(params)
-        changed = not hasattr(self, "speeds") or not np.array_equal(speeds, self.speeds)
-        self.speeds = speeds
-        self.candidate_durations = self._mean_durations[:, None] / speeds[None, :]   # T_nk, (N, K)
-        step = math.log(speeds[1] / speeds[0])
-        self._offsets = (np.arange(SUBSTEPS) - (SUBSTEPS - 1) / 2) * (step / SUBSTEPS)   # d_j, log duration
-        self._spacing = step / SUBSTEPS
-        # the fine grid of log speeds, log s_k - d_j, in increasing order along the flattened (k, j)
-        self.log_speeds = (np.log(speeds)[:, None] - self._offsets[::-1][None, :]).reshape(-1)
-        self._log_prior = log_speed_prior(self.library, self.log_speeds, params["speed_prior_std"])
-        self._interval = params["timing_interval"] * self.library.duration
-        self._unit = self.library.duration / params["timing_evidence"]         # seconds per unit of evidence
-        noise = params["timing_noise"]                                         # in ranges: samples are scaled
-        self._noise_floor = NOISE_PRIOR_WEIGHT * noise ** 2                    # nu0 s0^2
-        self._scale_penalty = (noise / AFFINE_SCALE_PRIOR_STD) ** 2            # rho_a
-        self._shift_penalty = (noise / AFFINE_SHIFT_PRIOR_STD) ** 2            # rho_b
-        if changed and hasattr(self, "_sums"):
-            self.reset()
-
-    @property
-    def n_hypotheses(self) -> int:
-        """Durations scored per scored sample, N K SUBSTEPS, whatever the number of samples seen."""
-        return self.candidate_durations.size * SUBSTEPS
-
-    def reset(self) -> None:
-        """Forget the movement: the estimate is the prior's."""
-        n_prims, n_speeds = self.candidate_durations.shape
-        n_dofs = self._scaled_means.shape[1]
-        per_candidate = {name: np.zeros((n_prims, n_speeds, n_dofs))
-                         for name in ("m", "mm", "my", "g", "gg", "gm", "gy")}
-        self._sums = _BankSums(total_weight=0.0, y=np.zeros(n_dofs), yy=np.zeros(n_dofs), **per_candidate,
-                               last_scored=None)
-        self.log_posterior = self._log_prior.copy()
-        self._summary = self._summarize(self.log_posterior)
-
-    def _summarize(self, log_posterior):
-        return summarize_posterior(log_posterior, self.log_speeds, self._mean_durations, self._spacing)
-
-    def propose(self, t: float, y: np.ndarray) -> BankStep | None:
-        """The estimate with the sample ``y`` (D,) at ``t`` s scored, not yet taken (:meth:`commit`).
-
-        None when less than ``timing_interval`` has passed since the last scored sample.
-        """
-        sums = self._sums
-        if sums.last_scored is not None and t - sums.last_scored < self._interval:
-            return None
-        covered = self._interval if sums.last_scored is None else t - sums.last_scored
-        weight = max(covered, 1e-9 * self._unit) / self._unit
-        phase = t / self.candidate_durations                                   # (N, K)
-        running = phase < 1.0                                                  # after its end a movement rests
-        phase = np.minimum(phase, 1.0)
-        psi, dpsi = basis_and_slope(self.basis, phase.reshape(-1))
-        psi = psi.reshape(*phase.shape, -1)                                    # (N, K, M)
-        m = np.einsum("nkm,ndm->nkd", psi, self._scaled_means)                 # mu_n(t / T_nk), in ranges
-        slope = np.einsum("nkm,ndm->nkd", dpsi.reshape(psi.shape), self._scaled_means)
-        g = -(phase * running)[..., None] * slope                              # d mu_n(t / (T e^d)) / d d
-        y = y / self._scale
-        wm, wg = weight * m, weight * g
-        sums = _BankSums(total_weight=sums.total_weight + weight, y=sums.y + weight * y, yy=sums.yy + weight * y * y,
-                         m=sums.m + wm, mm=sums.mm + wm * m, my=sums.my + wm * y,
-                         g=sums.g + wg, gg=sums.gg + wg * g, gm=sums.gm + wg * m, gy=sums.gy + wg * y,
-                         last_scored=t)
-        log_posterior = self._log_prior + self._log_likelihood(sums)
-        return BankStep(sums, log_posterior, self._summarize(log_posterior))
-
-    def commit(self, step: BankStep | None) -> None:
-        """Take a proposed step (None: nothing to take)."""
-        if step is not None:
-            self._sums, self.log_posterior, self._summary = step
-
-    def observe(self, t: float, y: np.ndarray) -> bool:
-        """Score the sample now if ``timing_interval`` has passed; True if it was scored."""
-        step = self.propose(t, y)
-        self.commit(step)
-        return step is not None
-
-    def _log_likelihood(self, sums: _BankSums) -> np.ndarray:
-        """log p(samples | n, s) on the fine grid, up to a constant shared by all, shape (N, K SUBSTEPS)."""
-        rho_a, rho_b = self._scale_penalty, self._shift_penalty
-        d = self._offsets[None, None, :, None]                                 # (1, 1, J, 1)
-        # the regressor r = m + d g at each offset, its sums (N, K, J, D)
-        r = sums.m[:, :, None] + d * sums.g[:, :, None]
-        rr = sums.mm[:, :, None] + 2 * d * sums.gm[:, :, None] + d * d * sums.gg[:, :, None]
-        ry = sums.my[:, :, None] + d * sums.gy[:, :, None]
-        # the shift b eliminated: min over b of sum w (y - a r - b)^2 + rho_b b^2 leaves centred sums
-        beta = sums.total_weight + rho_b
-        cyy = sums.yy - sums.y ** 2 / beta
-        cry = ry - r * sums.y / beta
-        crr = rr - r * r / beta
-        # then min over a of SSE(a) + rho_a (a - 1)^2, per DoF
-        residual = np.maximum(cyy + rho_a - (cry + rho_a) ** 2 / (crr + rho_a), 0.0)
-        log_likelihood = (-0.5 * (NOISE_PRIOR_WEIGHT + sums.total_weight) * np.log(self._noise_floor + residual)
-                          - 0.5 * np.log((crr + rho_a) / rho_a)).sum(axis=3)  # (N, K, J)
-        # fine grid in increasing log speed: offset d_j lowers the speed, so j runs backwards
-        return log_likelihood[:, :, ::-1].reshape(log_likelihood.shape[0], -1)
-
-    @property
-    def state_size(self) -> int:
-        """Numbers the estimate keeps for a movement: fixed by N, K and D, whatever the samples seen."""
-        return sum(np.size(value) for value in self._sums if value is not None) + self.log_posterior.size
-
-    def estimate(self, step: BankStep | None = None) -> tuple[float, float, float]:
-        """(duration, its std, speed relative to the demonstrations) now, or after ``step``."""
-        return (self._summary if step is None else step.summary)[:3]
-
-    @property
-    def primitive_weights(self) -> np.ndarray:
-        """Posterior probability of each primitive, (N,)."""
-        return self._summary[3]
-
-
+# ----------------------------------------------------------- the baseline's grid
 def basis_and_slope(basis, phase) -> tuple[np.ndarray, np.ndarray]:
     """The basis Psi(z) and its derivative dPsi/dz at phases (P,), each (P, M).
 
@@ -514,10 +303,11 @@ class TimedPredictor:
         self.timing = validate_timing_parameters(timing)
         library = predictor.library
         if predictor.method == Method.LIBRARY:
-            self.estimator = SpeedBank(library, self.timing)
+            self.estimator = SpeedBank(library, self.timing, kernel=predictor.kernel)
         else:
             observation_variance = (predictor.params["observation_noise"] * library.data_scale()) ** 2
             self.estimator = SpeedGrid(library, self.timing, observation_variance)
+        self._slope_grid = None
         self.reset()
 
     def __getattr__(self, name):
@@ -612,11 +402,21 @@ class TimedPredictor:
         for time, value in zip(times, values):
             self.predictor.update(min(time / duration, 1.0), value)
 
+    def _horizon_slope(self, phase) -> np.ndarray:
+        """The basis slope rows on the horizon grid ``phase``, kept while the grid stays the same."""
+        if phase is not self._slope_grid:                  # the predictor's grid, the same array until reconfigured
+            self._slope_grid = phase
+            self._slope_rows = basis_and_slope(self.library.basis, np.minimum(phase, 1.0))[1]
+        return self._slope_rows
+
     def _timed(self, prediction: Prediction, t: float, duration: float, std: float, speed: float) -> TimedPrediction:
         phase = prediction.observed_phase
         rate = 1.0 / duration
         times = _times_of(prediction.phase, t, phase, rate)
         fields = {name: getattr(prediction, name) for name in _PREDICTION_FIELDS}
+        if std > 0:
+            fields["variance"] = prediction.variance + timing_variance(
+                self._horizon_slope(prediction.phase), prediction.weight_mean, t, rate, std, times)
         total = max(t, t + (1.0 - phase) * duration)
         return TimedPrediction(**fields, time=times, duration=total, duration_std=std, observed_time=t,
                                phase_rate=rate, speed=speed, source=prediction)
@@ -641,9 +441,4 @@ def make_timed_predictor(method: str, library: ProMPLibrary, kernel: str | None 
     """:func:`make_predictor` wrapped in a :class:`TimedPredictor`; ``params`` may hold timing parameters too."""
     timing, others = split_timing_parameters(params)
     return TimedPredictor(make_predictor(method, library, kernel=kernel, **others), **timing)
-
-
-def timing_parameter_names(method: str) -> tuple:
-    """Every parameter a timed predictor of ``method`` takes: the method's own and the timing ones."""
-    return tuple(spec.name for spec in PARAMETERS[method]) + TIMING_NAMES
 
