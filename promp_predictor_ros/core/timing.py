@@ -182,7 +182,6 @@ def _times_of(phase_grid, observed_time, observed_phase, phase_rate) -> np.ndarr
     return times
 
 
-# ----------------------------------------------------------- the baseline's grid
 def basis_and_slope(basis, phase) -> tuple[np.ndarray, np.ndarray]:
     """The basis Psi(z) and its derivative dPsi/dz at phases (P,), each (P, M).
 
@@ -194,6 +193,7 @@ def basis_and_slope(basis, phase) -> tuple[np.ndarray, np.ndarray]:
     return psi, psi * (q - np.sum(psi * q, axis=1, keepdims=True))
 
 
+# ----------------------------------------------------------- the baseline's grid
 class GridStep(NamedTuple):
     """A sample's log-likelihoods (N, K) and their maximum (n, k), before :meth:`SpeedGrid.commit` takes them."""
 
@@ -213,26 +213,26 @@ class SpeedGrid:
 
     def __init__(self, library: ProMPLibrary, params: Mapping, observation_variance: np.ndarray):
         self.library = library
-        phases = np.linspace(0.0, 1.0, MARGINAL_TABLE_SIZE)
-        psi = library.basis(phases)
-        means = library.stacked_means()
-        blocks = library.stacked_block_covariances()
-        self._table_mean = np.einsum("tm,ndm->ntd", psi, means)                            # (N, P, D)
-        self._table_variance = (np.einsum("tm,ndml,tl->ntd", psi, blocks, psi)
-                                + observation_variance)
+        psi = library.basis(np.linspace(0.0, 1.0, MARGINAL_TABLE_SIZE))
+        self._table_mean = np.einsum("tm,ndm->ntd", psi, library.stacked_means())                # (N, P, D)
+        self._weight_variance = np.einsum("tm,ndml,tl->ntd", psi, library.stacked_block_covariances(), psi)
         self._mean_durations = library.durations()[0]
-        self.configure(params)
+        self.configure(params, observation_variance)
         self.reset()
 
-    def configure(self, params: Mapping) -> None:
+    def configure(self, params: Mapping, observation_variance: np.ndarray) -> None:
+        """Take new timing parameters and the baseline's observation noise variance (D,)."""
         self.speeds = speed_candidates(params)
         self.candidate_durations = self._mean_durations[:, None] / self.speeds[None, :]
+        self._table_variance = self._weight_variance + observation_variance
 
     @property
     def n_hypotheses(self) -> int:
+        """Candidate (primitive, duration) pairs, N K."""
         return self.candidate_durations.size
 
     def reset(self) -> None:
+        """Forget the movement."""
         self._times = np.empty(64)
         self._values = np.empty((64, self.library.n_dofs))
         self.n_observations = 0
@@ -283,7 +283,6 @@ class SpeedGrid:
         return self._times[:self.n_observations], self._values[:self.n_observations]
 
 
-
 # ------------------------------------------------------------------ the layer
 class TimedPredictor:
     """Either predictor fed by time: ``observe(t, y)`` next to the known-phase ``update(phase, y)``.
@@ -305,8 +304,7 @@ class TimedPredictor:
         if predictor.method == Method.LIBRARY:
             self.estimator = SpeedBank(library, self.timing, kernel=predictor.kernel)
         else:
-            observation_variance = (predictor.params["observation_noise"] * library.data_scale()) ** 2
-            self.estimator = SpeedGrid(library, self.timing, observation_variance)
+            self.estimator = SpeedGrid(library, self.timing, self._observation_variance())
         self._slope_grid = None
         self.reset()
 
@@ -324,7 +322,14 @@ class TimedPredictor:
         merged = validate_timing_parameters(timing, self.timing)
         self.predictor.configure(**others)
         self.timing = merged
-        self.estimator.configure(merged)
+        if self.predictor.method == Method.LIBRARY:
+            self.estimator.configure(merged)
+        else:
+            self.estimator.configure(merged, self._observation_variance())
+
+    def _observation_variance(self) -> np.ndarray:
+        """The baseline's observation noise variance per DoF, as it computes it."""
+        return (self.predictor.params["observation_noise"] * self.library.data_scale()) ** 2
 
     def reset(self) -> None:
         """Forget the movement so far: the next sample starts a new one."""
