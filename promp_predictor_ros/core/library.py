@@ -29,7 +29,9 @@ from .basis import RBFBasis
 from .promp import DEFAULT_RIDGE, ProMP, train_promp
 
 FORMAT_NAME = "promp_predictor_ros/library"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions the reader knows: version 1 has no ``duration_stds`` (read as 0).
+READABLE_VERSIONS = (1, 2)
 
 # Bounds of a library file; a file outside them is refused (README, "Library files").
 #: Primitives in one library.
@@ -118,6 +120,11 @@ class ProMPLibrary:
         """Mean of the primitives' durations in seconds: the a-priori movement duration."""
         return float(np.mean([p.duration for p in self.primitives]))
 
+    def durations(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each primitive's mean duration and its standard deviation over the demonstrations, s, each (N,)."""
+        return (np.array([p.duration for p in self.primitives]),
+                np.array([p.duration_std for p in self.primitives]))
+
     def __len__(self) -> int:
         return len(self.primitives)
 
@@ -173,6 +180,7 @@ class ProMPLibrary:
             "dof_names": list(self.dof_names),
             "names": list(self.names),
             "durations": np.array([p.duration for p in self.primitives]),
+            "duration_stds": np.array([p.duration_std for p in self.primitives]),
             "n_demos": np.array([p.n_demos for p in self.primitives]),
             "means": self.stacked_means(),
             "covariances": self.stacked_covariances(),
@@ -208,7 +216,8 @@ class ProMPLibrary:
                 "basis": {"type": "normalized_gaussian_rbf", "n_basis": content["n_basis"]},
                 "dof_names": content["dof_names"],
                 "primitives": [
-                    {"name": p.name, "duration": float(p.duration), "n_demos": int(p.n_demos),
+                    {"name": p.name, "duration": float(p.duration), "duration_std": float(p.duration_std),
+                     "n_demos": int(p.n_demos),
                      "n_basis": p.n_basis,
                      "mean": p.mean.tolist(), "covariance": p.covariance.tolist()}
                     for p in self.primitives],
@@ -242,7 +251,10 @@ class ProMPLibrary:
             raise LibraryFormatError(f"{path}: cannot read ({error.strerror or error})") from None
 
 
-_ARRAY_FIELDS = ("durations", "n_demos", "means", "covariances")
+_ARRAY_FIELDS = ("durations", "duration_stds", "n_demos", "means", "covariances")
+#: The key of each array field in a YAML primitive.
+_YAML_KEYS = {"durations": "duration", "duration_stds": "duration_std", "n_demos": "n_demos", "means": "mean",
+              "covariances": "covariance"}
 
 
 # -------------------------------------------------------------------- writing
@@ -279,10 +291,13 @@ class _Layout:
     n_basis: int
     names: tuple
     dof_names: tuple
+    version: int = FORMAT_VERSION
 
     def shapes(self) -> dict:
+        """The shape of every array of the file (version 1 has no ``duration_stds``)."""
         n, d, m = len(self.names), len(self.dof_names), self.n_basis
-        return {"durations": (n,), "n_demos": (n,), "means": (n, d, m), "covariances": (n, d * m, d * m)}
+        stds = {"duration_stds": (n,)} if self.version >= 2 else {}
+        return {"durations": (n,), **stds, "n_demos": (n,), "means": (n, d, m), "covariances": (n, d * m, d * m)}
 
     def describe(self) -> str:
         return (f"{len(self.names)} primitives, {len(self.dof_names)} DoFs and the shared basis of "
@@ -352,9 +367,9 @@ def _layout(fmt, version, n_basis, names, dof_names, name_label: str = "names[{}
         if fmt != FORMAT_NAME:
             raise LibraryFormatError(f"field 'format': expected {FORMAT_NAME!r}, got {_show(fmt)}")
     version = _integer(version, "format_version")
-    if version != FORMAT_VERSION:
+    if version not in READABLE_VERSIONS:
         raise LibraryFormatError(f"field 'format_version': version {version} is not supported "
-                                 f"(this reader knows {FORMAT_VERSION})")
+                                 f"(this reader knows {', '.join(map(str, READABLE_VERSIONS))})")
     names = _names(names, "names", MAX_PRIMITIVES, name_label)
     dof_names = _names(dof_names, "dof_names", MAX_DOFS, "dof_names[{}]")
     if not names:
@@ -375,7 +390,7 @@ def _layout(fmt, version, n_basis, names, dof_names, name_label: str = "names[{}
         raise LibraryFormatError(f"field 'covariances': {len(names)} primitives of {weights} x {weights} "
                                  f"need {array_bytes / 2**20:.0f} MiB, more than the limit of "
                                  f"{MAX_ARRAY_BYTES // 2**20} MiB")
-    return _Layout(n_basis, names, dof_names)
+    return _Layout(n_basis, names, dof_names, version)
 
 
 def _first(mask) -> int:
@@ -398,6 +413,12 @@ def _assemble(layout: _Layout, arrays: dict) -> ProMPLibrary:
         i = _first(wrong)
         raise LibraryFormatError(f"field 'durations': primitive {i} ({names[i]}) lasts {durations[i]:g} s, "
                                  f"every duration must be from {MIN_DURATION:g} to {MAX_DURATION:g} s")
+    stds = arrays.get("duration_stds", np.zeros(len(names)))    # version 1: no duration spread
+    wrong = (stds < 0) | (stds > MAX_DURATION)
+    if np.any(wrong):
+        i = _first(wrong)
+        raise LibraryFormatError(f"field 'duration_stds': primitive {i} ({names[i]}) has {stds[i]:g} s, "
+                                 f"every duration standard deviation must be from 0 to {MAX_DURATION:g} s")
     n_demos = arrays["n_demos"]
     wrong = (n_demos != np.round(n_demos)) | (n_demos < 1) | (n_demos > MAX_DEMOS)
     if np.any(wrong):
@@ -420,7 +441,7 @@ def _assemble(layout: _Layout, arrays: dict) -> ProMPLibrary:
             raise LibraryFormatError(f"field 'covariances[{i}]' ({name}): not positive definite") from None
         primitives.append(ProMP(name=name, mean=arrays["means"][i], covariance=covariance,
                                 dof_names=layout.dof_names, duration=float(durations[i]),
-                                n_demos=int(n_demos[i])))
+                                n_demos=int(n_demos[i]), duration_std=float(stds[i])))
     return ProMPLibrary(primitives, RBFBasis(layout.n_basis))
 
 
@@ -433,7 +454,7 @@ _NPY_MAGIC = b"\x93NUMPY"
 
 #: The dtype kinds each .npz member may have: text, real floating, or integral (integer or real).
 _NPZ_KINDS = {"format": "U", "format_version": "iuf", "n_basis": "iuf", "names": "U", "dof_names": "U",
-              "durations": "f", "n_demos": "iuf", "means": "f", "covariances": "f"}
+              "durations": "f", "duration_stds": "f", "n_demos": "iuf", "means": "f", "covariances": "f"}
 _KIND_NAMES = {"U": "text", "f": "a real floating dtype", "iuf": "an integer or real floating dtype"}
 
 #: What a damaged zip member or .npy header raises while it is read (numpy's header parser
@@ -681,11 +702,11 @@ def _read_yaml(path: Path) -> tuple[_Layout, dict]:
                      [entry["name"] for entry in primitives], _field(document, "dof_names"),
                      name_label="primitives[{}].name")
     arrays = {}
-    for field, key in zip(_ARRAY_FIELDS, ("duration", "n_demos", "mean", "covariance")):
-        expected = layout.shapes()[field][1:]
+    for field, shape in layout.shapes().items():
+        key, expected = _YAML_KEYS[field], shape[1:]
         values = []
         for i, entry in enumerate(primitives):
-            value = _numbers(entry[key], f"primitives[{i}].{key}")
+            value = _numbers(_field(entry, key, f"primitives[{i}].{key}"), f"primitives[{i}].{key}")
             if value.shape != expected:
                 raise LibraryFormatError(f"field 'primitives[*].{key}': primitives[{i}] ({layout.names[i]}) has "
                                          f"shape {value.shape}, every primitive needs {expected} for "
