@@ -45,6 +45,7 @@ rosbags messages (:func:`from_rclpy`).
 from __future__ import annotations
 
 import shutil
+import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -684,6 +685,10 @@ def from_rclpy(message):
 class BagWriter:
     """Write a new rosbag2 bag (mcap, zstd chunks) topic by topic; use as a context manager.
 
+    The bag is written into a temporary folder beside ``path`` and moved to ``path`` only when the
+    ``with`` block ends without an error; an existing bag it replaces is removed only then. A failure
+    leaves no partial output and the old bag as it was.
+
     Parameters
     ----------
     path : path
@@ -704,23 +709,55 @@ class BagWriter:
             if not overwrite:
                 raise BagError(f"{self.path} exists already; choose another output or replace the bag with "
                                "--overwrite")
-            shutil.rmtree(self.path)
-        self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
-        self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-        # A map rather than the null rosbags writes by default: rosbag2 reads custom_data as a map.
-        self._writer.set_custom_data("written_by", "promp_predictor_ros.bagtools")
         self._connections = {}
         self.counts = {}
+        self._staging = None
+        self._writer = None
 
     def __enter__(self) -> BagWriter:
         try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._staging = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial",
+                                                  dir=self.path.parent))
+            # Inside a folder of the bag's own name, so that its .mcap file is named as the bag.
+            self._writer = Writer(self._staging / self.path.name, version=BAG_VERSION,
+                                  storage_plugin=StoragePlugin.MCAP)
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+            # A map rather than the null rosbags writes by default: rosbag2 reads custom_data as a map.
+            self._writer.set_custom_data("written_by", "promp_predictor_ros.bagtools")
             self._writer.open()
         except (WriterError, OSError) as error:
+            self._discard()
             raise BagError(f"{self.path}: cannot create the bag ({error})") from None
         return self
 
-    def __exit__(self, *exc_info) -> None:
-        self._writer.close()
+    def __exit__(self, exc_type, *exc_info) -> None:
+        try:
+            self._writer.close()
+            if exc_type is None:
+                self._commit()
+        except (WriterError, OSError) as error:
+            raise BagError(f"{self.path}: cannot write the bag ({error})") from None
+        finally:
+            self._discard()
+
+    def _commit(self) -> None:
+        """Move the complete bag to its path; the bag it replaces is removed once the new one is there."""
+        old = None
+        if self.path.exists():
+            old = self._staging / ".replaced"
+            self.path.rename(old)
+        try:
+            (self._staging / self.path.name).rename(self.path)
+        except OSError:
+            if old is not None:
+                old.rename(self.path)
+            raise
+
+    def _discard(self) -> None:
+        if self._staging is not None:
+            shutil.rmtree(self._staging, ignore_errors=True)
+            self._staging = None
 
     def _connection(self, topic: str, msgtype: str):
         key = (topic, msgtype)

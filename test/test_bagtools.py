@@ -169,6 +169,19 @@ def test_existing_output_is_kept_unless_overwrite_and_a_bag(tmp_path):
     assert len(read_observations(tmp_path / "bag", "/joints")) == 1
 
 
+def test_a_failed_write_leaves_the_old_bag_and_no_partial_output(tmp_path):
+    write_joint_bag(tmp_path / "bag", np.zeros((3, 2)))
+    with pytest.raises(RuntimeError, match="the replay failed"):
+        with BagWriter(tmp_path / "bag", overwrite=True) as bag:
+            bag.write("/joints", joint_state_message(START_NS, JOINTS, [1.0, 2.0]), START_NS)
+            raise RuntimeError("the replay failed")
+    assert len(read_observations(tmp_path / "bag", "/joints")) == 3               # the old bag, whole
+    with pytest.raises(RuntimeError, match="the replay failed"):
+        with BagWriter(tmp_path / "new") as bag:
+            raise RuntimeError("the replay failed")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bag"]                  # no partial output
+
+
 # ------------------------------------------------------------------- splitting
 def test_rest_gaps_split_movements_and_short_pauses_do_not(tmp_path):
     paused = np.concatenate([bump(31, 1.0)[:16], np.tile(bump(31, 1.0)[15], (5, 1)), bump(31, 1.0)[16:]])
@@ -520,6 +533,15 @@ def test_live_replay_without_a_node_fails_with_a_reason(tmp_path, test_bag):
     with pytest.raises(BagError, match="no node '/nobody' subscribed to '/joints'"):
         replay_live(test_bag[0], tmp_path / "live", node="/nobody", discovery_timeout=0.5,
                     domain_id=ros_domain_id())
+
+
+def test_live_replay_with_overwrite_keeps_the_old_bag_when_no_node_answers(tmp_path, test_bag):
+    old = write_joint_bag(tmp_path / "live", np.zeros((3, 2)))
+    with pytest.raises(BagError, match="no node '/nobody'"):
+        replay_live(test_bag[0], old, node="/nobody", discovery_timeout=0.5, domain_id=ros_domain_id(),
+                    overwrite=True)
+    assert len(read_observations(old, "/joints")) == 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["live"]
 
 
 # ---------------------------------------------------------------- without rclpy
