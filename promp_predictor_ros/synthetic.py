@@ -18,7 +18,6 @@ seed 0 and ``held-out`` with seed 1, and every case's seed carries its split, so
 from __future__ import annotations
 
 import functools
-import json
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -29,7 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .bench.core_timing import synthetic_demos
-from .cli_support import UsageError, load_params_file
+from .cli_support import UsageError, load_params_file, write_json_atomically
 from .core import METHODS, Method, ProMPLibrary, make_predictor
 from .core.evaluation import observed_index
 from .core.metrics import mahalanobis_error, mean_distance
@@ -512,10 +511,7 @@ def cmd_synthetic(args) -> int:
     report = run_benchmark(args.split, n_cases=args.cases, libraries=libraries, params=params)
     print(report_text(report))
     if args.json:
-        target = Path(args.json)
-        temporary = target.with_name(f".{target.name}.tmp")
-        temporary.write_text(json.dumps(report, indent=2))
-        temporary.replace(target)
+        write_json_atomically(args.json, report)
         print(f"wrote {args.json}")
     return 0
 
