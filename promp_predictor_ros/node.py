@@ -55,6 +55,7 @@ from .node_interface import (
     message_class,
     prediction_topics,
 )
+from .package_share import PACKAGE
 from .session import (
     CHOICES,
     DROP_REASONS,
@@ -67,7 +68,6 @@ from .session import (
 )
 from .subscription_thread import InputPath, ThreadOrExecutorSubscription
 
-PACKAGE = "promp_predictor_ros"
 DEFAULT_LIBRARY = "config/arm_library.npz"
 DIAGNOSTICS_PERIOD = 1.0
 #: Seconds between two checks of which output topics have subscribers (only those are built).
