@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT / "test"))                     # the hostile sample 
 
 from hostile_samples import HOSTILE_CLASSES, good_sample  # noqa: E402
 
-from promp_predictor_ros.bench.node_harness import default_domain_id  # noqa: E402
+from promp_predictor_ros.bench.node_harness import default_domain_id, paced_ticks  # noqa: E402
 from promp_predictor_ros.node_interface import (  # noqa: E402
     DIAGNOSTICS_TOPIC,
     FULLY_QUALIFIED_NODE_NAME,
@@ -87,12 +87,7 @@ def publish(domain_id: int, rate: float, seconds: float, junk: float, seed: int,
         rng = np.random.default_rng(seed)
         names = list(HOSTILE_CLASSES)
         sent = Counter()
-        period = 1.0 / rate
-        start = time.perf_counter()
-        for i in range(int(round(seconds * rate))):
-            delay = start + i * period - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
+        for _ in paced_ticks(rate, seconds):
             stamp = time.time()
             if rng.random() < junk:
                 name = names[rng.integers(len(names))]

@@ -27,6 +27,17 @@ def default_domain_id() -> int:
     return 101 + os.getpid() % 100
 
 
+def paced_ticks(rate: float, seconds: float):
+    """Yield 0, 1, ... one tick every 1 / ``rate`` s for ``seconds``, each at its scheduled time (no drift)."""
+    period = 1.0 / rate
+    start = time.perf_counter()
+    for i in range(int(round(seconds * rate))):
+        delay = start + i * period - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        yield i
+
+
 def publish_joint_states(domain_id: int, values, rate: float, seconds: float, connection) -> None:
     """Send the rows of ``values`` (cycled) as 7-joint JointStates at ``rate`` Hz (run in a process of its own).
 
@@ -47,14 +58,9 @@ def publish_joint_states(domain_id: int, values, rate: float, seconds: float, co
         connection.send("ready")
         if connection.recv() != "go":
             return
-        period = 1.0 / rate
         message = JointState(name=[f"joint{i + 1}" for i in range(values.shape[1])])
         stamps = []
-        start = time.perf_counter()
-        for i in range(int(round(seconds * rate))):
-            delay = start + i * period - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
+        for i in paced_ticks(rate, seconds):
             now = time.time_ns()
             message.header.stamp = Time(sec=now // 1_000_000_000, nanosec=now % 1_000_000_000)
             message.position = values[i % len(values)].tolist()
