@@ -186,8 +186,8 @@ def summary(report: dict) -> dict:
                 if key(timing) not in results:
                     continue
                 rows = results[key(timing)]
-                entry[timing] = {name: _column(rows, name).mean(axis=0).tolist()
-                                 for name in ("mean_distance", "coverage", "crps")}
+                entry[timing] = {name: _column(rows, name).mean(axis=0).tolist() for name in ("mean_distance", "crps")}
+                entry[timing]["coverage"] = np.mean([row["coverage"]["2"] for row in rows], axis=0).tolist()
                 true_duration = np.array([row["true_duration"] for row in rows])[:, None]
                 entry[timing]["duration_error"] = np.mean(np.abs(_column(rows, "duration") / true_duration - 1),
                                                           axis=0).tolist()

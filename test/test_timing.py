@@ -11,9 +11,10 @@ from hypothesis import strategies as st
 from promp_predictor_ros.core import LibraryFormatError, ProMPLibrary, make_predictor
 from promp_predictor_ros.core.evaluation import evaluate_trajectory
 from promp_predictor_ros.core.library_method import KERNELS, Kernel
+from promp_predictor_ros.core.metrics import gaussian_crps
 from promp_predictor_ros.core.promp import train_promp
 from promp_predictor_ros.core.speed_bank import BANK_STEPS, SpeedBank, new_state
-from promp_predictor_ros.core.timed_evaluation import evaluate_in_time, gaussian_crps, score_in_time
+from promp_predictor_ros.core.timed_evaluation import evaluate_in_time, score_in_time
 from promp_predictor_ros.core.timing import (
     SpeedGrid,
     TimedPredictor,
@@ -342,7 +343,7 @@ def test_live_timing_of_a_slow_replay_scores_close_to_true(library):
     assert max(live["mean_distance"]) < 0.05 * library.data_scale().max()
     assert max(true["mean_distance"]) < max(live["mean_distance"])
     assert live["duration"][0] == pytest.approx(times[-1], rel=0.03)
-    assert 0 <= min(live["coverage"]) and max(live["coverage"]) <= 1
+    assert 0 <= min(live["coverage"]["2"]) and max(live["coverage"]["2"]) <= 1
 
 
 def test_gaussian_crps_matches_its_integral_definition():
@@ -359,4 +360,4 @@ def test_score_in_time_needs_a_remainder(library):
     for t, y in zip(times, values):
         prediction = predictor.observe(t, y)
     with pytest.raises(ValueError, match="nothing left to predict"):
-        score_in_time(prediction, times, values)
+        score_in_time([prediction], times, values)

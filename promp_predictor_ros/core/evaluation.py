@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .metrics import band_scores, mahalanobis_error, mean_distance
+from .metrics import band_scores_of, mahalanobis_of, mean_distance_of, remainder
 
 #: The band metrics of :func:`evaluate_trajectory` (:func:`~.metrics.band_scores_of`), each a list over fractions
 #: (``coverage`` and ``coverage_per_dof`` a map of such lists keyed by sigma).
@@ -33,18 +33,28 @@ def score_predictions(predictions: Sequence, phase, values) -> dict:
         the predictions are calibrated, ``raw`` holds the band metrics and the
         Mahalanobis error of their raw predictions (the mean is the same).
     """
-    scores = _scores(predictions, phase, values)
     raw = [getattr(p, "raw", None) for p in predictions]
-    if all(r is not None for r in raw) and raw:
-        raw_scores = _scores(raw, phase, values)
+    raw_remainders = ([remainder(r, phase, values) for r in raw] if raw and all(r is not None for r in raw)
+                      else None)
+    return score_remainders([remainder(p, phase, values) for p in predictions], raw_remainders)
+
+
+def score_remainders(remainders: Sequence, raw_remainders: Sequence | None = None) -> dict:
+    """:func:`score_predictions` of predictions given as their remainders (truth, mean, variance), each (T', D).
+
+    ``raw_remainders``, the same of the raw predictions of calibrated ones, fills the ``raw`` entry.
+    """
+    scores = _scores(remainders)
+    if raw_remainders is not None:
+        raw_scores = _scores(raw_remainders)
         scores["raw"] = {name: raw_scores[name] for name in RAW_METRICS}
     return scores
 
 
-def _scores(predictions, phase, values) -> dict:
-    bands = [band_scores(p, phase, values) for p in predictions]
-    scores = {"mean_distance": [mean_distance(p, phase, values) for p in predictions],
-              "mahalanobis": [mahalanobis_error(p, phase, values) for p in predictions]}
+def _scores(remainders) -> dict:
+    bands = [band_scores_of(mean, variance, truth) for truth, mean, variance in remainders]
+    scores = {"mean_distance": [mean_distance_of(mean, truth) for truth, mean, _ in remainders],
+              "mahalanobis": [mahalanobis_of(mean, variance, truth) for truth, mean, variance in remainders]}
     for name in BAND_METRICS:
         if name in ("coverage", "coverage_per_dof"):
             scores[name] = {sigma: [band[name][sigma] for band in bands] for sigma in bands[0][name]}
@@ -131,8 +141,19 @@ def score_variants(scores) -> dict:
     return {"calibrated": scores, "raw": scores["raw"]}
 
 
-def band_table_text(entries, fractions, label_title: str = "trajectory", worst: bool = False) -> str:
-    """A table of ±2 sd coverage and CRPS at each fraction, a line per entry and variant (calibrated, raw).
+#: The columns :func:`band_table_text` can show: heading, the score's key and, for coverage, its sigma.
+BAND_COLUMNS = {
+    "cov1": ("coverage", "1"), "cov2": ("coverage", "2"), "cov3": ("coverage", "3"),
+    "worst2": ("worst_coverage", "2"), "width": ("half_width", None), "crps": ("crps", None),
+    "duration": ("duration", None),
+}
+#: The columns of :func:`band_table_text` unless told: ±2 sd coverage and CRPS.
+DEFAULT_BAND_COLUMNS = ("cov2", "crps")
+
+
+def band_table_text(entries, fractions, label_title: str = "trajectory", worst: bool = False,
+                    columns: Sequence[str] = DEFAULT_BAND_COLUMNS) -> str:
+    """A table of band metrics at each fraction, a line per entry and variant (calibrated, raw).
 
     Parameters
     ----------
@@ -142,18 +163,31 @@ def band_table_text(entries, fractions, label_title: str = "trajectory", worst: 
     label_title : str
         Heading of the first column.
     worst : bool
-        Also the lowest coverage of any trajectory (``scores`` from :func:`summarize_scores`; the scores of one
-        trajectory show their own coverage there).
+        Also the lowest ±2 sd coverage of any trajectory (``scores`` from :func:`summarize_scores`; the scores of
+        one trajectory show their own coverage there), after the first coverage column.
+    columns : sequence of str
+        Keys of :data:`BAND_COLUMNS`: ``cov1``/``cov2``/``cov3`` (coverage at ±1/2/3 sd), ``width`` (mean ±2 sd
+        half-width, the sharpness), ``crps``, ``duration`` (the estimated duration, s, of a timed evaluation; the
+        same in both variants).
     """
-    names = [("cov2", "coverage")] + ([("worst2", "worst_coverage")] if worst else []) + [("crps", "crps")]
-    columns = [f"{short}@{f:g}" for short, _ in names for f in fractions]
+    names = list(columns)
+    if worst and "worst2" not in names:
+        first_coverage = max((i for i, name in enumerate(names) if name.startswith("cov")), default=-1)
+        names.insert(first_coverage + 1, "worst2")
+    headings = [f"{name}@{f:g}" for name in names for f in fractions]
+    cell = max(len(h) for h in headings) + 1
     width = max([len(label_title)] + [len(label) for label, _, _ in entries]) + 2
-    lines = [f"{label_title:<{width}}{'method':<10}{'variant':<12}" + "".join(f"{c:>12}" for c in columns)]
+    lines = [f"{label_title:<{width}}{'method':<10}{'variant':<12}" + "".join(f"{h:>{cell}}" for h in headings)]
     for label, method, scores in entries:
         for variant, values in score_variants(scores).items():
             cells = []
-            for _, key in names:
-                series = values[key] if key == "crps" else values.get(key, values["coverage"])["2"]
-                cells += [f"{v:>12.3g}" if key == "crps" else f"{v:>12.3f}" for v in series]
+            for name in names:
+                key, sigma = BAND_COLUMNS[name]
+                if key == "worst_coverage":
+                    series = values.get(key, values["coverage"])[sigma]
+                else:
+                    series = values.get(key, scores.get(key)) if sigma is None else values[key][sigma]
+                style = ".3f" if key in ("coverage", "worst_coverage") else ".3g"
+                cells += [f"{v:>{cell}{style}}" for v in series]
             lines.append(f"{label:<{width}}{method:<10}{variant:<12}" + "".join(cells))
     return "\n".join(lines)

@@ -40,7 +40,16 @@ def _as_2d(truth) -> np.ndarray:
     return x[:, None] if x.ndim == 1 else x
 
 
-def _remainder(prediction: Prediction, phase, truth):
+def remainder(prediction: Prediction, phase, truth):
+    """(truth, mean, variance), each (T', D), over the samples after the prediction's observed phase.
+
+    Parameters
+    ----------
+    prediction : Prediction
+    phase : array_like, shape (T,)
+        Phases of the true samples.
+    truth : array_like, shape (T,) or (T, D)
+    """
     phase = np.asarray(phase, dtype=float)
     truth = _as_2d(truth)
     if truth.shape[0] != phase.shape[0]:
@@ -50,6 +59,16 @@ def _remainder(prediction: Prediction, phase, truth):
         raise ValueError(f"nothing left to predict after phase {prediction.observed_phase:.3g}")
     mean, variance = prediction.evaluate(phase[later])
     return truth[later], mean, variance
+
+
+def mean_distance_of(mean, truth) -> float:
+    """Mean Euclidean distance (over the DoFs) between predicted means and truth, arrays (T, D)."""
+    return float(np.mean(np.linalg.norm(_as_2d(truth) - mean, axis=1)))
+
+
+def mahalanobis_of(mean, variance, truth) -> float:
+    """Eq. 16 as a mean over samples of predicted marginals (T, D), the DoFs independent."""
+    return float(np.mean(np.sqrt(np.sum((_as_2d(truth) - mean) ** 2 / variance, axis=1))))
 
 
 def mean_distance(prediction: Prediction, phase, truth) -> float:
@@ -64,8 +83,8 @@ def mean_distance(prediction: Prediction, phase, truth) -> float:
     truth : array_like, shape (T,) or (T, D)
         The true movement; only samples after the observed phase count.
     """
-    truth, mean, _ = _remainder(prediction, phase, truth)
-    return float(np.mean(np.linalg.norm(truth - mean, axis=1)))
+    truth, mean, _ = remainder(prediction, phase, truth)
+    return mean_distance_of(mean, truth)
 
 
 def mahalanobis_error(prediction: Prediction, phase, truth) -> float:
@@ -74,8 +93,8 @@ def mahalanobis_error(prediction: Prediction, phase, truth) -> float:
     Sigma_t = Psi_t Sigma_f Psi_t^T + Sigma_o per DoF; DoFs are taken as
     independent (diagonal Sigma_t), as the predictions report marginals.
     """
-    truth, mean, variance = _remainder(prediction, phase, truth)
-    return float(np.mean(np.sqrt(np.sum((truth - mean) ** 2 / variance, axis=1))))
+    truth, mean, variance = remainder(prediction, phase, truth)
+    return mahalanobis_of(mean, variance, truth)
 
 
 # ------------------------------------------------------------------ the band
@@ -132,13 +151,13 @@ def band_scores_of(mean, variance, truth) -> dict:
 
 def band_scores(prediction: Prediction, phase, truth) -> dict:
     """:func:`band_scores_of` over the unobserved remainder of ``prediction`` (arguments as :func:`mean_distance`)."""
-    truth, mean, variance = _remainder(prediction, phase, truth)
+    truth, mean, variance = remainder(prediction, phase, truth)
     return band_scores_of(mean, variance, truth)
 
 
 def standardized_errors(prediction: Prediction, phase, truth) -> np.ndarray:
     """|truth - mean| / sd over the remainder, shape (T', D): what a reliability diagram is made of."""
-    truth, mean, variance = _remainder(prediction, phase, truth)
+    truth, mean, variance = remainder(prediction, phase, truth)
     return np.abs(truth - mean) / np.sqrt(variance)
 
 

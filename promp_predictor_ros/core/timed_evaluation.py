@@ -5,18 +5,18 @@ the true remainder at the remainder's own time stamps (``evaluate_time``; past
 the predicted end, the prediction's end value). With ``timing="true"`` the
 predictor is given the trajectory's own duration (phase = t / duration, as the
 known-phase evaluation of :mod:`.evaluation`); with ``"live"`` it estimates it.
+The metrics are those of :func:`~.evaluation.evaluate_trajectory` (:mod:`.metrics`).
 """
 
 from __future__ import annotations
 
-import math
+import dataclasses
 from collections.abc import Sequence
 from enum import StrEnum
 
 import numpy as np
-from scipy.special import ndtr
 
-from .evaluation import observed_index
+from .evaluation import observed_index, score_remainders
 
 
 class Timing(StrEnum):
@@ -26,20 +26,24 @@ class Timing(StrEnum):
     LIVE = "live"
 
 
-#: Half-width, in standard deviations, of the band whose coverage is reported.
-BAND_SIGMA = 2.0
+def check_stamps(times, n_samples: int, label: str = "time stamps") -> np.ndarray:
+    """``times`` as a float array (n_samples,), or ValueError unless finite, strictly increasing, one per sample."""
+    try:
+        times = np.asarray(times, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label}: not numeric") from None
+    if times.shape != (n_samples,):
+        raise ValueError(f"{label}: expected shape ({n_samples},), one per sample, got {times.shape}")
+    if not np.all(np.isfinite(times)):
+        raise ValueError(f"{label}: NaN or Inf at sample {int(np.argwhere(~np.isfinite(times))[0][0])}")
+    steps = np.diff(times)
+    if np.any(steps <= 0):
+        raise ValueError(f"{label}: must increase, but does not after sample {int(np.argwhere(steps <= 0)[0][0])}")
+    return times
 
 
-def gaussian_crps(mean, variance, truth) -> np.ndarray:
-    """CRPS of N(mean, variance) for ``truth``, elementwise (closed form), in the units of the data."""
-    std = np.sqrt(variance)
-    z = (truth - mean) / std
-    density = np.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi)
-    return std * (z * (2.0 * ndtr(z) - 1.0) + 2.0 * density - 1.0 / math.sqrt(math.pi))
-
-
-def score_in_time(prediction, times, truth) -> dict:
-    """Errors of a timed prediction over the samples after its last observation.
+def remainder_in_time(prediction, times, truth):
+    """(truth, mean, variance), each (T', D), over the samples after the prediction's last observation.
 
     Parameters
     ----------
@@ -47,14 +51,6 @@ def score_in_time(prediction, times, truth) -> dict:
     times : array_like, shape (T,)
         Seconds since the movement's first sample of each true sample.
     truth : array_like, shape (T, D)
-
-    Returns
-    -------
-    dict
-        ``mean_distance`` (mean Euclidean distance of the predicted mean),
-        ``mahalanobis`` (Eq. 16 with the DoFs independent), ``coverage`` (fraction
-        of samples and DoFs within ``BAND_SIGMA`` standard deviations), ``crps``
-        (mean Gaussian CRPS over samples and DoFs).
     """
     times = np.asarray(times, dtype=float)
     truth = np.asarray(truth, dtype=float)
@@ -62,17 +58,22 @@ def score_in_time(prediction, times, truth) -> dict:
     if not np.any(later):
         raise ValueError(f"nothing left to predict after {prediction.observed_time:.3g} s")
     mean, variance = prediction.evaluate_time(times[later])
-    truth = truth[later]
-    error = truth - mean
-    return {
-        "mean_distance": float(np.mean(np.linalg.norm(error, axis=1))),
-        "mahalanobis": float(np.mean(np.sqrt(np.sum(error ** 2 / variance, axis=1)))),
-        "coverage": float(np.mean(np.abs(error) <= BAND_SIGMA * np.sqrt(variance))),
-        "crps": float(np.mean(gaussian_crps(mean, variance, truth))),
-    }
+    return truth[later], mean, variance
 
 
-SCORES = ("mean_distance", "mahalanobis", "coverage", "crps")
+def raw_prediction(prediction):
+    """The timed prediction of the raw predictor under a calibrated one (the same time map), or None."""
+    raw = getattr(prediction.source, "raw", None)
+    return None if raw is None else dataclasses.replace(prediction, source=raw)
+
+
+def score_in_time(predictions: Sequence, times, truth) -> dict:
+    """Every metric of :func:`~.evaluation.score_predictions` of timed predictions over their remainders in time;
+    ``raw`` when they are calibrated."""
+    raw = [raw_prediction(p) for p in predictions]
+    raw_remainders = ([remainder_in_time(r, times, truth) for r in raw] if raw and all(r is not None for r in raw)
+                      else None)
+    return score_remainders([remainder_in_time(p, times, truth) for p in predictions], raw_remainders)
 
 
 def evaluate_in_time(predictor, times, values, fractions: Sequence[float], timing: str = Timing.LIVE) -> dict:
@@ -94,17 +95,16 @@ def evaluate_in_time(predictor, times, values, fractions: Sequence[float], timin
     Returns
     -------
     dict
-        Each of :data:`SCORES` and ``duration``, ``duration_std`` (the estimate at
-        each fraction), one value per fraction, and ``true_duration``.
+        One entry per fraction of every metric (:func:`score_in_time`), and
+        ``duration``, ``duration_std`` (the estimate at each fraction, s) and
+        ``true_duration``.
     """
     timing = Timing(timing)
-    times = np.asarray(times, dtype=float).reshape(-1)
     x = np.asarray(values, dtype=float)
     x = x[:, None] if x.ndim == 1 else x
     n = x.shape[0]
-    if times.shape != (n,) or not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
-        raise ValueError("time stamps must be finite, increasing and one per sample")
-    elapsed = times - times[0]
+    elapsed = check_stamps(np.asarray(times, dtype=float).reshape(-1), n)
+    elapsed = elapsed - elapsed[0]
     stops = {}
     for fraction in fractions:
         if not 0.0 < fraction < 1.0:
@@ -125,9 +125,9 @@ def evaluate_in_time(predictor, times, values, fractions: Sequence[float], timin
     finally:
         predictor.configure(duration=before)
         predictor.reset()
-    scores = [score_in_time(at_fraction[f], elapsed, x) for f in fractions]
-    result = {name: [s[name] for s in scores] for name in SCORES}
-    result["duration"] = [at_fraction[f].duration for f in fractions]
-    result["duration_std"] = [at_fraction[f].duration_std for f in fractions]
+    predictions = [at_fraction[f] for f in fractions]
+    result = score_in_time(predictions, elapsed, x)
+    result["duration"] = [p.duration for p in predictions]
+    result["duration_std"] = [p.duration_std for p in predictions]
     result["true_duration"] = float(elapsed[-1])
     return result
