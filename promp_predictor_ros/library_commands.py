@@ -21,16 +21,20 @@ from .cli_support import (
     write_json_atomically,
 )
 from .core import METHODS, ProMPLibrary, make_predictor
-from .core.datasets import load_demos, load_trajectories
+from .core.datasets import STAMPS_SUFFIX, load_demos, load_trajectories
 from .core.evaluation import band_table_text, evaluate_trajectory, summarize_scores
 from .core.parameters import TOOL_DEFAULTS, method_parameters
+from .core.timed_evaluation import Timing, evaluate_in_time
+from .core.timing import TimedPredictor, split_timing_parameters
 from .session import CHOICES, NUMERIC_PARAMETERS
 
 #: What train's DEMOS and evaluate's TRAJECTORIES hold: the two .npz layouts side by side.
 DEMOS_HELP = (".npz whose keys are <primitive>/<demo> (e.g. reach/0, reach/1), or a folder of "
               "<primitive>/<demo>.csv files; unlike evaluate's flat keys, the key names the primitive")
-TRAJECTORIES_HELP = (".npz whose every key is one test trajectory (T,) or (T, D), flat keys such as 'test1'; "
-                     "unlike train's <primitive>/<demo> keys, no primitive is named")
+TRAJECTORIES_HELP = (".npz whose every key is one test trajectory (T,) or (T, D), flat keys such as 'test1', and "
+                     "optionally its time stamps in s, shape (T,), under '<key>/t' (e.g. test1/t); unlike train's "
+                     "<primitive>/<demo> keys, no primitive is named. Or a .csv file (one trajectory) or a folder "
+                     "of them, with a header row and an optional first column t of stamps")
 
 
 def _demos_from_bag(args):
@@ -78,41 +82,63 @@ def cmd_train(args) -> int:
     return 0
 
 
+#: The band columns of evaluate's table; in live timing also the estimated duration.
+EVALUATE_BAND_COLUMNS = ("cov1", "cov2", "cov3", "width", "crps")
+
+
 def cmd_evaluate(args) -> int:
     """``promp-predictor evaluate``: errors and band metrics of one method at observed fractions, a table (and JSON)."""
     check_npz_archive(args.library)
     check_npz_archive(args.trajectories)
     library = ProMPLibrary.load(args.library)
-    trajectories = load_trajectories(args.trajectories)
+    trajectories, stamps = load_trajectories(args.trajectories)
     fractions = parse_fractions(args.fractions)
+    timing = Timing(args.timing)
     params = load_params_file(args.params, predictor_only=True) if args.params else {}
-    predictor = make_predictor(args.method, library, **method_parameters({**TOOL_DEFAULTS, **params})[args.method])
+    timing_params, predictor_params = split_timing_parameters(params)
+    predictor = make_predictor(args.method, library,
+                               **method_parameters({**TOOL_DEFAULTS, **predictor_params})[args.method])
+    timed = TimedPredictor(predictor, **timing_params)
     for key, values in trajectories.items():
         if values.shape[1] != library.n_dofs:
             raise UsageError(f"trajectory '{key}' has {values.shape[1]} DoFs, the library has "
                              f"{library.n_dofs} ({', '.join(library.dof_names)})")
+    unstamped = [key for key in trajectories if key not in stamps]
+    if timing == Timing.LIVE and unstamped:
+        raise UsageError(f"--timing live needs time stamps: trajectory '{unstamped[0]}' has none (a key "
+                         f"'{unstamped[0]}{STAMPS_SUFFIX}' of shape (T,) in the .npz, or a first CSV column t)")
     results = {}
     for key, values in trajectories.items():
-        results[key] = evaluate_trajectory(predictor, values, fractions)
+        if key in stamps:
+            results[key] = evaluate_in_time(timed, stamps[key], values, fractions, timing)
+        else:
+            results[key] = evaluate_trajectory(predictor, values, fractions)
     calibration = predictor.params["calibration"]
     header = f"{'trajectory':<20}" + "".join(f"{'dist@' + format(f, 'g'):>12}{'mahal@' + format(f, 'g'):>12}"
                                             for f in fractions)
-    print(f"method: {args.method}, calibration {'on' if calibration else 'off'}")
+    print(f"method: {args.method}, calibration {'on' if calibration else 'off'}, timing {timing}")
     print(header)
     for key, scores in results.items():
         print(f"{key:<20}" + "".join(f"{d:>12.4f}{m:>12.4f}"
                                      for d, m in zip(scores["mean_distance"], scores["mahalanobis"])))
     mean_distance = np.mean([s["mean_distance"] for s in results.values()], axis=0)
     print(f"{'mean':<20}" + "".join(f"{d:>12.4f}{'':>12}" for d in mean_distance))
-    print("\nthe band: fraction of the remainder within ±2 sd (cov2), CRPS (data units; lower is better)")
+    columns = EVALUATE_BAND_COLUMNS + (("dur",) if timing == Timing.LIVE else ())
+    print("\nthe band: fraction of the remainder within ±1/2/3 sd (cov1/2/3), mean ±2 sd half-width (width), CRPS "
+          "(data units; lower is better)" + (", estimated duration in s (dur)" if timing == Timing.LIVE else ""))
     entries = [(key, args.method, scores) for key, scores in results.items()]
     entries.append(("mean", args.method, summarize_scores(list(results.values()))))
-    print(band_table_text(entries, fractions))
+    print(band_table_text(entries, fractions, columns=columns))
+    if timing == Timing.LIVE:
+        print("true durations (s): " + ", ".join(f"{key} {scores['true_duration']:.3g}"
+                                                 for key, scores in results.items()))
     if args.json:
         out = Path(args.json)
         out.parent.mkdir(parents=True, exist_ok=True)
         write_json_atomically(out, {"method": args.method, "fractions": fractions, "calibration": calibration,
-                                    "parameters": dict(predictor.params), "trajectories": results})
+                                    "timing": str(timing), "stamped": sorted(stamps),
+                                    "parameters": dict(timed.params if stamps else predictor.params),
+                                    "trajectories": results})
         print(f"wrote {out}")
     return 0
 
@@ -140,9 +166,10 @@ def register(subparsers) -> None:
     train.set_defaults(func=cmd_train)
 
     evaluate = subparsers.add_parser("evaluate", help="score a predictor on test trajectories",
-                                     description=f"Feed each test trajectory sample by sample (sample k at "
-                                                 f"phase k/(T-1)) and print the errors of the prediction made "
-                                                 f"at each observed fraction. TRAJECTORIES: {TRAJECTORIES_HELP}.")
+                                     description=f"Feed each test trajectory sample by sample and print the "
+                                                 f"errors and band metrics of the prediction made at each observed "
+                                                 f"fraction, over the true remainder (in time when the trajectory "
+                                                 f"has stamps). TRAJECTORIES: {TRAJECTORIES_HELP}.")
     evaluate.add_argument("trajectories", help=TRAJECTORIES_HELP)
     evaluate.add_argument("--library", required=True, help="library file (.npz or .yaml), as train writes")
     evaluate.add_argument("--method", required=True, choices=METHODS,
@@ -151,5 +178,9 @@ def register(subparsers) -> None:
                           help="comma-separated observed fractions in (0, 1) at which to score the prediction "
                                "(default 0.25,0.5,0.75)")
     evaluate.add_argument("--params", help="YAML mapping of predictor parameters, or a ROS params file")
+    evaluate.add_argument("--timing", choices=tuple(Timing), default=Timing.TRUE.value,
+                          help="'true' (default): the phase from each trajectory's own duration (t / duration with "
+                               "stamps, k/(T-1) without); 'live': fed by time with the duration estimated online "
+                               "(observe), every trajectory needs stamps")
     evaluate.add_argument("--json", help="also write the errors to this JSON file")
     evaluate.set_defaults(func=cmd_evaluate)

@@ -105,10 +105,75 @@ def test_evaluate_prints_the_table_without_json(tmp_path, library_path, capsys):
                              capsys)
     assert code == 0, err
     lines = out.splitlines()
-    assert lines[0] == "method: library, calibration on" and lines[1].split() == [
+    assert lines[0] == "method: library, calibration on, timing true" and lines[1].split() == [
         "trajectory", "dist@0.25", "mahal@0.25", "dist@0.5", "mahal@0.5", "dist@0.75", "mahal@0.75"]
     assert lines[2].split()[0] == "near" and len(lines[2].split()) == 7 and lines[3].split()[0] == "mean"
     assert "wrote" not in out and sorted(p.name for p in tmp_path.iterdir()) == ["demos.npz", "lib.yaml", "test.npz"]
+
+
+def test_evaluate_with_stamps_scores_in_time_true_and_live(tmp_path, library_path, capsys):
+    """Stamps beside a trajectory: with --timing true the phase from its own duration (uniform stamps give
+    the unstamped k/(T-1) evaluation), with live the duration estimated; a CSV with a t column is the same."""
+    values = np.stack([PHASE, PHASE ** 2], 1)
+    times = 1.3 * PHASE                                     # 1.3 s, the library's primitives last 1 s
+    np.savez(tmp_path / "plain.npz", near=values)
+    np.savez(tmp_path / "stamped.npz", near=values, **{"near/t": times})
+    reports = {}
+    for name, trajectories, timing in (("plain", "plain.npz", "true"), ("true", "stamped.npz", "true"),
+                                       ("live", "stamped.npz", "live")):
+        code, out, err = run_cli(["evaluate", tmp_path / trajectories, "--library", library_path, "--method",
+                                  "library", "--timing", timing, "--json", tmp_path / f"{name}.json"], capsys)
+        assert code == 0, err
+        assert out.splitlines()[0] == f"method: library, calibration on, timing {timing}"
+        assert "cov1@0.25" in out and "cov3@0.75" in out and "width@0.5" in out and "crps@0.5" in out
+        assert ("dur@0.5" in out) == (timing == "live")
+        reports[name] = json.loads((tmp_path / f"{name}.json").read_text())
+    plain, true, live = (reports[k]["trajectories"]["near"] for k in ("plain", "true", "live"))
+    np.testing.assert_allclose(true["mean_distance"], plain["mean_distance"], rtol=1e-9)
+    np.testing.assert_allclose(true["raw"]["crps"], plain["raw"]["crps"], rtol=1e-9)
+    assert true["duration"] == [pytest.approx(1.3)] * 3 and true["true_duration"] == pytest.approx(1.3)
+    assert reports["live"]["timing"] == "live" and reports["live"]["stamped"] == ["near"]
+    assert all(0.5 <= d <= 2.0 for d in live["duration"])          # within the speed range of 1 s primitives
+    assert live["duration_std"][0] > 0 and live["mean_distance"] != true["mean_distance"]
+    for variant in (live, live["raw"]):
+        assert set(variant["coverage"]) == {"1", "2", "3"} and len(variant["half_width"]) == 3
+        assert all(c > 0 for c in variant["crps"])
+
+    rows = "\n".join(",".join(repr(float(v)) for v in row) for row in np.column_stack([times, values]))
+    (tmp_path / "near.csv").write_text("t,x,y\n" + rows + "\n")
+    code, out, err = run_cli(["evaluate", tmp_path / "near.csv", "--library", library_path, "--method", "library",
+                              "--timing", "live", "--json", tmp_path / "csv.json"], capsys)
+    assert code == 0, err
+    from_csv = json.loads((tmp_path / "csv.json").read_text())["trajectories"]["near"]
+    np.testing.assert_allclose(from_csv["mean_distance"], live["mean_distance"], rtol=1e-9)
+
+
+@pytest.mark.parametrize("arrays, csv, message", [
+    ({"a": "values"}, None, "--timing live needs time stamps: trajectory 'a' has none"),
+    ({"a": "values", "a/t": "backwards"}, None, "time stamps 'a/t': must increase, but does not after sample 9"),
+    ({"a": "values", "a/t": "short"}, None, "time stamps 'a/t': expected shape (50,), one stamp per sample, got (49,)"),
+    ({"a": "values", "a/t": "column"}, None, "expected shape (50,), one stamp per sample, got (50, 1)"),
+    ({"a": "values", "b/t": "stamps"}, None, "time stamps 'b/t' of no trajectory 'b'"),
+    ({"a": "values", "a/t": "nan"}, None, "time stamps 'a/t': NaN or Inf at sample 3"),
+    (None, "t,x,y\n0,0,0\n0.2,1,1\n0.1,2,2\n", "column t: must increase, but does not after sample 1"),
+    (None, "x,y\n0,0\n1,1\n2,2\n", "--timing live needs time stamps: trajectory 'a' has none"),
+])
+def test_evaluate_live_bad_stamps_exit_2_with_one_line(tmp_path, library_path, capsys, arrays, csv, message):
+    stamps = PHASE * 2.0
+    choices = {"values": np.stack([PHASE, PHASE], 1), "stamps": stamps, "short": stamps[1:],
+               "column": stamps[:, None], "backwards": np.concatenate([stamps[:10], stamps[9:-1]]),
+               "nan": np.where(np.arange(50) == 3, np.nan, stamps)}
+    if csv is None:
+        path = tmp_path / "t.npz"
+        np.savez(path, **{key: choices[value] for key, value in arrays.items()})
+    else:
+        path = tmp_path / "a.csv"
+        path.write_text(csv)
+    code, _, err = run_cli(["evaluate", path, "--library", library_path, "--method", "library", "--timing", "live"],
+                           capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("promp-predictor: error: ")
+    assert message in lines[0] and "Traceback" not in err
 
 
 def subcommand_parsers() -> dict:

@@ -7,8 +7,18 @@ import numpy as np
 import pytest
 
 from promp_predictor_ros.cli import main
-from promp_predictor_ros.core import METHODS
-from promp_predictor_ros.lasa import FRACTIONS, LIBRARY_SHAPES, NOVEL_SHAPES, load_lasa, load_shape, run_benchmark
+from promp_predictor_ros.core import METHODS, ProMPLibrary, make_predictor
+from promp_predictor_ros.core.evaluation import evaluate_trajectory
+from promp_predictor_ros.lasa import (
+    DOF_NAMES,
+    FRACTIONS,
+    LIBRARY_SHAPES,
+    NOVEL_SHAPES,
+    load_lasa,
+    load_shape,
+    report_text,
+    run_benchmark,
+)
 
 SMALL = {"library_shapes": ("Angle",), "novel_shapes": ("Line",), "n_samples": 40, "train_demos": 5}
 
@@ -71,6 +81,36 @@ def test_a_held_out_demo_of_the_library_shape_is_easier_than_a_novel_shape(small
     assert groups["held_out"]["baseline"]["mean_distance"][-1] < groups["novel"]["baseline"]["mean_distance"][-1]
 
 
+def test_true_timing_scores_as_the_known_phase_evaluation_of_the_recorded_stamps(small_report):
+    """--timing true (the default) fed by the stamps equals feeding the phase t / duration of each demo."""
+    assert small_report["timing"] == "true"
+    shapes = load_shape(load_lasa(), "Angle", SMALL["n_samples"])
+    library = ProMPLibrary.train({"Angle": [d.positions for d in shapes[:5]]}, n_basis=25,
+                                 timestamps={"Angle": [d.times for d in shapes[:5]]}, dof_names=DOF_NAMES)
+    demo = shapes[6]
+    for method in METHODS:
+        known = evaluate_trajectory(make_predictor(method, library, calibration=True), demo.positions, FRACTIONS,
+                                    phase=(demo.times - demo.times[0]) / (demo.times[-1] - demo.times[0]))
+        scores = small_report["scores"][method]["held_out"]["Angle#6"]
+        for name in ("mean_distance", "mahalanobis", "crps", "half_width"):
+            np.testing.assert_allclose(scores[name], known[name], rtol=1e-9)
+        np.testing.assert_allclose(scores["raw"]["coverage"]["2"], known["raw"]["coverage"]["2"], rtol=1e-9)
+        assert scores["duration"] == [pytest.approx(demo.times[-1] - demo.times[0])] * 3
+
+
+def test_live_timing_estimates_each_demos_duration():
+    report = run_benchmark(**SMALL, timing="live", progress=False)
+    assert report["timing"] == "live" and report["durations"]["Angle"][0] > 0
+    for method in METHODS:
+        for scores in report["scores"][method]["held_out"].values():
+            assert all(np.isfinite(scores["duration"])) and len(scores["duration"]) == len(FRACTIONS)
+            assert all(0.5 <= d / report["durations"]["Angle"][0] <= 2.0 for d in scores["duration"])
+            assert set(scores["coverage"]) == {"1", "2", "3"} and all(w > 0 for w in scores["half_width"])
+    text = report_text(report)
+    assert "timing live" in text and "estimated duration: mean |estimate / true - 1|" in text
+    assert "cov1@0.25" in text and "width@0.75" in text
+
+
 def test_overlapping_shapes_are_rejected():
     with pytest.raises(ValueError, match="both in the library and novel: Angle"):
         run_benchmark(("Angle", "Sine"), ("Angle",), progress=False)
@@ -91,6 +131,12 @@ def test_cli_writes_json_only_where_asked(tmp_path, monkeypatch, capsys):
     assert report["library_shapes"] == ["Angle"] and report["fractions"] == list(FRACTIONS)
     assert report["parameters"]["baseline"]["observation_noise"] == 0.05
     assert "cov2@0.25" in capsys.readouterr().out
+    assert report["timing"] == "true"
+
+    assert main(["benchmark", "lasa", "--library-shapes", "Angle", "--novel-shapes", "Line",
+                 "--samples", "40", "--timing", "live"]) == 0
+    out = capsys.readouterr().out
+    assert "timing live" in out and "estimated duration" in out
 
     figure = tmp_path / "calibration.png"
     assert main(["benchmark", "lasa", "--library-shapes", "Angle", "--novel-shapes", "Line",
@@ -113,6 +159,7 @@ def _params(folder):
     (["--library-shapes", ","], "give at least one library shape and one novel shape"),
     (["--json", "/no/such/folder/report.json"], "--json: folder /no/such/folder does not exist"),
     (["--figure", "/no/such/folder/c.png"], "--figure: folder /no/such/folder does not exist"),
+    (["--timing", "fixed"], "argument --timing: invalid choice: 'fixed'"),
 ])
 def test_cli_bad_arguments_exit_2_with_one_line(capsys, argv, message):
     assert main(["benchmark", "lasa", *argv]) == 2

@@ -82,7 +82,7 @@ def summarize_scores(per_trajectory: Sequence) -> dict:
 def _mean_of(per_trajectory) -> dict:
     summary = {}
     for name, first in per_trajectory[0].items():
-        if name == "raw":
+        if name == "raw" or any(name not in scores for scores in per_trajectory):    # e.g. a duration of some
             continue
         if isinstance(first, dict):
             summary[name] = {key: np.mean([s[name][key] for s in per_trajectory], axis=0).tolist() for key in first}
@@ -145,7 +145,7 @@ def score_variants(scores) -> dict:
 BAND_COLUMNS = {
     "cov1": ("coverage", "1"), "cov2": ("coverage", "2"), "cov3": ("coverage", "3"),
     "worst2": ("worst_coverage", "2"), "width": ("half_width", None), "crps": ("crps", None),
-    "duration": ("duration", None),
+    "dur": ("duration", None),
 }
 #: The columns of :func:`band_table_text` unless told: ±2 sd coverage and CRPS.
 DEFAULT_BAND_COLUMNS = ("cov2", "crps")
@@ -167,7 +167,7 @@ def band_table_text(entries, fractions, label_title: str = "trajectory", worst: 
         one trajectory show their own coverage there), after the first coverage column.
     columns : sequence of str
         Keys of :data:`BAND_COLUMNS`: ``cov1``/``cov2``/``cov3`` (coverage at ±1/2/3 sd), ``width`` (mean ±2 sd
-        half-width, the sharpness), ``crps``, ``duration`` (the estimated duration, s, of a timed evaluation; the
+        half-width, the sharpness), ``crps``, ``dur`` (the estimated duration, s, of a timed evaluation; the
         same in both variants).
     """
     names = list(columns)

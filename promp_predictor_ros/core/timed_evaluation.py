@@ -16,6 +16,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from .datasets import check_stamps
 from .evaluation import observed_index, score_remainders
 
 
@@ -24,22 +25,6 @@ class Timing(StrEnum):
 
     TRUE = "true"
     LIVE = "live"
-
-
-def check_stamps(times, n_samples: int, label: str = "time stamps") -> np.ndarray:
-    """``times`` as a float array (n_samples,), or ValueError unless finite, strictly increasing, one per sample."""
-    try:
-        times = np.asarray(times, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{label}: not numeric") from None
-    if times.shape != (n_samples,):
-        raise ValueError(f"{label}: expected shape ({n_samples},), one per sample, got {times.shape}")
-    if not np.all(np.isfinite(times)):
-        raise ValueError(f"{label}: NaN or Inf at sample {int(np.argwhere(~np.isfinite(times))[0][0])}")
-    steps = np.diff(times)
-    if np.any(steps <= 0):
-        raise ValueError(f"{label}: must increase, but does not after sample {int(np.argwhere(steps <= 0)[0][0])}")
-    return times
 
 
 def remainder_in_time(prediction, times, truth):
