@@ -19,8 +19,13 @@ For each bag (the 7-joint arm, then the pen tip) it
    method);
 4. scores both methods' predictions made with 25, 50 and 75 % of each
    movement observed against the rest of the movement in the bag: mean
-   distance and Mahalanobis error (Eq. 16), over the remainder up to the end
-   of the predicted horizon.
+   distance, Mahalanobis error (Eq. 16), ±2 sd coverage and CRPS, over the
+   remainder (past the predicted horizon, its end value);
+5. feeds each movement of the bag to both methods by time, with the core's
+   ``observe`` (:mod:`promp_predictor_ros.core.timed_evaluation`): live timing
+   (the duration estimated online) beside the true phase (the movement's own
+   duration), scored over the true remainder in time (every
+   :data:`TIMED_STRIDE`-th sample, as the baseline's cost grows with the samples).
 
 It then draws, for an in-library and a novel movement of each bag, both
 methods' predicted mean and band against the truth at one observed fraction
@@ -57,6 +62,10 @@ from promp_predictor_ros.bagtools import (
 from promp_predictor_ros.cli_support import load_params_file
 from promp_predictor_ros.core import Method, ProMPLibrary
 from promp_predictor_ros.core.evaluation import observed_index
+from promp_predictor_ros.core.metrics import band_scores_of, mahalanobis_of, mean_distance_of
+from promp_predictor_ros.core.parameters import TOOL_DEFAULTS, method_parameters
+from promp_predictor_ros.core.timed_evaluation import evaluate_in_time
+from promp_predictor_ros.core.timing import make_timed_predictor
 from promp_predictor_ros.live_replay import replay_live
 from promp_predictor_ros.node import interrupt
 from promp_predictor_ros.node_interface import (
@@ -92,17 +101,19 @@ class Case:
     library: Path
     topic: str
     parameters: dict
-    shown: tuple[str, str]        # the movements drawn in the figure: one in the library, one novel
+    shown: tuple[str, str]        # the movements drawn in the figure (the first of each name): in the library, novel
     unit: str
     plane: bool                   # draw the movement in the x-y plane, not each DoF over time
+    timed_stride: int             # every how many samples the timed evaluation feeds (about 25 Hz)
 
 
 CASES = {
     "arm": Case("arm", ROOT / "bags/arm_test", ROOT / "config/arm_library.npz", "/joint_states",
-                {"input_type": InputType.JOINT_STATE}, ("reach", "reach_and_wave"), "rad", plane=False),
+                {"input_type": InputType.JOINT_STATE}, ("reach", "reach_and_wave"), "rad", plane=False,
+                timed_stride=4),
     "point": Case("point", ROOT / "bags/point_test", ROOT / "config/point_library.yaml", "/tool_tip",
                   {"input_type": InputType.POINT, "point_axes": "xyz"}, ("circle", "circle_large"), "m",
-                  plane=True),
+                  plane=True, timed_stride=2),
 }
 
 
@@ -219,15 +230,19 @@ def offline_predictions(case: Case, method: Method) -> tuple[list[OfflinePredict
     return out, replay.session.duration, time.monotonic() - started
 
 
-def remainder_errors(mean, variance, horizon, stamps, truth, observed: int, start: float, duration: float):
-    """Mean distance and Mahalanobis error over the samples after ``observed`` inside the horizon."""
+#: What the tables report per method and fraction: mean distance, Mahalanobis error (Eq. 16), ±2 sd coverage, CRPS.
+SCORES = ("dist", "mahal", "cov2", "crps")
+
+
+def remainder_errors(mean, variance, horizon, stamps, truth, observed: int, start: float, duration: float) -> dict:
+    """:data:`SCORES` of a prediction over the samples after ``observed``; past the horizon, its end value."""
     phase = (stamps[observed + 1:] - start) / duration
-    inside = phase <= horizon[-1]
-    phase, truth = phase[inside], truth[observed + 1:][inside]
+    truth = truth[observed + 1:]
     predicted = np.column_stack([np.interp(phase, horizon, mean[:, d]) for d in range(mean.shape[1])])
     spread = np.column_stack([np.interp(phase, horizon, variance[:, d]) for d in range(mean.shape[1])])
-    error = truth - predicted
-    return float(np.mean(np.linalg.norm(error, axis=1))), float(np.mean(np.sqrt(np.sum(error ** 2 / spread, axis=1))))
+    band = band_scores_of(predicted, spread, truth)
+    return {"dist": mean_distance_of(predicted, truth), "mahal": mahalanobis_of(predicted, spread, truth),
+            "cov2": band["coverage"]["2"], "crps": band["crps"]}
 
 
 def run_case(case: Case, out: Path, domain_id: int, rate: float, figure_fraction: float, timing: Timing):
@@ -255,8 +270,13 @@ def run_case(case: Case, out: Path, domain_id: int, rate: float, figure_fraction
           f"max |node mean - offline mean| = {difference:.1e}")
     if difference > EQUAL:
         raise SystemExit("demo: the node's predictions differ from the offline run of the same logic")
-    return score_movements(case, library, log_times, offline, baseline, duration, (means, variances, lower, upper,
-                                                                                  horizon), figure_fraction)
+    shown, movements = score_movements(case, library, log_times, offline, baseline, duration,
+                                       (means, variances, lower, upper, horizon), figure_fraction)
+    started = time.monotonic()
+    print_timed_table(case, timed_scores(case, library, movements))
+    timing.add(f"{case.name}: fed by time", time.monotonic() - started,
+               "both methods offline through observe, live and with the true phase")
+    return shown
 
 
 def run_live(case: Case, live_bag: Path, log_path: Path, domain_id: int, rate: float, timing: Timing,
@@ -282,9 +302,14 @@ def run_live(case: Case, live_bag: Path, log_path: Path, domain_id: int, rate: f
                       for name in ("mean", "variance", "lower", "upper", "phase")))
 
 
+def movement_label(movement) -> str:
+    """A movement's name and its duration, s (the test bags hold draws of one primitive at several speeds)."""
+    return f"{movement.primitive} {movement.stamps[-1] - movement.stamps[0]:.1f}s"
+
+
 def score_movements(case: Case, library: ProMPLibrary, log_times, offline, baseline, duration: float, live,
-                    figure_fraction: float) -> list[ShownMovement]:
-    """Print both methods' errors per movement; the movements the figure shows."""
+                    figure_fraction: float) -> tuple[list[ShownMovement], list]:
+    """Print both methods' scores per movement; the movements the figure shows, and the bag's movements."""
     means, variances, lower, upper, horizon = live
     by_sample = {prediction.index: k for k, prediction in enumerate(offline)}
     movements, _ = movements_from_bag(case.bag, case.topic, marker_topic=MARKER_TOPIC,
@@ -293,18 +318,20 @@ def score_movements(case: Case, library: ProMPLibrary, log_times, offline, basel
     for movement in movements:
         first = int(np.searchsorted(log_times, movement.log_times[0]))
         novel = movement.primitive not in library.names
-        row = {"movement": movement.primitive, "novel": novel, "errors": [], "baseline_distance": []}
+        row = {"movement": movement_label(movement), "novel": novel,
+               "scores": {Method.LIBRARY: [], Method.BASELINE: []}}
+        drawn = movement.primitive in case.shown and movement.primitive not in {m.name for m in shown}
         for fraction in FRACTIONS:
             observed = observed_index(len(movement.stamps), fraction)
             k = by_sample[first + observed]
             start = offline[k].movement_start
-            row["errors"].append(remainder_errors(means[k], variances[k], horizon[k], movement.stamps,
-                                                  movement.values, observed, start, duration))
+            row["scores"][Method.LIBRARY].append(remainder_errors(means[k], variances[k], horizon[k], movement.stamps,
+                                                                  movement.values, observed, start, duration))
             prediction = baseline[k]
-            row["baseline_distance"].append(remainder_errors(prediction.mean, prediction.variance, prediction.phase,
-                                                             movement.stamps, movement.values, observed, start,
-                                                             duration)[0])
-            if movement.primitive in case.shown and fraction == figure_fraction:
+            row["scores"][Method.BASELINE].append(remainder_errors(prediction.mean, prediction.variance,
+                                                                   prediction.phase, movement.stamps,
+                                                                   movement.values, observed, start, duration))
+            if drawn and fraction == figure_fraction:
                 since = start - movement.stamps[0]
                 shown.append(ShownMovement(
                     bag=str(case.bag.relative_to(ROOT)), name=movement.primitive, novel=novel,
@@ -320,26 +347,86 @@ def score_movements(case: Case, library: ProMPLibrary, log_times, offline, basel
     if missing:
         raise SystemExit(f"demo: {case.bag.name} has no movement {', '.join(sorted(missing))} to draw")
     print_table(case, rows)
-    return sorted(shown, key=lambda movement: case.shown.index(movement.name))
+    return sorted(shown, key=lambda movement: case.shown.index(movement.name)), movements
 
 
-def print_table(case: Case, rows) -> None:
-    percent = [f"{int(100 * f)}%" for f in FRACTIONS]
-    print(f"prediction errors of the node with 25/50/75 % of each movement observed: mean distance "
-          f"({case.unit}) and Mahalanobis error over the rest; last columns: the baseline (Dermy et al.) "
-          f"offline on the same samples, mean distance")
-    print(f"{'movement':<16}{'':<8}" + "".join(f"{'dist@' + p:>10}" for p in percent)
-          + "".join(f"{'mahal@' + p:>11}" for p in percent) + "".join(f"{'base@' + p:>10}" for p in percent))
+#: How the tables name each method's predictions.
+TABLE_METHODS = {Method.LIBRARY: "library (node)", Method.BASELINE: "baseline"}
+
+
+def _grouped(rows) -> list:
+    """(label, kind, rows) for each movement, then the means over the in-library and the novel ones."""
     lines = [(row["movement"], "novel" if row["novel"] else "in lib", [row]) for row in rows]
     lines += [("mean in library", "", [r for r in rows if not r["novel"]]),
               ("mean novel", "", [r for r in rows if r["novel"]])]
-    for label, kind, selected in lines:
-        if not selected:
-            continue
-        errors = np.mean([r["errors"] for r in selected], axis=0)
-        baseline = np.mean([r["baseline_distance"] for r in selected], axis=0)
-        print(f"{label:<16}{kind:<8}" + "".join(f"{d:>10.4f}" for d in errors[:, 0])
-              + "".join(f"{m:>11.2f}" for m in errors[:, 1]) + "".join(f"{b:>10.4f}" for b in baseline))
+    return [line for line in lines if line[2]]
+
+
+def print_table(case: Case, rows) -> None:
+    """The node's (library method) and the offline baseline's scores per movement and fraction."""
+    percent = [f"{int(100 * f)}%" for f in FRACTIONS]
+    print(f"prediction scores with 25/50/75 % of each movement observed, over the rest: mean distance "
+          f"({case.unit}), Mahalanobis error, fraction within ±2 sd (cov2), CRPS ({case.unit}); the library method "
+          f"as the node published it, the baseline (Dermy et al.) offline on the same samples")
+    print(f"{'movement':<20}{'':<8}{'method':<16}" + "".join(f"{name + '@' + p:>11}" for name in SCORES
+                                                           for p in percent))
+    for label, kind, selected in _grouped(rows):
+        for method, name in TABLE_METHODS.items():
+            scores = [[np.mean([r["scores"][method][i][key] for r in selected]) for i in range(len(FRACTIONS))]
+                      for key in SCORES]
+            print(f"{label:<20}{kind:<8}{name:<16}" + "".join(
+                f"{v:>11.2f}" if key in ("mahal", "cov2") else f"{v:>11.4f}"
+                for key, series in zip(SCORES, scores) for v in series))
+            label, kind = "", ""
+
+
+#: The timings of the timed evaluation: the duration estimated online, and the movement's own.
+TIMINGS = ("live", "true")
+
+
+def timed_scores(case: Case, library: ProMPLibrary, movements) -> list:
+    """Both methods fed each movement by time (``observe``), live and with the true phase, every
+    ``case.timed_stride``-th sample: per movement the scores of :func:`~.core.timed_evaluation.evaluate_in_time`."""
+    per_method = method_parameters({**TOOL_DEFAULTS, **load_params_file(PARAMS_FILE, predictor_only=True)})
+    predictors = {method: make_timed_predictor(method, library, **per_method[method]) for method in Method}
+    rows = []
+    with threadpool_limits(limits=1, user_api="blas"):
+        for movement in movements:
+            times = movement.stamps[::case.timed_stride] - movement.stamps[0]
+            values = movement.values[::case.timed_stride]
+            novel = movement.primitive not in library.names
+            rows.append({"movement": movement_label(movement), "novel": novel,
+                         "scores": {(method, timing): evaluate_in_time(predictor, times, values, FRACTIONS, timing)
+                                    for method, predictor in predictors.items() for timing in TIMINGS}})
+    return rows
+
+
+def print_timed_table(case: Case, rows) -> None:
+    """Per movement and method, fed by time: live mean distance, ±2 sd coverage, CRPS and |duration error|, and
+    the mean distance with the true phase."""
+    percent = [f"{int(100 * f)}%" for f in FRACTIONS]
+    columns = (("dist", "live", "mean_distance"), ("cov2", "live", "coverage"), ("crps", "live", "crps"),
+               ("durerr", "live", "duration"), ("true", "true", "mean_distance"))
+    print(f"\nboth methods fed by time (observe, offline, 1 sample in {case.timed_stride}): live timing (the "
+          f"duration estimated online) mean distance ({case.unit}), ±2 sd coverage, CRPS ({case.unit}), "
+          f"|estimated / true duration - 1|; last columns: mean distance with the true phase")
+    print(f"{'movement':<20}{'':<8}{'method':<16}" + "".join(f"{name + '@' + p:>11}" for name, _, _ in columns
+                                                           for p in percent))
+    for label, kind, selected in _grouped(rows):
+        for method in Method:
+            cells = []
+            for name, timing, key in columns:
+                runs = [r["scores"][method, timing] for r in selected]
+                if key == "coverage":
+                    series = np.mean([run[key]["2"] for run in runs], axis=0)
+                elif key == "duration":
+                    series = np.mean([np.abs(np.asarray(run[key]) / run["true_duration"] - 1) for run in runs], axis=0)
+                else:
+                    series = np.mean([run[key] for run in runs], axis=0)
+                cells += [f"{v:>11.2f}" if name == "cov2" else f"{v:>11.1%}" if name == "durerr" else f"{v:>11.4f}"
+                          for v in series]
+            print(f"{label:<20}{kind:<8}{method.value:<16}" + "".join(cells))
+            label, kind = "", ""
 
 
 def _draw_over_time(ax, movement: ShownMovement, dof: int) -> None:

@@ -9,6 +9,8 @@ Writes, relative to the repository:
 * ``bags/point_demos``, ``bags/point_test``: a pen tip drawing shapes on a table
   (``geometry_msgs/PointStamped`` on ``/tool_tip``, frame ``table``, metres,
   50 Hz, 0.1 mm tracking noise): approach, draw, lift back to the rest point;
+* ``bags/point_repeat``: the pen drawing one shape the library has never seen
+  (a star) three times, with the small variation of a person repeating it;
 * a ``std_msgs/String`` topic ``/movement_markers`` in each bag, ``start:<name>``
   before and ``end`` after every movement (see :mod:`promp_predictor_ros.bagtools`);
 * ``config/arm_library.npz`` and ``config/point_library.yaml``, trained from the
@@ -16,12 +18,12 @@ Writes, relative to the repository:
 
 Every movement is a sequence of minimum-jerk segments between via-points (the
 wave adds a windowed oscillation, the circle a minimum-jerk sweep of the
-angle); each demonstration varies its amplitudes, via-point times and, by 3 %,
-its duration (2.5 s for the arm, 3 s for the pen: the predictor maps time to
-phase with one a-priori duration).
-The test bags hold one new draw of every library movement and novel ones:
-scaled, shifted, a combination of two primitives and, for the pen, a shape the
-library has never seen.
+angle); each demonstration varies its amplitudes, via-point times and, by 15 %
+(standard deviation), its duration about 2.5 s for the arm and 3 s for the pen.
+The test bags hold new draws of every library movement at 1x, 0.7x and 1.4x
+the mean speed (durations within 3 % of the mean's / speed) and novel ones at
+1x: scaled, shifted, a combination of two primitives and, for the pen, a shape
+the library has never seen.
 
 Run: ``.venv/bin/python scripts/make_bags.py``.
 """
@@ -87,11 +89,16 @@ ARM_PRIMITIVES = {
              [np.zeros(7), [-0.4, 0.6, 0.0, 0.3, 0.0, 0.4, 0.0], [-0.4, 0.1, 0.0, -0.3, 0.0, 0.2, 0.0],
               np.zeros(7)]),
 }
-#: Every arm movement takes about this long: the predictor maps time to phase with one a-priori
-#: duration (the library's mean), as the paper assumes (Sec. III-A).
+#: Mean duration of an arm movement at speed 1, s.
 ARM_DURATION = 2.5
-#: Relative standard deviation of a movement's duration.
-DURATION_SPREAD = 0.03
+#: Relative standard deviation of a demonstration's duration (people repeat a movement about ±15 % faster or slower).
+DURATION_SPREAD = 0.15
+#: Relative standard deviation of a test movement's duration about the mean duration / its speed.
+TEST_DURATION_SPREAD = 0.03
+#: Relative standard deviation of the duration of the repetitions in ``point_repeat``.
+REPEAT_DURATION_SPREAD = 0.05
+#: Speeds, relative to the demonstrations' mean, of the test bags' extra draws of the library movements.
+TEST_SPEEDS = (0.7, 1.4)
 #: The wave's oscillation of joint5 and joint7: amplitudes, cycles and phase window.
 WAVE = {"amplitude": np.array([0.0, 0.0, 0.0, 0.0, 0.45, 0.0, 0.25]), "cycles": 3, "window": (0.25, 0.8)}
 
@@ -120,18 +127,23 @@ def arm_movement(kind: str, phase: np.ndarray, rng: np.random.Generator, gain=1.
     return positions
 
 
-def arm_recipe(label: str, rng: np.random.Generator):
+def movement_duration(mean: float, rng: np.random.Generator, speed: float, spread: float) -> float:
+    """A duration about ``mean / speed`` with relative standard deviation ``spread``."""
+    return mean / speed * (1.0 + rng.normal(0.0, spread))
+
+
+def arm_recipe(label: str, rng: np.random.Generator, speed: float = 1.0, spread: float = DURATION_SPREAD):
     """Duration and phase -> positions of the movement ``label`` (a primitive or a novel variant)."""
     novel = {
         "reach_far": ("reach", {"gain": 1.4}),                         # scaled
         "wave_high": ("wave", {"offset": np.array([0.0, -0.35, 0.0, 0.4, 0.0, 0.0, 0.0])}),  # shifted
     }
     if label == "reach_and_wave":                                      # a combination of two primitives
-        duration = ARM_DURATION * (1.0 + rng.normal(0.0, DURATION_SPREAD))
+        duration = movement_duration(ARM_DURATION, rng, speed, spread)
         return duration, lambda phase: 0.5 * (arm_movement("reach", phase, rng)
                                               + arm_movement("wave", phase, rng))
     kind, variation = novel.get(label, (label, {}))
-    duration = ARM_DURATION * (1.0 + rng.normal(0.0, DURATION_SPREAD))
+    duration = movement_duration(ARM_DURATION, rng, speed, spread)
     return duration, lambda phase: arm_movement(kind, phase, rng, **variation)
 
 
@@ -155,6 +167,9 @@ def pen_shape(kind: str, s: np.ndarray) -> np.ndarray:
     if kind == "square":
         return via_points(s, np.linspace(0.0, 1.0, 5),
                           [[0.0, 0.0], [0.0, 1.0], [-1.6, 1.0], [-1.6, 0.0], [0.0, 0.0]])
+    if kind == "star":                   # a five-pointed star drawn in one stroke, from its rightmost point
+        angle = -4 * np.pi / 5 * np.arange(6)
+        return via_points(s, np.linspace(0.0, 1.0, 6), np.column_stack([np.cos(angle) - 1.0, np.sin(angle)]))
     raise KeyError(kind)
 
 
@@ -172,22 +187,26 @@ def pen_movement(kind: str, phase: np.ndarray, rng: np.random.Generator, size=(1
     return np.where((phase < draw_start)[:, None], approach, np.where((phase > draw_end)[:, None], lift, drawn))
 
 
-def pen_recipe(label: str, rng: np.random.Generator):
+def pen_recipe(label: str, rng: np.random.Generator, speed: float = 1.0, spread: float = DURATION_SPREAD):
     """Duration and phase -> positions of the pen movement ``label``."""
     novel = {
         "circle_large": ("circle", {"size": (1.5, 1.5), "offset": (0.03, 0.02)}),   # scaled and shifted
         "ellipse": ("circle", {"size": (1.4, 0.7)}),                                # scaled per axis
         "square": ("square", {}),                                                   # a shape not in the library
+        "star": ("star", {}),                                                       # another, for point_repeat
     }
     kind, variation = novel.get(label, (label, {}))
-    duration = PEN_DURATION * (1.0 + rng.normal(0.0, DURATION_SPREAD))
+    duration = movement_duration(PEN_DURATION, rng, speed, spread)
     return duration, lambda phase: pen_movement(kind, phase, rng, **variation)
 
 
 # --------------------------------------------------------------------- bags
-def record(path: Path, labels, recipe, rate: float, topic: str, rng: np.random.Generator, rest: np.ndarray,
+def record(path: Path, movements, recipe, rate: float, topic: str, rng: np.random.Generator, rest: np.ndarray,
            to_message, noise: float = 0.0) -> int:
-    """Write one bag: a rest, then each movement of ``labels`` followed by a rest; returns messages written."""
+    """Write one bag: a rest, then each movement followed by a rest; returns messages written.
+
+    ``movements``: (label, speed, duration spread) of each, in order; the marker names the label.
+    """
     period_ns = int(round(1e9 / rate))
     samples, markers = [], []
     step = 0
@@ -199,8 +218,8 @@ def record(path: Path, labels, recipe, rate: float, topic: str, rng: np.random.G
         step += n
 
     rest_for(1.0)
-    for label in labels:
-        duration, positions_at = recipe(label, rng)
+    for label, speed, spread in movements:
+        duration, positions_at = recipe(label, rng, speed, spread)
         n = int(round(duration * rate)) + 1
         positions = positions_at(np.linspace(0.0, 1.0, n))
         markers.append((step, f"start:{label}", -1))
@@ -220,10 +239,17 @@ def record(path: Path, labels, recipe, rate: float, topic: str, rng: np.random.G
     return len(samples) + len(markers)
 
 
-def demo_labels(names, rng: np.random.Generator) -> list:
+def demo_movements(names, rng: np.random.Generator) -> list:
+    """:data:`DEMOS_PER_PRIMITIVE` demonstrations of each primitive, shuffled."""
     labels = [name for name in names for _ in range(DEMOS_PER_PRIMITIVE)]
     rng.shuffle(labels)
-    return labels
+    return [(label, 1.0, DURATION_SPREAD) for label in labels]
+
+
+def evaluation_movements(primitives, novel) -> list:
+    """A draw of each primitive at speed 1, then at each of :data:`TEST_SPEEDS`, then the novel movements."""
+    return ([(name, speed, TEST_DURATION_SPREAD) for speed in (1.0, *TEST_SPEEDS) for name in primitives]
+            + [(name, 1.0, TEST_DURATION_SPREAD) for name in novel])
 
 
 def train(bag: Path, topic: str, out: Path) -> ProMPLibrary:
@@ -249,18 +275,21 @@ def main(argv=None) -> int:
         return point_stamped_message(stamp, xyz, PEN_FRAME)
 
     jobs = [
-        ("arm_demos", demo_labels(ARM_PRIMITIVES, rng), arm_recipe, ARM_RATE, ARM_TOPIC, HOME, arm_message, 0.0),
-        ("arm_test", ["reach", "wave", "lift", "reach_far", "wave_high", "reach_and_wave"],
+        ("arm_demos", demo_movements(ARM_PRIMITIVES, rng), arm_recipe, ARM_RATE, ARM_TOPIC, HOME, arm_message,
+         0.0),
+        ("arm_test", evaluation_movements(ARM_PRIMITIVES, ["reach_far", "wave_high", "reach_and_wave"]),
          arm_recipe, ARM_RATE, ARM_TOPIC, HOME, arm_message, 0.0),
-        ("point_demos", demo_labels(PEN_SHAPES, rng), pen_recipe, PEN_RATE, PEN_TOPIC, PEN_REST,
+        ("point_demos", demo_movements(PEN_SHAPES, rng), pen_recipe, PEN_RATE, PEN_TOPIC, PEN_REST,
          pen_message, PEN_NOISE),
-        ("point_test", ["circle", "triangle", "zigzag", "circle_large", "ellipse", "square"],
+        ("point_test", evaluation_movements(PEN_SHAPES, ["circle_large", "ellipse", "square"]),
          pen_recipe, PEN_RATE, PEN_TOPIC, PEN_REST, pen_message, PEN_NOISE),
+        ("point_repeat", [("star", 1.0, REPEAT_DURATION_SPREAD)] * 3, pen_recipe, PEN_RATE, PEN_TOPIC, PEN_REST,
+         pen_message, PEN_NOISE),
     ]
-    for name, labels, recipe, rate, topic, rest, to_message, noise in jobs:
-        count = record(args.bags / name, labels, recipe, rate, topic, rng, rest, to_message, noise)
+    for name, movements, recipe, rate, topic, rest, to_message, noise in jobs:
+        count = record(args.bags / name, movements, recipe, rate, topic, rng, rest, to_message, noise)
         size = sum(f.stat().st_size for f in (args.bags / name).iterdir())
-        print(f"wrote {args.bags / name}: {count} messages, {len(labels)} movements, {size / 1e6:.2f} MB")
+        print(f"wrote {args.bags / name}: {count} messages, {len(movements)} movements, {size / 1e6:.2f} MB")
     args.config.mkdir(parents=True, exist_ok=True)
     for bag, topic, out in [("arm_demos", ARM_TOPIC, "arm_library.npz"),
                             ("point_demos", PEN_TOPIC, "point_library.yaml")]:

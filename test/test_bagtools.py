@@ -249,15 +249,24 @@ def test_rests_in_noise_are_found_above_the_noise_floor(dofs, noise):
         assert len(bagtools.split_at_rests(stamps, noisy, rest_speed=1e-3).segments) == 1
 
 
-@pytest.mark.parametrize("bag", ["arm_demos", "arm_test", "point_demos", "point_test"])
-def test_bundled_bags_split_at_rests_into_their_marked_movements(bag):
+@pytest.mark.parametrize("bag, pieces", [("arm_demos", {}), ("arm_test", {}), ("point_demos", {}),
+                                         ("point_test", {"circle": 3}), ("point_repeat", {})])
+def test_bundled_bags_split_at_rests_into_their_marked_movements(bag, pieces):
+    """Each marked movement is one movement between rests, found within 0.15 s of its ends (a slow one leaves
+    and reaches its rest at low speed), but the circle at 0.7x of point_test: its pen stops for longer than the
+    rest time where it starts and ends drawing, so splitting at rests cuts it in three."""
     found = bagtools.split_bag(ROOT / "bags" / bag, primitive="any")
     marked = bagtools.split_bag(ROOT / "bags" / bag, marker_topic="/movement_markers").movements
     assert found.marked == {"/movement_markers": len(marked)}
-    assert len(found.movements) == len(marked)
-    for movement, truth in zip(found.movements, marked):
-        assert 0 <= movement.stamps[0] - truth.stamps[0] <= 0.1
-        assert 0 <= truth.stamps[-1] - movement.stamps[-1] <= 0.1
+    cut, total = {}, 0
+    for truth in marked:
+        inside = [m for m in found.movements if truth.stamps[0] <= m.stamps[0] and m.stamps[-1] <= truth.stamps[-1]]
+        assert 0 <= inside[0].stamps[0] - truth.stamps[0] <= 0.15
+        assert 0 <= truth.stamps[-1] - inside[-1].stamps[-1] <= 0.15
+        if len(inside) > 1:
+            cut[truth.primitive] = len(inside)
+        total += len(inside)
+    assert cut == pieces and total == len(found.movements)         # every movement found is inside a marked one
     expected = "0.05/s (the node's start_speed" if bag.startswith("arm") else "x the noise floor"
     assert expected in found.rest_split.description
 
@@ -607,9 +616,9 @@ def test_train_from_a_bag_and_offline_replay_work_without_rclpy(tmp_path, demos,
     assert replayed.returncode == 0, replayed.stderr
     expected = replay_offline(bag, bundled, tmp_path / "expected", marker_topic="/movement_markers",
                               parameters=parameters)
-    # The bag's six movements; the session's seventh is the rest before the first marker.
-    assert expected.counts["movements"] == 7 and expected.movements_before_markers == 1
-    assert replayed.stdout.splitlines()[-1] == (f"movements 6 (and 1 before the first marker), processed "
+    # The bag's twelve movements; the session's thirteenth is the rest before the first marker.
+    assert expected.counts["movements"] == 13 and expected.movements_before_markers == 1
+    assert replayed.stdout.splitlines()[-1] == (f"movements 12 (and 1 before the first marker), processed "
                                                 f"{expected.counts['processed']}, idle {expected.counts['idle']}, "
                                                 "dropped: none")
     # Every prediction message the node's topics carry, byte for byte as the in-process replay writes them.
@@ -639,10 +648,10 @@ def test_bundled_libraries_are_trained_from_the_bundled_demo_bags(bag, topic, li
     np.testing.assert_allclose(bundled.stacked_covariances(), trained.stacked_covariances(), rtol=1e-12, atol=1e-15)
 
 
-@pytest.mark.parametrize("bag", ["arm_demos", "arm_test", "point_demos", "point_test"])
+@pytest.mark.parametrize("bag", ["arm_demos", "arm_test", "point_demos", "point_test", "point_repeat"])
 def test_bundled_bags_are_small_rosbag2_folders_with_markers(bag):
     folder = ROOT / "bags" / bag
     assert sorted(p.name for p in folder.iterdir()) == sorted(["metadata.yaml", f"{bag}.mcap"])
     assert sum(p.stat().st_size for p in folder.iterdir()) < 1_000_000
     movements, _ = movements_from_bag(folder, observation_topic(folder), marker_topic="/movement_markers")
-    assert len(movements) == (24 if bag.endswith("demos") else 6)
+    assert len(movements) == {"demos": 24, "test": 12, "repeat": 3}[bag.split("_")[1]]

@@ -82,3 +82,39 @@ def test_wait_until_up_returns_the_start_up_line_and_stops_on_a_node_that_died(t
         dead = subprocess.Popen([sys.executable, "-c", "raise SystemExit(2)"], stdout=stream)
     with pytest.raises(SystemExit, match="exited with status 2 at start-up"):
         demo.wait_until_up(dead, log, timeout=20)
+
+
+def test_remainder_scores_hold_the_prediction_at_its_end_past_the_horizon():
+    horizon = np.linspace(0.0, 1.0, 11)
+    mean = np.column_stack([horizon, 2 * horizon])
+    variance = np.full_like(mean, 0.01)
+    stamps = np.linspace(0.0, 3.0, 31)                       # the movement lasts 3 s, the prediction 2 s
+    truth = np.column_stack([np.minimum(stamps / 2, 1.0), np.minimum(stamps, 2.0)])
+    scores = demo.remainder_errors(mean, variance, horizon, stamps, truth, observed=9, start=0.0, duration=2.0)
+    assert scores["dist"] == pytest.approx(0.0, abs=1e-12) and scores["mahal"] == pytest.approx(0.0, abs=1e-10)
+    assert scores["cov2"] == 1.0 and scores["crps"] == pytest.approx(0.1 * (np.sqrt(2) - 1) / np.sqrt(np.pi))
+    late = demo.remainder_errors(mean, variance, horizon, stamps, truth + 0.5, observed=9, start=0.0, duration=2.0)
+    assert late["dist"] == pytest.approx(0.5 * np.sqrt(2)) and late["cov2"] == 0.0
+
+
+def test_both_methods_are_fed_by_time_live_and_with_the_true_phase(capsys):
+    from promp_predictor_ros.bagtools import movements_from_bag
+    from promp_predictor_ros.core import ProMPLibrary
+
+    case = demo.CASES["point"]
+    library = ProMPLibrary.load(case.library)
+    movements, _ = movements_from_bag(case.bag, case.topic, marker_topic=demo.MARKER_TOPIC,
+                                      dof_names=library.dof_names)
+    chosen = [movements[0], movements[-1]]                   # circle at 1x (in the library), square (novel)
+    rows = demo.timed_scores(case, library, chosen)
+    assert [(row["movement"].split()[0], row["novel"]) for row in rows] == [("circle", False), ("square", True)]
+    for row in rows:
+        assert set(row["scores"]) == {(method, timing) for method in Method for timing in demo.TIMINGS}
+        for method in Method:
+            true, live = row["scores"][method, "true"], row["scores"][method, "live"]
+            assert true["duration"] == [pytest.approx(true["true_duration"])] * len(demo.FRACTIONS)
+            assert all(abs(d / live["true_duration"] - 1) < 0.5 for d in live["duration"])
+            assert all(0.0 <= c <= 1.0 for c in live["coverage"]["2"]) and min(live["crps"]) > 0
+    demo.print_timed_table(case, rows)
+    out = capsys.readouterr().out
+    assert "durerr@50%" in out and "true@75%" in out and "mean in library" in out and "mean novel" in out

@@ -742,7 +742,9 @@ def test_bag_replay_through_the_node_equals_the_offline_session(harness_factory,
     assert sum(session.drops.values()) == 0
     assert session.counts == offline.counts
     n_movements = sum(m.text.startswith("start:") for m in read_markers(bag, "/movement_markers"))
-    assert session.counts["movements"] == n_movements
+    # Each marked movement starts one movement, and a second when it overruns the duration the session
+    # expects: at most the three draws at 0.7x speed of the library movements (make_bags.py TEST_SPEEDS).
+    assert n_movements <= session.counts["movements"] <= n_movements + 3
     assert session.counts["published"] == session.counts["processed"] == len(harness.received["mean"])
     assert [(m.header.stamp.sec, m.header.stamp.nanosec) for m in harness.received[stamped]] == displayed
     expected = [o.prediction.mean for o in outcomes if o.publish]

@@ -4,15 +4,15 @@ rosbag2_bagfile_information:
   custom_data:
     written_by: promp_predictor_ros.bagtools
   duration:
-    nanoseconds: 85339502745
+    nanoseconds: 86579458070
   files:
   - duration:
-      nanoseconds: 85339502745
-    message_count: 8583
+      nanoseconds: 86579458070
+    message_count: 8707
     path: arm_demos.mcap
     starting_time:
       nanoseconds_since_epoch: 1735689600001417314
-  message_count: 8583
+  message_count: 8707
   relative_file_paths:
   - arm_demos.mcap
   ros_distro: rosbags
@@ -20,7 +20,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 1735689600001417314
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 8535
+  - message_count: 8659
     topic_metadata:
       name: /joint_states
       offered_qos_profiles: []

@@ -4,23 +4,23 @@ rosbag2_bagfile_information:
   custom_data:
     written_by: promp_predictor_ros.bagtools
   duration:
-    nanoseconds: 22080475297
+    nanoseconds: 44810127842
   files:
   - duration:
-      nanoseconds: 22080475297
-    message_count: 2221
+      nanoseconds: 44810127842
+    message_count: 4506
     path: arm_test.mcap
     starting_time:
-      nanoseconds_since_epoch: 1735689600000738007
-  message_count: 2221
+      nanoseconds_since_epoch: 1735689600001176168
+  message_count: 4506
   relative_file_paths:
   - arm_test.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1735689600000738007
+    nanoseconds_since_epoch: 1735689600001176168
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 2209
+  - message_count: 4482
     topic_metadata:
       name: /joint_states
       offered_qos_profiles: []
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-  - message_count: 12
+  - message_count: 24
     topic_metadata:
       name: /movement_markers
       offered_qos_profiles: []

@@ -4,23 +4,23 @@ rosbag2_bagfile_information:
   custom_data:
     written_by: promp_predictor_ros.bagtools
   duration:
-    nanoseconds: 96360002282
+    nanoseconds: 95220759673
   files:
   - duration:
-      nanoseconds: 96360002282
-    message_count: 4867
+      nanoseconds: 95220759673
+    message_count: 4810
     path: point_demos.mcap
     starting_time:
-      nanoseconds_since_epoch: 1735689600000874335
-  message_count: 4867
+      nanoseconds_since_epoch: 1735689600000561257
+  message_count: 4810
   relative_file_paths:
   - point_demos.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1735689600000874335
+    nanoseconds_since_epoch: 1735689600000561257
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 4819
+  - message_count: 4762
     topic_metadata:
       name: /tool_tip
       offered_qos_profiles: []

@@ -4,23 +4,23 @@ rosbag2_bagfile_information:
   custom_data:
     written_by: promp_predictor_ros.bagtools
   duration:
-    nanoseconds: 25259695679
+    nanoseconds: 50559676237
   files:
   - duration:
-      nanoseconds: 25259695679
-    message_count: 1276
+      nanoseconds: 50559676237
+    message_count: 2553
     path: point_test.mcap
     starting_time:
-      nanoseconds_since_epoch: 1735689600001330097
-  message_count: 1276
+      nanoseconds_since_epoch: 1735689600001423144
+  message_count: 2553
   relative_file_paths:
   - point_test.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1735689600001330097
+    nanoseconds_since_epoch: 1735689600001423144
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 1264
+  - message_count: 2529
     topic_metadata:
       name: /tool_tip
       offered_qos_profiles: []
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PointStamped
       type_description_hash: 
         RIHS01_4c0296af86e01e562e9e0405d138a01537247580076c58ea38d7923ac1045897
-  - message_count: 12
+  - message_count: 24
     topic_metadata:
       name: /movement_markers
       offered_qos_profiles: []
