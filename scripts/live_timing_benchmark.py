@@ -49,8 +49,8 @@ from promp_predictor_ros.lasa import (
 
 TIMINGS = ("true", "live", "fixed")
 DATASETS = ("lasa", "bags")
-#: Replay speeds of the bundled test bags' movements (their stamps divided by the speed).
-BAG_SPEEDS = (0.7, 1.0, 1.4)
+#: Speeds of the bundled test bags' draws of the library movements (make_bags.py: 1x, then TEST_SPEEDS).
+BAG_SPEEDS = (1.0, 0.7, 1.4)
 #: The bundled bags: demonstrations, test movements, observation topic.
 BAGS = (("arm_demos", "arm_test", "/joint_states"), ("point_demos", "point_test", "/tool_tip"))
 ROOT = Path(__file__).resolve().parent.parent
@@ -78,8 +78,9 @@ def lasa_data(n_samples: int = N_SAMPLES):
 
 
 def bag_data(stride: int = 1):
-    """Per bundled bag pair: the library retrained from its demo bag with stamps, and its test movements
-    replayed at each of :data:`BAG_SPEEDS`, grouped ``in_library`` / ``novel`` (every ``stride``-th sample)."""
+    """Per bundled bag pair: the library retrained from its demo bag with stamps, and its test movements at
+    their recorded stamps (every ``stride``-th sample), grouped ``in_library@<speed>`` (the bag's draws of the
+    library movements at each of :data:`BAG_SPEEDS`, in its order) and ``novel``."""
     from promp_predictor_ros.bagtools import demos_from_bag, movements_from_bag
 
     data = []
@@ -88,13 +89,16 @@ def bag_data(stride: int = 1):
         library = ProMPLibrary.train(demos, n_basis=25, timestamps=stamps, dof_names=names)
         movements, _ = movements_from_bag(ROOT / "bags" / test_bag, topic, marker_topic="/movement_markers",
                                           dof_names=names)
-        tests = {}
+        tests, draws = {}, {}
         for movement in movements:
-            group = "in_library" if movement.primitive in library.names else "novel"
-            for speed in BAG_SPEEDS:
-                times = (movement.stamps[::stride] - movement.stamps[0]) / speed
-                tests.setdefault(f"{group}@{speed:g}", []).append(
-                    TestMovement(f"{movement.primitive}@{speed:g}", times, movement.values[::stride]))
+            times = movement.stamps[::stride] - movement.stamps[0]
+            if movement.primitive in library.names:
+                speed = BAG_SPEEDS[draws.setdefault(movement.primitive, 0)]
+                draws[movement.primitive] += 1
+                group, name = f"in_library@{speed:g}", f"{movement.primitive}@{speed:g}"
+            else:
+                group, name = "novel", movement.primitive
+            tests.setdefault(group, []).append(TestMovement(name, times, movement.values[::stride]))
         data.append((library, tests))
     return data
 
@@ -230,7 +234,8 @@ def main(argv=None) -> int:
     parser.add_argument("--params", help="YAML mapping of predictor and timing parameters")
     parser.add_argument("--json", help="write the per-movement results here (outside the repository)")
     parser.add_argument("--data", choices=DATASETS, default="lasa",
-                        help="lasa (recorded stamps) or the bundled test bags replayed at 0.7x, 1x and 1.4x")
+                        help="lasa (recorded stamps) or the bundled test bags (library movements at 1x, 0.7x and "
+                             "1.4x, novel ones at 1x)")
     parser.add_argument("--samples", type=int, default=N_SAMPLES, help=f"LASA: samples per demo (default {N_SAMPLES})")
     parser.add_argument("--stride", type=int, default=1, help="bags: keep every stride-th sample (default 1)")
     parser.add_argument("--design", choices=tuple(DESIGNS), default="bank",
