@@ -177,7 +177,7 @@ def register(subparsers) -> None:
     evaluate.add_argument("--fractions", default="0.25,0.5,0.75",
                           help="comma-separated observed fractions in (0, 1) at which to score the prediction "
                                "(default 0.25,0.5,0.75)")
-    evaluate.add_argument("--params", help="YAML mapping of predictor parameters, or a ROS params file")
+    evaluate.add_argument("--params", help="YAML mapping of predictor and timing parameters, or a ROS params file")
     evaluate.add_argument("--timing", choices=tuple(Timing), default=Timing.TRUE.value,
                           help="'true' (default): the phase from each trajectory's own duration (t / duration with "
                                "stamps, k/(T-1) without); 'live': fed by time with the duration estimated online "
