@@ -13,6 +13,7 @@ import tracemalloc
 
 import numpy as np
 import pytest
+import yaml
 from hostile_libraries import base_library, build_corpus
 
 from promp_predictor_ros.cli import main
@@ -172,3 +173,50 @@ def test_damaged_copies_of_a_library_load_or_are_refused_in_one_line(tmp_path, s
             assert str(error).startswith(f"{damaged}: ") and "\n" not in str(error)
             outcomes["refused"] += 1
     assert outcomes["refused"] > 200
+
+
+def _statistics_cases():
+    """Hostile values of the version 3 statistics: ``(name, field changed, its new value, expected field)``."""
+    arrays = {key: np.asarray(value) for key, value in base_library().to_dict().items()}
+    scatters, size = arrays["weight_scatters"], arrays["weight_scatters"].shape[-1]
+    asymmetric = scatters.copy()
+    asymmetric[0, 0, 1] += 1.0
+    indefinite = scatters.copy()
+    indefinite[1] -= 10.0 * np.abs(scatters[1]).max() * np.eye(size)
+    nan = scatters.copy()
+    nan[0, 2, 2] = np.nan
+    return [("timed_beyond_n_demos", "timed_demos", np.array([5, 3]), "field 'timed_demos'"),
+            ("timed_negative", "timed_demos", np.array([4, -1]), "field 'timed_demos'"),
+            ("timed_2_5", "timed_demos", np.array([2.5, 3.0]), "field 'timed_demos'"),
+            ("timed_text", "timed_demos", np.array(["4", "3"]), "field 'timed_demos'"),
+            ("scatter_nan", "weight_scatters", nan, "field 'weight_scatters'"),
+            ("scatter_1e300", "weight_scatters", scatters + 1e300 * np.eye(size), "field 'weight_scatters'"),
+            ("scatter_asymmetric", "weight_scatters", asymmetric, "field 'weight_scatters[0]' (reach): not symmetric"),
+            ("scatter_indefinite", "weight_scatters", indefinite,
+             "field 'weight_scatters[1]' (wave): not positive semi-definite"),
+            ("scatter_wrong_shape", "weight_scatters", scatters[:, :5, :5], "field 'weight_scatters'"),
+            ("scatter_complex", "weight_scatters", scatters.astype(np.complex128), "field 'weight_scatters'"),
+            ("scatter_pickled", "weight_scatters", scatters.astype(object), "field 'weight_scatters'")]
+
+
+@pytest.mark.parametrize("name, field, value, expected", _statistics_cases(), ids=[c[0] for c in _statistics_cases()])
+def test_hostile_demonstration_statistics_are_refused_naming_the_field(tmp_path, name, field, value, expected):
+    """The version 3 fields go through the same checks: declared shape and dtype before the data, then
+    the value bounds, in both formats, and ``save`` refuses to write them."""
+    arrays = {key: np.asarray(v) for key, v in base_library().to_dict().items()}
+    arrays[field] = value
+    path = tmp_path / f"{name}.npz"
+    np.savez(path, **arrays)
+    message = _refusal(path)
+    assert message.startswith(f"{path}: ") and expected in message and "\n" not in message
+    if value.dtype.kind not in "iuf" or value.shape != base_library().to_dict()[field].shape:
+        return                                      # a dtype or shape only an .npz can declare
+    yaml_path = tmp_path / f"{name}.yaml"
+    base_library().save(yaml_path)
+    document = yaml.safe_load(yaml_path.read_text())
+    key = {"timed_demos": "timed_demos", "weight_scatters": "weight_scatter"}[field]
+    for entry, item in zip(document["primitives"], value):
+        entry[key] = item.tolist()
+    yaml_path.write_text(yaml.safe_dump(document))
+    message = _refusal(yaml_path)
+    assert message.startswith(f"{yaml_path}: ") and expected.split(" (")[0].split("[")[0] in message

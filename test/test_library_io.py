@@ -49,7 +49,7 @@ def test_npz_yaml_round_trip_is_exact(library, tmp_path):
 def test_yaml_is_human_readable(library, tmp_path):
     library.save(tmp_path / "lib.yaml")
     document = yaml.safe_load((tmp_path / "lib.yaml").read_text())
-    assert document["format_version"] == 2 and document["basis"]["n_basis"] == 9
+    assert document["format_version"] == 3 and document["basis"]["n_basis"] == 9
     assert [p["name"] for p in document["primitives"]] == ["reach", "wave"]
     assert len(document["primitives"][0]["mean"]) == 2 and len(document["primitives"][0]["mean"][0]) == 9
 
@@ -218,3 +218,91 @@ def test_save_into_a_missing_folder_names_the_file(library, tmp_path):
     with pytest.raises(OSError) as error:
         library.save(tmp_path / "missing" / "lib.npz")
     assert error.value.filename == str(tmp_path / "missing" / "lib.npz") and error.value.errno == errno.ENOENT
+
+
+# ------------------------------------------------------- version 3: the demonstration statistics
+def grown(library):
+    """The fixture library grown online: one more demo of ``reach`` and a new primitive from one untimed demo."""
+    more = np.stack([np.sin(2 * PHASE) + 0.03, PHASE ** 2 * 1.05], 1)
+    new = np.stack([PHASE, 1 - PHASE ** 3], 1)
+    return (library.add_demonstration("reach", more, np.linspace(0, 2.2, 80))
+            .add_demonstration("learned_1", new))
+
+
+def assert_same_statistics(a, b):
+    assert_same(a, b)
+    for p, q in zip(a.primitives, b.primitives):
+        np.testing.assert_array_equal(p.statistics().weight_scatter, q.statistics().weight_scatter)
+        assert p.statistics().timed_demos == q.statistics().timed_demos and p.duration_std == q.duration_std
+
+
+@pytest.mark.parametrize("first, second", [("lib.npz", "lib.yaml"), ("lib.yaml", "lib.npz")])
+def test_a_grown_library_round_trips_exactly_with_its_statistics(library, tmp_path, first, second):
+    bigger = grown(library)
+    assert bigger.names == ("reach", "wave", "learned_1") and bigger["reach"].n_demos == 6
+    assert bigger["learned_1"].statistics().timed_demos == 0 and bigger["learned_1"].duration == 1.0
+    bigger.save(tmp_path / first)
+    loaded = ProMPLibrary.load(tmp_path / first)
+    assert_same_statistics(bigger, loaded)
+    loaded.save(tmp_path / second)
+    assert_same_statistics(bigger, ProMPLibrary.load(tmp_path / second))
+
+
+def test_version_3_files_carry_the_statistics(library, tmp_path):
+    grown(library).save(tmp_path / "lib.yaml")
+    document = yaml.safe_load((tmp_path / "lib.yaml").read_text())
+    assert document["format_version"] == 3
+    entry = document["primitives"][2]
+    assert entry["timed_demos"] == 0 and np.array(entry["weight_scatter"]).shape == (18, 18)
+    assert not np.any(entry["weight_scatter"])                  # one demonstration: no scatter yet
+    with np.load(library.save(tmp_path / "lib.npz")) as arrays:
+        assert arrays["weight_scatters"].shape == (2, 18, 18) and arrays["timed_demos"].tolist() == [5, 4]
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_older_versions_load_and_their_statistics_are_reconstructed(library, tmp_path, version):
+    """A version 1 or 2 file has no statistics: they come back from mean, covariance and n_demos, so a
+    demonstration added to its primitive gives what training on all of them gives."""
+    dropped = ("timed_demos", "weight_scatters") + (("duration_stds",) if version == 1 else ())
+    content = {k: np.asarray(v) for k, v in library.to_dict().items() if k not in dropped}
+    content["format_version"] = np.asarray(version)
+    np.savez(tmp_path / "old.npz", **content)
+    old = ProMPLibrary.load(tmp_path / "old.npz")
+    assert old["reach"].weight_scatter is None
+    np.testing.assert_allclose(old["reach"].statistics().weight_scatter, library["reach"].weight_scatter,
+                               rtol=1e-8, atol=1e-12 * np.abs(library["reach"].weight_scatter).max())
+    assert old["reach"].statistics().timed_demos == 5
+    more = np.stack([np.sin(2 * PHASE) - 0.02, PHASE ** 2 * 0.97], 1)
+    updated = old.add_demonstration("reach", more, np.linspace(0, 2.0, 80))["reach"]
+    retrained = library.add_demonstration("reach", more, np.linspace(0, 2.0, 80))["reach"]
+    np.testing.assert_allclose(updated.covariance, retrained.covariance, rtol=1e-7,
+                               atol=1e-10 * np.abs(retrained.covariance).max())
+    np.testing.assert_allclose(updated.mean, retrained.mean, rtol=1e-12)
+    old.save(tmp_path / "now.npz")                                  # saved as version 3
+    with np.load(tmp_path / "now.npz") as arrays:
+        assert int(arrays["format_version"]) == 3
+
+
+def test_version_3_needs_the_statistics(library, tmp_path):
+    content = {k: np.asarray(v) for k, v in library.to_dict().items() if k != "weight_scatters"}
+    np.savez(tmp_path / "missing.npz", **content)
+    with pytest.raises(LibraryFormatError, match=r"missing\.npz: field 'weight_scatters': missing"):
+        ProMPLibrary.load(tmp_path / "missing.npz")
+    library.save(tmp_path / "lib.yaml")
+    document = yaml.safe_load((tmp_path / "lib.yaml").read_text())
+    del document["primitives"][1]["timed_demos"]
+    (tmp_path / "missing.yaml").write_text(yaml.safe_dump(document))
+    with pytest.raises(LibraryFormatError, match=r"missing\.yaml: field 'primitives\[1\]\.timed_demos': missing"):
+        ProMPLibrary.load(tmp_path / "missing.yaml")
+
+
+@pytest.mark.parametrize("name", ["lib.npz", "lib.yaml"])
+def test_a_failed_save_of_a_grown_library_leaves_the_old_file(library, tmp_path, name, monkeypatch):
+    path = library.save(tmp_path / name)
+    before = path.read_bytes()
+    fill_the_disk(monkeypatch, room=1000)
+    with pytest.raises(OSError, match="No space left on device"):
+        grown(library).save(path)
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == [name]
+    monkeypatch.undo()
+    assert_same(ProMPLibrary.load(path), library)

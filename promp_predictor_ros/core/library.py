@@ -26,12 +26,13 @@ import yaml
 from numpy.lib import format as npy_format
 
 from .basis import RBFBasis
-from .promp import DEFAULT_RIDGE, ProMP, train_promp
+from .promp import DEFAULT_RIDGE, ProMP, demo_weights, regularized_covariance, train_promp
 
 FORMAT_NAME = "promp_predictor_ros/library"
-FORMAT_VERSION = 2
-#: Versions the reader knows: version 1 has no ``duration_stds`` (read as 0).
-READABLE_VERSIONS = (1, 2)
+FORMAT_VERSION = 3
+#: Versions the reader knows: version 1 has no ``duration_stds`` (read as 0); versions 1 and 2 have no
+#: demonstration statistics (``timed_demos``, ``weight_scatters``: reconstructed from the covariance).
+READABLE_VERSIONS = (1, 2, 3)
 
 # Bounds of a library file; a file outside them is refused (README, "Library files").
 #: Primitives in one library.
@@ -50,10 +51,16 @@ MAX_NAME_LENGTH = 256
 MAX_DEMOS = 10**9
 #: Primitive durations in seconds.
 MIN_DURATION, MAX_DURATION = 1e-3, 1e5
-#: Largest absolute value of a weight mean or a weight covariance entry.
+#: Largest absolute value of a weight mean or a weight covariance entry (of a weight scatter entry: this
+#: times the primitive's n_demos).
 MAX_MAGNITUDE = 1e12
 #: Tolerances of the covariance symmetry check (numpy.allclose of Sigma and Sigma^T).
 SYMMETRY_RTOL, SYMMETRY_ATOL = 1e-10, 1e-12
+#: A weight scatter must be positive semi-definite: positive definite once this times its largest diagonal
+#: entry is added to the diagonal.
+SCATTER_PSD_TOLERANCE = 1e-9
+#: Least per-DoF factor of the one-demonstration prior covariance (:meth:`ProMPLibrary.one_demo_covariance`).
+PRIOR_MIN_SCALE = 1e-3
 #: Size of a .yaml library, and how deeply its lists and mappings may nest.
 MAX_YAML_BYTES = 16 * 2**20
 MAX_YAML_DEPTH = 10
@@ -170,9 +177,66 @@ class ProMPLibrary:
             raise ValueError("no demonstrations to train from")
         return cls(primitives, basis)
 
+    # ------------------------------------------------------------------ growing
+    def one_demo_covariance(self, weights: np.ndarray) -> np.ndarray:
+        """The prior weight covariance of a primitive made from one demonstration with ``weights`` (D, M).
+
+        The shrinkage prior: the library's pooled covariance (the mean of its primitives'
+        covariances), each DoF scaled by the new demonstration's range over the library's range
+        (:meth:`data_scale`; both of mean trajectories on the same grid), at least
+        :data:`PRIOR_MIN_SCALE`, then regularized as a trained covariance is. The second
+        demonstration replaces it by the sample covariance.
+        """
+        psi = self.basis(np.linspace(0.0, 1.0, 201))
+        trajectory = psi @ np.asarray(weights, dtype=float).T                      # (T, D)
+        ratio = np.maximum((trajectory.max(axis=0) - trajectory.min(axis=0)) / self.data_scale(), PRIOR_MIN_SCALE)
+        factor = np.repeat(ratio, self.basis.n_basis)                             # per stacked weight
+        pooled = self.stacked_covariances().mean(axis=0)
+        return regularized_covariance(pooled * np.outer(factor, factor))
+
+    def add_demonstration(self, name: str, values, stamps=None) -> ProMPLibrary:
+        """The library with one more demonstration of primitive ``name``; this library is unchanged.
+
+        An existing primitive's statistics are updated (:meth:`ProMP.with_demonstration`: the same
+        primitive as training on all its demonstrations, to rounding); a new name becomes a new
+        primitive of one demonstration, its covariance :meth:`one_demo_covariance`.
+
+        Parameters
+        ----------
+        name : str
+        values : array_like, (T,) or (T, D)
+            The demonstration, one row per sample; without ``stamps`` sampled uniformly over the movement.
+        stamps : array_like (T,), optional
+            Time stamps in seconds: the phase of each sample and the duration.
+
+        Raises
+        ------
+        ValueError
+            A bad demonstration (as :func:`train_promp` says), a name that is not a printable string of at
+            most :data:`MAX_NAME_LENGTH` characters, or a library already holding :data:`MAX_PRIMITIVES`.
+        """
+        if not isinstance(name, str) or not name or len(name) > MAX_NAME_LENGTH or not name.isprintable():
+            raise ValueError(f"a primitive name must be 1 to {MAX_NAME_LENGTH} printable characters, got {name!r}")
+        known = name in self.names
+        index = self[name].n_demos if known else 0
+        weights, duration = demo_weights(name, index, values, self.basis, stamps, n_dofs=self.n_dofs)
+        primitives = list(self.primitives)
+        if known:
+            at = self.names.index(name)
+            primitives[at] = primitives[at].with_demonstration(weights, duration)
+        else:
+            if len(self) >= MAX_PRIMITIVES:
+                raise ValueError(f"the library has {len(self)} primitives, the limit of a library file")
+            primitives.append(ProMP(name=name, mean=weights, covariance=self.one_demo_covariance(weights),
+                                    dof_names=self.dof_names, duration=1.0 if duration is None else duration,
+                                    n_demos=1, weight_scatter=np.zeros((weights.size, weights.size)),
+                                    timed_demos=int(duration is not None)))
+        return ProMPLibrary(primitives, self.basis)
+
     # ---------------------------------------------------------------------- I/O
     def to_dict(self) -> dict:
         """The library as plain arrays: the content of both file formats."""
+        statistics = [p.statistics() for p in self.primitives]
         return {
             "format": FORMAT_NAME,
             "format_version": FORMAT_VERSION,
@@ -184,6 +248,8 @@ class ProMPLibrary:
             "n_demos": np.array([p.n_demos for p in self.primitives]),
             "means": self.stacked_means(),
             "covariances": self.stacked_covariances(),
+            "timed_demos": np.array([s.timed_demos for s in statistics]),
+            "weight_scatters": np.stack([s.weight_scatter for s in statistics]),
         }
 
     def save(self, path) -> Path:
@@ -219,8 +285,10 @@ class ProMPLibrary:
                     {"name": p.name, "duration": float(p.duration), "duration_std": float(p.duration_std),
                      "n_demos": int(p.n_demos),
                      "n_basis": p.n_basis,
-                     "mean": p.mean.tolist(), "covariance": p.covariance.tolist()}
-                    for p in self.primitives],
+                     "mean": p.mean.tolist(), "covariance": p.covariance.tolist(),
+                     "timed_demos": int(timed), "weight_scatter": scatter.tolist()}
+                    for p, timed, scatter in zip(self.primitives, content["timed_demos"],
+                                                 content["weight_scatters"])],
             }
             _write_atomically(path, lambda stream: yaml.safe_dump(document, stream, sort_keys=False, width=120,
                                                                   encoding="utf-8"))
@@ -251,10 +319,10 @@ class ProMPLibrary:
             raise LibraryFormatError(f"{path}: cannot read ({error.strerror or error})") from None
 
 
-_ARRAY_FIELDS = ("durations", "duration_stds", "n_demos", "means", "covariances")
+_ARRAY_FIELDS = ("durations", "duration_stds", "n_demos", "means", "covariances", "timed_demos", "weight_scatters")
 #: The key of each array field in a YAML primitive.
 _YAML_KEYS = {"durations": "duration", "duration_stds": "duration_std", "n_demos": "n_demos", "means": "mean",
-              "covariances": "covariance"}
+              "covariances": "covariance", "timed_demos": "timed_demos", "weight_scatters": "weight_scatter"}
 
 
 # -------------------------------------------------------------------- writing
@@ -294,10 +362,13 @@ class _Layout:
     version: int = FORMAT_VERSION
 
     def shapes(self) -> dict:
-        """The shape of every array of the file (version 1 has no ``duration_stds``)."""
+        """The shape of every array of the file (version 1 has no ``duration_stds``, versions 1 and 2 no
+        ``timed_demos`` and ``weight_scatters``)."""
         n, d, m = len(self.names), len(self.dof_names), self.n_basis
         stds = {"duration_stds": (n,)} if self.version >= 2 else {}
-        return {"durations": (n,), **stds, "n_demos": (n,), "means": (n, d, m), "covariances": (n, d * m, d * m)}
+        statistics = {"timed_demos": (n,), "weight_scatters": (n, d * m, d * m)} if self.version >= 3 else {}
+        return {"durations": (n,), **stds, "n_demos": (n,), "means": (n, d, m), "covariances": (n, d * m, d * m),
+                **statistics}
 
     def describe(self) -> str:
         return (f"{len(self.names)} primitives, {len(self.dof_names)} DoFs and the shared basis of "
@@ -385,7 +456,8 @@ def _layout(fmt, version, n_basis, names, dof_names, name_label: str = "names[{}
     if weights > MAX_WEIGHTS:
         raise LibraryFormatError(f"field 'n_basis': {len(dof_names)} DoFs x {n_basis} basis functions = "
                                  f"{weights} weights per primitive, more than the limit of {MAX_WEIGHTS}")
-    array_bytes = 8 * len(names) * (weights * weights + weights + 2)
+    squares = 2 if version >= 3 else 1                  # version 3: the covariance and the weight scatter
+    array_bytes = 8 * len(names) * (squares * weights * weights + weights + 4)
     if array_bytes > MAX_ARRAY_BYTES:
         raise LibraryFormatError(f"field 'covariances': {len(names)} primitives of {weights} x {weights} "
                                  f"need {array_bytes / 2**20:.0f} MiB, more than the limit of "
@@ -430,6 +502,7 @@ def _assemble(layout: _Layout, arrays: dict) -> ProMPLibrary:
         if largest > MAX_MAGNITUDE:
             raise LibraryFormatError(f"field '{key}': a value of magnitude {largest:.3g}, more than the "
                                      f"limit of {MAX_MAGNITUDE:g}")
+    timed, scatters = _check_statistics(layout, arrays)
     primitives = []
     for i, name in enumerate(names):
         covariance = arrays["covariances"][i]
@@ -441,8 +514,40 @@ def _assemble(layout: _Layout, arrays: dict) -> ProMPLibrary:
             raise LibraryFormatError(f"field 'covariances[{i}]' ({name}): not positive definite") from None
         primitives.append(ProMP(name=name, mean=arrays["means"][i], covariance=covariance,
                                 dof_names=layout.dof_names, duration=float(durations[i]),
-                                n_demos=int(n_demos[i]), duration_std=float(stds[i])))
+                                n_demos=int(n_demos[i]), duration_std=float(stds[i]),
+                                weight_scatter=scatters[i], timed_demos=timed[i]))
     return ProMPLibrary(primitives, RBFBasis(layout.n_basis))
+
+
+def _check_statistics(layout: _Layout, arrays: dict) -> tuple[list, list]:
+    """The demonstration statistics of a version 3 file, checked (None for each primitive of an older one)."""
+    names, n_demos = layout.names, arrays["n_demos"]
+    if layout.version < 3:
+        return [None] * len(names), [None] * len(names)
+    timed = arrays["timed_demos"]
+    wrong = (timed != np.round(timed)) | (timed < 0) | (timed > n_demos)
+    if np.any(wrong):
+        i = _first(wrong)
+        raise LibraryFormatError(f"field 'timed_demos': primitive {i} ({names[i]}) has {timed[i]:g} timed demos, "
+                                 f"expected an integer from 0 to its n_demos ({n_demos[i]:g})")
+    scatters = arrays["weight_scatters"]
+    largest = np.max(np.abs(scatters.reshape(len(names), -1)), axis=1)
+    wrong = largest > MAX_MAGNITUDE * n_demos
+    if np.any(wrong):
+        i = _first(wrong)
+        raise LibraryFormatError(f"field 'weight_scatters': primitive {i} ({names[i]}) has a value of magnitude "
+                                 f"{largest[i]:.3g}, more than the limit of {MAX_MAGNITUDE:g} times its n_demos")
+    for i, name in enumerate(names):
+        scatter = scatters[i]
+        if not np.allclose(scatter, scatter.T, rtol=SYMMETRY_RTOL, atol=SYMMETRY_ATOL * max(n_demos[i], 1.0)):
+            raise LibraryFormatError(f"field 'weight_scatters[{i}]' ({name}): not symmetric")
+        shift = SCATTER_PSD_TOLERANCE * max(float(np.max(np.diag(scatter))), 0.0) + 1e-300
+        try:
+            np.linalg.cholesky(scatter + shift * np.eye(len(scatter)))
+        except np.linalg.LinAlgError:
+            raise LibraryFormatError(f"field 'weight_scatters[{i}]' ({name}): not positive "
+                                     "semi-definite") from None
+    return [int(t) for t in timed], list(scatters)
 
 
 # ------------------------------------------------------------------------ npz
@@ -454,7 +559,8 @@ _NPY_MAGIC = b"\x93NUMPY"
 
 #: The dtype kinds each .npz member may have: text, real floating, or integral (integer or real).
 _NPZ_KINDS = {"format": "U", "format_version": "iuf", "n_basis": "iuf", "names": "U", "dof_names": "U",
-              "durations": "f", "duration_stds": "f", "n_demos": "iuf", "means": "f", "covariances": "f"}
+              "durations": "f", "duration_stds": "f", "n_demos": "iuf", "means": "f", "covariances": "f",
+              "timed_demos": "iuf", "weight_scatters": "f"}
 _KIND_NAMES = {"U": "text", "f": "a real floating dtype", "iuf": "an integer or real floating dtype"}
 
 #: What a damaged zip member or .npy header raises while it is read (numpy's header parser

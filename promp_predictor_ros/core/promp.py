@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -39,6 +40,15 @@ class ProMP:
     duration_std : float
         Standard deviation of the demonstrations' durations in seconds (the sample
         standard deviation; 0 without time stamps or with one demonstration).
+    weight_scatter : ndarray, shape (D*M, D*M), or None
+        Sufficient statistic of the demonstrations' weights w_j besides their mean and
+        number: the scatter sum_j (w_j - mean)(w_j - mean)^T (the sum of the outer products
+        less n mean mean^T, kept centred because that is exact in floating point). Zero for
+        one demonstration. None: reconstructed from ``covariance`` when needed
+        (:meth:`statistics`), as for a library file of version 1 or 2.
+    timed_demos : int or None
+        Demonstrations that had time stamps, the ones ``duration`` and ``duration_std``
+        are over; None counts all ``n_demos`` (a file of version 1 or 2).
     """
 
     name: str
@@ -48,6 +58,8 @@ class ProMP:
     duration: float
     n_demos: int
     duration_std: float = 0.0
+    weight_scatter: np.ndarray | None = None
+    timed_demos: int | None = None
 
     @property
     def n_dofs(self) -> int:
@@ -70,6 +82,122 @@ class ProMP:
         variance = np.einsum("tm,dmk,tk->td", psi, self.block_covariances(), psi)
         return mean, variance
 
+    def statistics(self, covariance_regularization: float = DEFAULT_COVARIANCE_REGULARIZATION) -> DemoStatistics:
+        """The sufficient statistics of the demonstrations: stored, or reconstructed from mean, covariance and
+        ``n_demos`` (version 1 and 2 files; :func:`scatter_from_covariance`)."""
+        scatter = self.weight_scatter
+        if scatter is None:
+            scatter = scatter_from_covariance(self.covariance, self.n_demos, covariance_regularization)
+        timed = self.n_demos if self.timed_demos is None else self.timed_demos
+        return DemoStatistics(self.n_demos, self.mean.reshape(-1).copy(), np.array(scatter, dtype=float), timed,
+                              self.duration if timed else 1.0, self.duration_std ** 2 * max(timed - 1, 0))
+
+    def with_demonstration(self, weights: np.ndarray, duration: float | None,
+                           covariance_regularization: float = DEFAULT_COVARIANCE_REGULARIZATION) -> ProMP:
+        """This primitive with one more demonstration (its weights, (D, M), and duration in s or None).
+
+        The statistics are updated in place of a retraining; with two or more demonstrations the
+        covariance is the one :func:`train_promp` computes from the same demonstrations (to rounding), so a
+        one-demonstration primitive's prior covariance is replaced by the second demonstration.
+        """
+        statistics = self.statistics(covariance_regularization)
+        statistics.add(np.asarray(weights, dtype=float).reshape(-1), duration)
+        return statistics.primitive(self.name, self.dof_names, self.n_basis, self.covariance,
+                                    covariance_regularization)
+
+
+@dataclass
+class DemoStatistics:
+    """Sufficient statistics of a primitive's demonstrations (Welford's running mean and scatter).
+
+    Attributes
+    ----------
+    n_demos : int
+    weight_mean : ndarray, shape (K,)
+        Mean of the stacked weight vectors (K = D*M); times ``n_demos`` the sum of the weight vectors.
+    weight_scatter : ndarray, shape (K, K)
+        sum_j (w_j - mean)(w_j - mean)^T.
+    timed_demos : int
+        Demonstrations with time stamps.
+    duration_mean : float
+        Their mean duration in s (1.0 when there is none).
+    duration_scatter : float
+        sum_j (duration_j - duration_mean)^2 over the timed demonstrations.
+    """
+
+    n_demos: int
+    weight_mean: np.ndarray
+    weight_scatter: np.ndarray
+    timed_demos: int
+    duration_mean: float
+    duration_scatter: float
+
+    def add(self, weights: np.ndarray, duration: float | None) -> None:
+        """Count one more demonstration: its stacked weights (K,) and its duration in s, or None."""
+        self.n_demos += 1
+        delta = weights - self.weight_mean
+        self.weight_mean = self.weight_mean + delta / self.n_demos
+        self.weight_scatter = self.weight_scatter + ((self.n_demos - 1) / self.n_demos) * np.outer(delta, delta)
+        if duration is not None:
+            self.timed_demos += 1
+            if self.timed_demos == 1:
+                self.duration_mean, self.duration_scatter = float(duration), 0.0
+            else:
+                step = duration - self.duration_mean
+                self.duration_mean += step / self.timed_demos
+                self.duration_scatter += step * (duration - self.duration_mean)
+
+    def covariance(self, covariance_regularization: float = DEFAULT_COVARIANCE_REGULARIZATION) -> np.ndarray:
+        """Sigma_w as :func:`train_promp` computes it: the sample covariance, regularized (needs two demos)."""
+        if self.n_demos < 2:
+            raise ValueError("a covariance from the demonstrations needs at least two of them")
+        return regularized_covariance(self.weight_scatter / (self.n_demos - 1), covariance_regularization)
+
+    def primitive(self, name: str, dof_names: Sequence[str], n_basis: int, one_demo_covariance: np.ndarray,
+                  covariance_regularization: float = DEFAULT_COVARIANCE_REGULARIZATION) -> ProMP:
+        """The primitive these statistics describe; ``one_demo_covariance`` is its covariance while it has one
+        demonstration (a prior: the sample covariance needs two)."""
+        covariance = (self.covariance(covariance_regularization) if self.n_demos > 1
+                      else np.array(one_demo_covariance, dtype=float))
+        stamped = self.timed_demos > 0
+        return ProMP(name=name, mean=self.weight_mean.reshape(len(dof_names), n_basis).copy(),
+                     covariance=covariance, dof_names=tuple(dof_names),
+                     duration=float(self.duration_mean) if stamped else 1.0, n_demos=int(self.n_demos),
+                     duration_std=(math.sqrt(max(self.duration_scatter, 0.0) / (self.timed_demos - 1))
+                                   if self.timed_demos > 1 else 0.0),
+                     weight_scatter=self.weight_scatter.copy(), timed_demos=int(self.timed_demos))
+
+
+def regularized_covariance(covariance: np.ndarray,
+                           covariance_regularization: float = DEFAULT_COVARIANCE_REGULARIZATION) -> np.ndarray:
+    """Symmetrize a weight covariance and add ``covariance_regularization`` times its mean per-weight variance
+    (absolute 1e-3 of that when it is 0) to the diagonal."""
+    spread = np.trace(covariance) / covariance.shape[0]
+    covariance = 0.5 * (covariance + covariance.T)
+    return covariance + covariance_regularization * (spread if spread > 0 else 1e-3) * np.eye(len(covariance))
+
+
+def scatter_from_covariance(covariance: np.ndarray, n_demos: int,
+                            covariance_regularization: float = DEFAULT_COVARIANCE_REGULARIZATION) -> np.ndarray:
+    """The weight scatter behind a covariance :func:`train_promp` made from ``n_demos`` demonstrations.
+
+    Undoes :func:`regularized_covariance` (exact for a primitive trained with the same
+    regularization) and scales by ``n_demos - 1``; zero for one demonstration. A covariance
+    made otherwise can leave a reconstruction that is not positive semi-definite: its negative
+    eigenvalues are then set to 0.
+    """
+    size = covariance.shape[0]
+    if n_demos < 2:
+        return np.zeros((size, size))
+    spread = np.trace(covariance) / (size * (1.0 + covariance_regularization))
+    sample = covariance - covariance_regularization * spread * np.eye(size)
+    try:
+        np.linalg.cholesky(sample + 1e-9 * max(spread, 1e-300) * np.eye(size))
+    except np.linalg.LinAlgError:
+        values, vectors = np.linalg.eigh(0.5 * (sample + sample.T))
+        sample = (vectors * np.clip(values, 0.0, None)) @ vectors.T
+    return (n_demos - 1) * 0.5 * (sample + sample.T)
+
 
 def demo_phase(n_samples: int, timestamps=None) -> np.ndarray:
     """Phase of each demo sample: from time stamps when given, else uniform."""
@@ -89,6 +217,39 @@ def fit_weights(basis: RBFBasis, phase: np.ndarray, values: np.ndarray,
     psi = basis(phase)
     gram = psi.T @ psi + ridge * np.eye(basis.n_basis)
     return np.linalg.solve(gram, psi.T @ values).T
+
+
+def demo_weights(name: str, index: int, demo, basis: RBFBasis, stamps=None, n_dofs: int | None = None,
+                 ridge: float = DEFAULT_RIDGE) -> tuple[np.ndarray, float | None]:
+    """Check one demonstration and fit its weights (Eq. 1).
+
+    Returns
+    -------
+    weights : ndarray, shape (D, M)
+    duration : float or None
+        Its duration in s when it has time stamps.
+
+    Raises
+    ------
+    ValueError
+        Naming the primitive and the demonstration: not (T,) or (T, D) with T >= 2, NaN or Inf,
+        another number of DoFs than ``n_dofs``, or bad time stamps.
+    """
+    x = np.asarray(demo, dtype=float)
+    x = x[:, None] if x.ndim == 1 else x
+    if x.ndim != 2 or x.shape[0] < 2:
+        raise ValueError(f"primitive {name!r} demo {index}: expected shape (T,) or (T, D) "
+                         f"with T >= 2, got {np.shape(demo)}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"primitive {name!r} demo {index}: contains NaN or Inf")
+    if n_dofs is not None and x.shape[1] != n_dofs:
+        raise ValueError(f"primitive {name!r} demo {index}: {x.shape[1]} DoFs, expected {n_dofs}")
+    try:
+        phase = demo_phase(x.shape[0], stamps)
+    except ValueError as error:
+        raise ValueError(f"primitive {name!r} demo {index}: {error}") from None
+    duration = None if stamps is None else float(stamps[-1] - stamps[0])
+    return fit_weights(basis, phase, x, ridge), duration
 
 
 def train_promp(name: str, demos: Sequence[np.ndarray], basis: RBFBasis,
@@ -123,42 +284,28 @@ def train_promp(name: str, demos: Sequence[np.ndarray], basis: RBFBasis,
     """
     if len(demos) == 0:
         raise ValueError(f"primitive {name!r} has no demonstrations")
-    arrays = []
-    for j, demo in enumerate(demos):
-        x = np.asarray(demo, dtype=float)
-        x = x[:, None] if x.ndim == 1 else x
-        if x.ndim != 2 or x.shape[0] < 2:
-            raise ValueError(f"primitive {name!r} demo {j}: expected shape (T,) or (T, D) "
-                             f"with T >= 2, got {np.shape(demo)}")
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"primitive {name!r} demo {j}: contains NaN or Inf")
-        arrays.append(x)
-    n_dofs = arrays[0].shape[1]
-    if any(x.shape[1] != n_dofs for x in arrays):
-        raise ValueError(f"primitive {name!r}: demos have different numbers of DoFs "
-                         f"{sorted({x.shape[1] for x in arrays})}")
-    if timestamps is not None and len(timestamps) != len(arrays):
+    if timestamps is not None and len(timestamps) != len(demos):
         raise ValueError(f"primitive {name!r}: {len(timestamps)} time stamp arrays "
-                         f"for {len(arrays)} demos")
-    weights, durations = [], []
-    for j, x in enumerate(arrays):
-        stamps = None if timestamps is None else timestamps[j]
-        try:
-            phase = demo_phase(x.shape[0], stamps)
-        except ValueError as error:
-            raise ValueError(f"primitive {name!r} demo {j}: {error}") from None
-        if stamps is not None:
-            durations.append(float(stamps[-1] - stamps[0]))
-        weights.append(fit_weights(basis, phase, x, ridge).reshape(-1))
+                         f"for {len(demos)} demos")
+    weights, durations, n_dofs = [], [], None
+    for j, demo in enumerate(demos):
+        fitted, duration = demo_weights(name, j, demo, basis, None if timestamps is None else timestamps[j],
+                                        ridge=ridge)
+        if n_dofs is not None and fitted.shape[0] != n_dofs:
+            raise ValueError(f"primitive {name!r}: demos have different numbers of DoFs "
+                             f"{sorted({n_dofs, fitted.shape[0]})}")
+        n_dofs = fitted.shape[0]
+        weights.append(fitted.reshape(-1))
+        if duration is not None:
+            durations.append(duration)
     weights = np.array(weights)
     mean = weights.mean(axis=0)
     if len(weights) > 1:
         covariance = np.cov(weights, rowvar=False)
     else:
         covariance = np.zeros((weights.shape[1], weights.shape[1]))
-    spread = np.trace(covariance) / covariance.shape[0]
-    covariance = 0.5 * (covariance + covariance.T)
-    covariance += covariance_regularization * (spread if spread > 0 else 1e-3) * np.eye(len(mean))
+    covariance = regularized_covariance(covariance, covariance_regularization)
+    centred = weights - mean
     if dof_names is None:
         dof_names = [f"dof{i}" for i in range(n_dofs)]
     if len(dof_names) != n_dofs:
@@ -166,5 +313,6 @@ def train_promp(name: str, demos: Sequence[np.ndarray], basis: RBFBasis,
     return ProMP(name=str(name), mean=mean.reshape(n_dofs, basis.n_basis), covariance=covariance,
                  dof_names=tuple(str(n) for n in dof_names),
                  duration=float(np.mean(durations)) if durations else 1.0,
-                 n_demos=len(arrays),
-                 duration_std=float(np.std(durations, ddof=1)) if len(durations) > 1 else 0.0)
+                 n_demos=len(weights),
+                 duration_std=float(np.std(durations, ddof=1)) if len(durations) > 1 else 0.0,
+                 weight_scatter=centred.T @ centred, timed_demos=len(durations))
