@@ -115,3 +115,134 @@ def test_a_bad_demonstration_is_refused_and_the_library_unchanged(bad, message):
     assert library["wave"].n_demos == 3
     with pytest.raises(ValueError, match="printable"):
         library.add_demonstration("bad\nname", np.zeros((10, 2)))
+
+
+# ------------------------------------------------------------------ the decision
+from promp_predictor_ros.core.learning import (  # noqa: E402
+    LEARNING_DEFAULTS,
+    Learner,
+    Movement,
+    MovementRecorder,
+    decide,
+    learning_parameters,
+)
+
+
+@pytest.fixture(scope="module")
+def library():
+    """reach (a sine arch) and wave, 5 timed demos each, 2.0 s long."""
+    rng = np.random.default_rng(10)
+    reach, reach_stamps = reach_demos(5, rng)
+    waves = wave_demos(5, rng)
+    return ProMPLibrary.train({"reach": reach, "wave": waves}, n_basis=12, dof_names=["x", "y"],
+                              timestamps={"reach": reach_stamps, "wave": [np.linspace(0, 2.0, len(PHASE))] * 5})
+
+
+def movement(values, duration=2.0, dropped=0):
+    return Movement(np.linspace(0.0, duration, len(values)), np.asarray(values, dtype=float), dropped=dropped)
+
+
+def a_reach(rng):
+    """A typical reach: the demos' average size, with sensor noise."""
+    return np.c_[np.sin(np.pi * PHASE), PHASE ** 2] + rng.normal(0, 0.01, (len(PHASE), 2))
+
+
+def a_novel_movement():
+    """A zig-zag that neither primitive explains."""
+    return np.c_[0.5 * np.sign(np.sin(3 * np.pi * PHASE)) * PHASE, 0.8 - 1.6 * PHASE]
+
+
+def test_an_in_library_movement_is_merged_into_its_primitive(library):
+    decision = decide(library, movement(a_reach(np.random.default_rng(11))))
+    assert decision.verdict == "merged" and decision.primitive == "reach" and not decision.applied
+    evidence = decision.evidence
+    assert evidence["nearest"] == "reach" and evidence["novelty"]["reach"]["n_d"] <= 0.05
+    assert evidence["novelty"]["wave"]["n_d"] > 0.1 and evidence["residual"] < 0.05
+
+
+def test_a_novel_movement_is_added_as_a_new_primitive(library):
+    decision = decide(library, movement(a_novel_movement()))
+    assert decision.verdict == "added" and decision.primitive == "learned_1"
+    assert min(m["n_d"] for m in decision.evidence["novelty"].values()) >= LEARNING_DEFAULTS["learning_add_distance"]
+
+
+def test_a_movement_of_5_percent_of_the_duration_is_ignored_as_too_short(library):
+    values = a_reach(np.random.default_rng(12))
+    decision = decide(library, movement(values, duration=0.05 * library.duration))
+    assert decision.verdict == "ignored" and decision.reason == "too_short" and decision.primitive is None
+    assert decision.evidence["duration_fraction"] == pytest.approx(0.05)
+    assert decide(library, movement(values[:6])).reason == "too_short"          # fewer samples than weights
+
+
+def test_a_noisy_movement_and_one_with_dropped_samples_are_ignored(library):
+    rng = np.random.default_rng(13)
+    noisy = a_reach(rng) + rng.normal(0, 0.3, (len(PHASE), 2))
+    assert decide(library, movement(noisy)).reason == "too_noisy"
+    assert decide(library, movement(a_reach(rng), dropped=12)).reason == "dropped_samples"
+    assert decide(library, movement(a_reach(rng), dropped=2)).verdict == "merged"
+
+
+def test_between_the_thresholds_a_movement_is_ambiguous_and_a_full_library_adds_nothing(library):
+    values = a_novel_movement()
+    distance = decide(library, movement(values)).evidence["novelty"]["reach"]["n_d"]
+    wide = {"learning_merge_distance": 0.01, "learning_add_distance": 10.0}
+    assert decide(library, movement(values), wide).reason == "ambiguous"
+    assert decide(library, movement(values), {"learning_merge_distance": distance + 1e-3,
+                                              "learning_add_distance": distance + 1e-3}).verdict == "merged"
+    assert decide(library, movement(values), {"max_primitives": 2}).reason == "library_full"
+
+
+@pytest.mark.parametrize("values, message", [
+    ({"learning_merge_distance": -1}, "learning_merge_distance"),
+    ({"learning_merge_distance": 0.2, "learning_add_distance": 0.1}, "must not be below"),
+    ({"max_primitives": 0}, "max_primitives"),
+    ({"max_primitives": 2.5}, "max_primitives"),
+    ({"learning_max_dropped": 1.5}, "learning_max_dropped"),
+    ({"threshold": 1}, "unknown learning parameter"),
+])
+def test_learning_parameters_are_range_checked(values, message):
+    with pytest.raises(ValueError, match=message):
+        learning_parameters(values)
+
+
+def test_suggest_reports_and_auto_applies_from_the_next_movement(library):
+    suggest, auto = Learner(library, "suggest"), Learner(library, "auto")
+    for learner in (suggest, auto):
+        decision = learner.end_of_movement(movement(a_novel_movement()))
+        assert decision.verdict == "added"
+        assert decision.applied == (learner is auto)
+    assert suggest.library is library and suggest.counts == {"added": 1, "merged": 0, "ignored": 0, "applied": 0}
+    assert auto.library.names == ("reach", "wave", "learned_1") and auto.counts["applied"] == 1
+    # the repetition of the learned movement is merged into it
+    again = auto.end_of_movement(movement(a_novel_movement() + 0.01))
+    assert again.verdict == "merged" and again.primitive == "learned_1" and auto.library["learned_1"].n_demos == 2
+    # learn_last applies a suggestion; and adds an ignored movement as a new primitive
+    assert suggest.learn_last().applied and suggest.library.names[-1] == "learned_1"
+    with pytest.raises(ValueError, match="already"):
+        suggest.learn_last()
+    suggest.end_of_movement(movement(a_reach(np.random.default_rng(14)), duration=0.1))
+    assert suggest.last[0].reason == "too_short"
+    assert suggest.learn_last().primitive == "learned_2" and len(suggest.library) == 4
+    off = Learner(library, "off")
+    assert off.end_of_movement(movement(a_novel_movement())) is None and off.last is None
+    with pytest.raises(ValueError, match="no movement"):
+        off.learn_last()
+    with pytest.raises(ValueError, match="'learning' must be one of"):
+        Learner(library, "always")
+
+
+def test_the_recorder_keeps_the_movement_and_rest_is_trimmed(library):
+    recorder = MovementRecorder()
+    recorder.add(0.0, [0, 0])                               # no movement under way: not kept
+    recorder.start()
+    values = np.r_[np.zeros((30, 2)), a_reach(np.random.default_rng(15)), np.full((30, 2), 0.4)]
+    stamps = np.arange(len(values)) * 0.02
+    for stamp, value in zip(stamps, values):
+        recorder.add(stamp, value, [0.5, 0.5])
+    recorder.drop()
+    finished = recorder.finish("rest")
+    assert len(finished.stamps) == len(values) and finished.dropped == 1 and finished.ended == "rest"
+    assert finished.contributions.shape == (len(values), 2) and recorder.finish("reset") is None
+    trimmed = finished.trimmed(rest_speed=0.05)
+    assert 29 <= np.searchsorted(stamps, trimmed.stamps[0]) <= 30 and len(trimmed.stamps) <= len(PHASE) + 2
+    assert Learner(library, "suggest", rest_speed=0.05).end_of_movement(finished).verdict == "merged"
