@@ -11,11 +11,14 @@ The decision (docs/learning.md):
    below ``learning_min_duration`` times the library's mean duration), too noisy (the RMS
    residual of its own Eq. 1 fit above ``learning_max_residual`` of the library's range), or
    lost too many samples (dropped ones above ``learning_max_dropped`` of the samples).
-2. Otherwise its novelty against every primitive (Table I's n_d over the time-normalized
-   movement, relative to the library's range) decides: ``merged`` into the nearest primitive
-   when that is at most ``learning_merge_distance``; ``added`` as a new primitive when it is at
-   least ``learning_add_distance`` (and the library has fewer than ``max_primitives``);
-   ``ignored`` between the two (ambiguous) and when the library is full.
+2. Otherwise its novelty against every primitive decides: Table I's n_d over the
+   time-normalized movement, relative to the library's range, divided by sqrt(1 + 1/n) for a
+   primitive of n demonstrations (the distance to the shape rather than to the estimate of its
+   mean: a new execution is sqrt(2) times farther from a single demonstration than from the
+   shape's mean), ``n_d_shape``. ``merged`` into the nearest primitive when that is at most
+   ``learning_merge_distance``; ``added`` as a new primitive when it is at least
+   ``learning_add_distance`` (and the library has fewer than ``max_primitives``); ``ignored``
+   between the two (ambiguous) and when the library is full.
 """
 
 from __future__ import annotations
@@ -64,10 +67,10 @@ LEARNED_PREFIX = "learned_"
 
 LEARNING_PARAMETERS = (
     ParameterSpec("learning_merge_distance", 0.05, 0.0, 10.0,
-                  "merged into the nearest primitive when its novelty n_d (mean distance over the time-normalized "
-                  "movement, fraction of the library's range) is at most this"),
+                  "merged into the nearest primitive when its novelty (mean distance over the time-normalized "
+                  "movement, fraction of the library's range, over sqrt(1 + 1/n_demos)) is at most this"),
     ParameterSpec("learning_add_distance", 0.06, 0.0, 10.0,
-                  "added as a new primitive when the nearest primitive's novelty n_d is at least this "
+                  "added as a new primitive when the nearest primitive's novelty is at least this "
                   "(between the two: ignored as ambiguous); not below learning_merge_distance"),
     ParameterSpec("learning_min_duration", 0.3, 0.0, 100.0,
                   "ignored when shorter than this times the library's mean duration"),
@@ -201,8 +204,8 @@ class Decision:
         ``n_samples``, ``duration`` (s), ``duration_fraction`` (of the library's mean duration),
         ``dropped``, ``dropped_fraction``, ``residual`` (fraction of the range), ``nearest`` (the
         primitive of least novelty), ``novelty`` ({primitive: {"n_d": fraction of the range,
-        "n_m": Mahalanobis}}), ``contributions`` ({primitive: mean d_n over the movement}, when
-        recorded), ``ended``.
+        "n_m": Mahalanobis, "n_d_shape": n_d / sqrt(1 + 1/n_demos)}}), ``contributions``
+        ({primitive: mean d_n over the movement}, when recorded), ``ended``.
     applied : bool
         The library was changed accordingly.
     """
@@ -258,11 +261,13 @@ def decide(library: ProMPLibrary, movement: Movement, parameters: dict | None = 
     measures = {p.name: novelty(p, library.basis, phase, movement.values, observation_variance)
                 for p in library.primitives}
     evidence["novelty"] = {name: {"n_d": m["n_d"][0] / scale, "n_m": m["n_m"][0]} for name, m in measures.items()}
-    nearest = min(evidence["novelty"], key=lambda name: evidence["novelty"][name]["n_d"])
+    for p in library.primitives:
+        evidence["novelty"][p.name]["n_d_shape"] = evidence["novelty"][p.name]["n_d"] / np.sqrt(1.0 + 1.0 / p.n_demos)
+    nearest = min(evidence["novelty"], key=lambda name: evidence["novelty"][name]["n_d_shape"])
     evidence["nearest"] = nearest
     if evidence["residual"] > parameters["learning_max_residual"]:
         return ignored(IgnoredBecause.TOO_NOISY)
-    distance = evidence["novelty"][nearest]["n_d"]
+    distance = evidence["novelty"][nearest]["n_d_shape"]
     if distance <= parameters["learning_merge_distance"]:
         return Decision(Verdict.MERGED, nearest, "", evidence)
     if distance < parameters["learning_add_distance"]:

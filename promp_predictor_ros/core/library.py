@@ -61,6 +61,9 @@ SYMMETRY_RTOL, SYMMETRY_ATOL = 1e-10, 1e-12
 SCATTER_PSD_TOLERANCE = 1e-9
 #: Least per-DoF factor of the one-demonstration prior covariance (:meth:`ProMPLibrary.one_demo_covariance`).
 PRIOR_MIN_SCALE = 1e-3
+#: The one-demonstration prior is this times the scaled pooled covariance: a new execution differs from the one
+#: demonstration by the spread of both (Sigma + Sigma), as the mean is that demonstration, not the shape's mean.
+PRIOR_INFLATION = 2.0
 #: Size of a .yaml library, and how deeply its lists and mappings may nest.
 MAX_YAML_BYTES = 16 * 2**20
 MAX_YAML_DEPTH = 10
@@ -184,15 +187,15 @@ class ProMPLibrary:
         The shrinkage prior: the library's pooled covariance (the mean of its primitives'
         covariances), each DoF scaled by the new demonstration's range over the library's range
         (:meth:`data_scale`; both of mean trajectories on the same grid), at least
-        :data:`PRIOR_MIN_SCALE`, then regularized as a trained covariance is. The second
-        demonstration replaces it by the sample covariance.
+        :data:`PRIOR_MIN_SCALE`, times :data:`PRIOR_INFLATION`, then regularized as a trained
+        covariance is. The second demonstration replaces it by the sample covariance.
         """
         psi = self.basis(np.linspace(0.0, 1.0, 201))
         trajectory = psi @ np.asarray(weights, dtype=float).T                      # (T, D)
         ratio = np.maximum((trajectory.max(axis=0) - trajectory.min(axis=0)) / self.data_scale(), PRIOR_MIN_SCALE)
         factor = np.repeat(ratio, self.basis.n_basis)                             # per stacked weight
         pooled = self.stacked_covariances().mean(axis=0)
-        return regularized_covariance(pooled * np.outer(factor, factor))
+        return regularized_covariance(PRIOR_INFLATION * pooled * np.outer(factor, factor))
 
     def add_demonstration(self, name: str, values, stamps=None) -> ProMPLibrary:
         """The library with one more demonstration of primitive ``name``; this library is unchanged.
