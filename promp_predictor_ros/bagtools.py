@@ -943,7 +943,7 @@ class SessionReplay:
 
 def replay_offline(bag, library: ProMPLibrary, out, topic: str | None = None, marker_topic: str | None = None,
                    parameters: dict | None = None, node: str = NODE_NAMESPACE, overwrite: bool = False,
-                   progress=None) -> ReplayResult:
+                   progress=None, observe=None) -> ReplayResult:
     """Run the node's logic over a bag and write every prediction as the node publishes it.
 
     Observations go through a :class:`SessionReplay`; every published
@@ -964,6 +964,9 @@ def replay_offline(bag, library: ProMPLibrary, out, topic: str | None = None, ma
         Replace ``out`` if it is a bag.
     progress : callable, optional
         Called with ``(observations fed, observations in the bag)`` after every observation.
+    observe : callable, optional
+        Called with ``(session, message, outcome)`` after every observation and, with outcome None,
+        after every marker (once a ``start:`` marker has reset the session).
 
     Returns
     -------
@@ -979,6 +982,8 @@ def replay_offline(bag, library: ProMPLibrary, out, topic: str | None = None, ma
             writer.write_raw(connection.topic, connection.msgtype, rawdata, log_time)
             if outcome is None:
                 marked = marked or message.data.strip().startswith(MARKER_START)
+                if observe is not None:
+                    observe(session, message, None)
                 continue
             samples += 1
             movements_before_markers += outcome.started and not marked
@@ -987,6 +992,8 @@ def replay_offline(bag, library: ProMPLibrary, out, topic: str | None = None, ma
                                             message.point if point_input else None)
                 for name, ros_message in built.items():
                     writer.write(f"{node}/{name}", from_rclpy(ros_message), log_time)
+            if observe is not None:
+                observe(session, message, outcome)
             if progress is not None:
                 progress(samples, replay.n_samples)
     return ReplayResult(Path(out), replay.topic, samples, dict(writer.counts), dict(session.counts),

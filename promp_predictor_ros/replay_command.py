@@ -11,10 +11,13 @@ import sys
 
 from tqdm import tqdm
 
-from .bagtools import NODE_NAMESPACE, ReplayResult, replay_offline
+from .bagtools import MARKER_START, NODE_NAMESPACE, ReplayResult, replay_offline
 from .cli_support import UsageError, check_npz_archive, import_command_module, load_params_file
 from .core import ProMPLibrary
+from .core.learning import LearningMode, Verdict
 from .package_share import resolve_library_path
+from .session import Status
+from .session_learning import LEARNING_PARAMETER_NAMES, SessionLearning
 
 
 def _summary(result: ReplayResult, node: str) -> str:
@@ -40,14 +43,63 @@ def _library_file(library: str | None, parameters: dict):
     return path
 
 
+def _decision_line(number: int, decision) -> str:
+    evidence = decision.evidence
+    what = {Verdict.ADDED: f"added as {decision.primitive}", Verdict.MERGED: f"merged into {decision.primitive}",
+            Verdict.IGNORED: f"ignored ({decision.reason})"}[decision.verdict]
+    nearest = evidence.get("nearest")
+    detail = (f", nearest {nearest} at novelty {evidence['novelty'][nearest]['n_d_shape']:.3f}" if nearest else "")
+    applied = "" if decision.applied or decision.verdict == Verdict.IGNORED else " (suggested)"
+    return (f"learning: movement {number} (ended {evidence['ended']}, {evidence['duration']:.2f} s, "
+            f"{evidence['n_samples']} samples): {what}{applied}{detail}")
+
+
+def _learning_options(args, parameters: dict) -> tuple[LearningMode, dict]:
+    """The learning mode (``--learning``, else the ``learning`` of --params, else off) and parameters; both are
+    taken out of ``parameters``."""
+    mode = parameters.pop("learning", LearningMode.OFF)
+    values = {name: parameters.pop(name) for name in LEARNING_PARAMETER_NAMES if name in parameters}
+    mode = args.learning or mode
+    if mode not in tuple(LearningMode):
+        raise UsageError(f"--params: learning must be one of {', '.join(LearningMode)}, got {mode!r}")
+    if args.save_library and mode != LearningMode.AUTO:
+        raise UsageError("--save-library needs --learning auto (nothing is learnt otherwise)")
+    if args.save_library and not args.save_library.lower().endswith((".npz", ".yaml", ".yml")):
+        raise UsageError(f"--save-library: {args.save_library} must end in .npz or .yaml")
+    return LearningMode(mode), values
+
+
+class _ReplayLearning:
+    """The replay's ``observe`` callback: its samples and markers to a :class:`SessionLearning` of its session."""
+
+    def __init__(self, mode: LearningMode, parameters: dict):
+        self.mode, self.parameters = mode, parameters
+        self.learning: SessionLearning | None = None
+
+    def __call__(self, session, message, outcome) -> None:
+        if self.learning is None:
+            try:
+                self.learning = SessionLearning(session, self.mode, self.parameters)
+            except ValueError as error:
+                raise UsageError(f"--params: {error}") from None
+        if outcome is None:
+            if message.data.strip().startswith(MARKER_START):        # the session has just reset
+                self.learning.end_movement("reset")
+                self.learning.before_reset()
+        elif outcome.status in (Status.PROCESSED, Status.PUBLISHED):
+            self.learning.observe(outcome, *session.extract(message))
+        else:
+            self.learning.observe(outcome)
+
+
 def cmd_replay(args) -> int:
     """``promp-predictor replay``: offline through the node's logic, or live through a running node."""
     if not args.rate > 0:
         raise UsageError(f"--rate must be > 0, got {args.rate}")
     if args.live:
-        if args.library or args.params:
-            raise UsageError("--library and --params are for the offline replay; with --live the running "
-                             "node's library and parameters apply")
+        if args.library or args.params or args.learning or args.save_library:
+            raise UsageError("--library, --params, --learning and --save-library are for the offline replay; with "
+                             "--live the running node's library and parameters apply")
         live_replay = import_command_module("live_replay", needed_by="replay --live")
         result = live_replay.replay_live(args.bag, args.out, topic=args.topic, marker_topic=args.marker_topic,
                                          node=args.node, rate=args.rate, overwrite=args.overwrite,
@@ -55,8 +107,10 @@ def cmd_replay(args) -> int:
         print(_summary(result, args.node))
         return 0
     parameters = load_params_file(args.params) if args.params else {}
+    mode, learning_values = _learning_options(args, parameters)
     library_file = _library_file(args.library, parameters)
     library = ProMPLibrary.load(library_file)
+    learning = None if mode == LearningMode.OFF else _ReplayLearning(mode, learning_values)
     bars = []                              # opened with the first sample, once the inputs are checked
 
     def progress(done, total):
@@ -67,7 +121,7 @@ def cmd_replay(args) -> int:
     try:
         result = replay_offline(args.bag, library, args.out, topic=args.topic, marker_topic=args.marker_topic,
                                 parameters=parameters, node=args.node, overwrite=args.overwrite,
-                                progress=progress)
+                                progress=progress, observe=learning)
     finally:
         for bar in bars:
             bar.close()
@@ -80,7 +134,21 @@ def cmd_replay(args) -> int:
               if result.movements_before_markers else "")
     print(f"movements {movements}{before}, processed {result.counts['processed']}, "
           f"idle {result.counts['idle']}, dropped: {dropped}")
+    if learning is not None and learning.learning is not None:
+        _report_learning(learning.learning, mode, args.save_library)
     return 0
+
+
+def _report_learning(learning: SessionLearning, mode: LearningMode, save_library: str | None) -> None:
+    learning.end_movement("end_of_data")
+    for number, decision in enumerate(learning.decisions, 1):
+        print(_decision_line(number, decision))
+    counts = learning.learner.counts
+    print(f"learning ({mode}): added {counts['added']}, merged {counts['merged']}, ignored {counts['ignored']}; "
+          f"library: {', '.join(f'{p.name} ({p.n_demos})' for p in learning.library.primitives)}")
+    if save_library:
+        learning.library.save(save_library)
+        print(f"wrote {save_library}")
 
 
 def register(subparsers) -> None:
@@ -108,4 +176,9 @@ def register(subparsers) -> None:
                         help="--live: call ~/reset at the markers' recorded times instead of pausing first until "
                              "the node's /diagnostics show it has every sample sent so far")
     parser.add_argument("--overwrite", action="store_true", help="replace --out if it is a bag")
+    parser.add_argument("--learning", choices=tuple(LearningMode),
+                        help="offline replay: at each end of a movement decide added / merged / ignored (suggest: "
+                             "report; auto: also grow the library, used from the next movement on); default the "
+                             "learning of --params, else off")
+    parser.add_argument("--save-library", help="with --learning auto: write the grown library here (.npz or .yaml)")
     parser.set_defaults(func=cmd_replay)

@@ -267,3 +267,169 @@ def test_lasa_repeat_learns_a_novel_shape_and_leaves_in_library_movements_alone(
     assert max(report["no_harm"]["baseline"]["ratio"]) < 1.1 and max(report["no_harm"]["library"]["ratio"]) < 1.2
     assert report["primitives_after"] == ["Angle", "Sine", "learned_1"]
     assert "no harm, library" in lasa.repeat_report_text(report)
+
+
+def test_a_movement_that_never_leaves_rest_is_too_short(library):
+    still = Movement(np.linspace(0, 2.0, 100), np.full((100, 2), 0.3) + np.linspace(0, 1e-3, 100)[:, None])
+    decision = Learner(library, "auto", rest_speed=0.05).end_of_movement(still)
+    assert decision.reason == "too_short" and decision.evidence["n_samples"] == 1
+
+
+# ------------------------------------------------------------------ the session and the replay
+from promp_predictor_ros.bagtools import BagWriter, joint_state_message, string_message  # noqa: E402
+from promp_predictor_ros.session import PredictionSession  # noqa: E402
+from promp_predictor_ros.session_learning import SessionLearning  # noqa: E402
+
+RATE = 50.0
+JOINTS = ("shoulder", "elbow")
+
+
+def bump(n, amplitude, sign=1.0):
+    """A smooth out-and-back movement of two joints, at rest at both ends."""
+    s = np.linspace(0.0, 1.0, n)
+    return np.c_[sign * amplitude * np.sin(np.pi * s) ** 2, amplitude * s ** 3 * (10 - 15 * s + 6 * s ** 2)]
+
+
+def novel(n, rng):
+    """A movement no primitive of :func:`joint_library` explains: a double swing of the elbow."""
+    s = np.linspace(0.0, 1.0, n)
+    return np.c_[0.3 * s ** 2, 0.8 * np.sin(2 * np.pi * s) * rng.uniform(0.97, 1.03)] + rng.normal(0, 0.002, (n, 2))
+
+
+@pytest.fixture(scope="module")
+def joint_library():
+    demos = {"up": [bump(51, a) for a in (0.9, 1.0, 1.1)], "down": [bump(61, a, -1.0) for a in (0.9, 1.0, 1.1)]}
+    stamps = {"up": [np.arange(51) / RATE] * 3, "down": [np.arange(61) / RATE] * 3}
+    return ProMPLibrary.train(demos, n_basis=10, timestamps=stamps, dof_names=list(JOINTS))
+
+
+def movements_of(rng):
+    """Rest, then three executions of the novel movement and an 'up' between rests: (name, values) parts."""
+    parts = [("rest", np.zeros((15, 2)))]
+    for name, values in (("novel", novel(56, rng)), ("novel", novel(56, rng)), ("up", bump(51, 1.02)),
+                         ("novel", novel(56, rng))):
+        parts += [(name, values), ("rest", np.tile(values[-1], (20, 1)))]
+    return parts
+
+
+def error_at_half(session, learning, values, start):
+    """Feed one movement from a reset; the mean distance of the prediction at 50 % to the rest of it."""
+    learning.end_movement("reset")
+    learning.before_reset()
+    session.reset()
+    half = len(values) // 2
+    for k, row in enumerate(values):
+        stamp = start + k / RATE
+        outcome = session.step(stamp, row)
+        learning.observe(outcome, stamp, row)
+        if k == half:
+            mean, _ = outcome.prediction.evaluate(np.linspace(0, 1, len(values))[half:] * (len(values) - 1) / RATE
+                                                  / session.duration)
+            error = float(np.mean(np.linalg.norm(mean - values[half:], axis=1)))
+    return error
+
+
+@pytest.mark.parametrize("mode", ["auto", "suggest"])
+def test_a_repeated_novel_movement_is_learnt_and_predicted_better_from_the_next_one(joint_library, mode):
+    session = PredictionSession(joint_library, joint_names=JOINTS, overrun=0.5)
+    learning = SessionLearning(session, mode)
+    rng = np.random.default_rng(20)
+    errors = [error_at_half(session, learning, novel(56, rng), start=10.0 * k) for k in range(3)]
+    learning.end_movement("end_of_data")
+    verdicts = [(str(d.verdict), d.primitive, d.applied) for d in learning.decisions]
+    if mode == "suggest":
+        assert session.library is joint_library and verdicts == [("added", "learned_1", False)] * 3
+        assert errors[2] == pytest.approx(errors[0], rel=0.2)
+        return
+    assert verdicts == [("added", "learned_1", True), ("merged", "learned_1", True), ("merged", "learned_1", True)]
+    assert learning.library.names == ("up", "down", "learned_1") and learning.library["learned_1"].n_demos == 3
+    assert session.library["learned_1"].n_demos == 2            # start mode service: swapped at the next reset
+    learning.before_reset()
+    assert session.library is learning.library
+    assert errors[2] < errors[0] / 2 and errors[1] < errors[0] / 2
+
+
+def test_in_motion_mode_the_grown_library_is_used_from_the_next_movement(joint_library):
+    session = PredictionSession(joint_library, joint_names=JOINTS, start_mode="motion", rest_time=0.2)
+    learning = SessionLearning(session, "auto")
+    stamp = 0.0
+    for _, values in movements_of(np.random.default_rng(21)):
+        for row in values:
+            stamp += 1 / RATE
+            outcome = session.step(stamp, row)
+            learning.observe(outcome, stamp, row)
+    learning.end_movement("end_of_data")
+    assert [(str(d.verdict), d.primitive) for d in learning.decisions] == [
+        ("added", "learned_1"), ("merged", "learned_1"), ("merged", "up"), ("merged", "learned_1")]
+    assert session.library is learning.library and session.library["up"].n_demos == 4
+
+
+def write_bag(path, parts):
+    """JointStates at RATE on /joints with start:/end markers on /markers around every movement part."""
+    start_ns, period = 1_700_000_000 * 10**9, int(1e9 / RATE)
+    with BagWriter(path) as bag:
+        k = 0
+        for name, values in parts:
+            if name != "rest":
+                bag.write("/markers", string_message(f"start:{name}"), start_ns + k * period)
+            for row in values:
+                stamp = start_ns + k * period
+                bag.write("/joints", joint_state_message(stamp, list(JOINTS), row), stamp + 10**6)
+                k += 1
+            if name != "rest":
+                bag.write("/markers", string_message("end"), start_ns + (k - 1) * period + 2 * 10**6)
+    return path
+
+
+def test_replay_learning_auto_writes_the_grown_library_and_leaves_the_input(joint_library, tmp_path, capsys):
+    from promp_predictor_ros.cli import main
+
+    bag = write_bag(tmp_path / "bag", movements_of(np.random.default_rng(22)))
+    library_file = joint_library.save(tmp_path / "lib.npz")
+    before = library_file.read_bytes()
+    arguments = ["replay", str(bag), "--library", str(library_file), "--marker-topic", "/markers",
+                 "--out", str(tmp_path / "out")]
+    assert main([*arguments, "--learning", "auto", "--save-library", str(tmp_path / "grown.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert "movement 2 (ended overrun" in out and ": added as learned_1" in out and "merged into up" in out
+    assert "learning (auto): added 1, merged 3, ignored 1" in out              # the rest before the first marker
+    grown = ProMPLibrary.load(tmp_path / "grown.yaml")
+    assert grown.names == ("up", "down", "learned_1") and grown["learned_1"].n_demos == 3
+    assert grown["up"].n_demos == 4 and library_file.read_bytes() == before
+    assert main([*arguments, "--overwrite", "--learning", "suggest"]) == 0
+    out = capsys.readouterr().out
+    assert "learning (suggest): added 3, merged 1, ignored 1" in out and "(suggested)" in out
+    assert main([*arguments, "--overwrite"]) == 0 and "learning:" not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--learning", "suggest", "--save-library", "x.npz"], "--save-library needs --learning auto"),
+    (["--learning", "auto", "--save-library", "x.txt"], "must end in .npz or .yaml"),
+    (["--learning", "sometimes"], "invalid choice"),
+])
+def test_replay_learning_options_errors_exit_2_with_one_line(joint_library, tmp_path, capsys, extra, message):
+    from promp_predictor_ros.cli import main
+
+    bag = write_bag(tmp_path / "bag", movements_of(np.random.default_rng(23))[:3])
+    library_file = joint_library.save(tmp_path / "lib.npz")
+    code = main(["replay", str(bag), "--library", str(library_file), "--out", str(tmp_path / "out"), *extra])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) <= 2
+
+
+def test_replay_learning_parameters_come_from_the_params_file(joint_library, tmp_path, capsys):
+    from promp_predictor_ros.cli import main
+
+    bag = write_bag(tmp_path / "bag", movements_of(np.random.default_rng(24)))
+    library_file = joint_library.save(tmp_path / "lib.npz")
+    params = tmp_path / "params.yaml"
+    params.write_text("learning: auto\nmax_primitives: 2\n")
+    assert main(["replay", str(bag), "--library", str(library_file), "--params", str(params), "--out",
+                 str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "ignored (library_full)" in out and "learning (auto): added 0" in out
+    params.write_text("learning: auto\nlearning_max_dropped: 3\n")
+    assert main(["replay", str(bag), "--library", str(library_file), "--params", str(params), "--out",
+                 str(tmp_path / "out"), "--overwrite"]) == 2
+    assert "learning_max_dropped" in capsys.readouterr().err
+

@@ -141,14 +141,13 @@ class Movement:
 
     def trimmed(self, rest_speed: float | None) -> Movement:
         """The movement without the rest at either end: the samples before the first and after the last step
-        faster than ``rest_speed`` (units/s); unchanged for None or when it never moves that fast."""
-        if rest_speed is None or len(self.stamps) < 3:
+        faster than ``rest_speed`` (units/s); its first sample alone when it never moves that fast; unchanged
+        for None."""
+        if rest_speed is None or len(self.stamps) < 2:
             return self
         steps = np.linalg.norm(np.diff(self.values, axis=0), axis=1) / np.diff(self.stamps)
         moving = np.flatnonzero(steps > rest_speed)
-        if moving.size == 0:
-            return self
-        keep = slice(moving[0], moving[-1] + 2)
+        keep = slice(moving[0], moving[-1] + 2) if moving.size else slice(0, 1)
         return replace(self, stamps=self.stamps[keep], values=self.values[keep],
                        contributions=None if self.contributions is None else self.contributions[keep])
 
