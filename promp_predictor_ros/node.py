@@ -55,6 +55,7 @@ from .node_interface import (
     message_class,
     prediction_topics,
 )
+from .node_learning import NODE_LEARNING_PARAMETERS, NodeLearning
 from .package_share import PACKAGE
 from .session import (
     CHOICES,
@@ -223,6 +224,8 @@ class PredictorNode(Node):
         # The samples may come in on a thread of their own (see subscription_thread); the session is shared
         # with the executor's callbacks (services, parameters, diagnostics) under this lock.
         self._lock = threading.Lock()
+        self.learning = NodeLearning(self, self.session, self._lock, resolve_library_path(self._library_path),
+                                     _descriptor)
         #: Done, with the exception, if taking samples failed (the node then does not predict any more).
         self.input_failure = Future()
         self._input = ThreadOrExecutorSubscription(
@@ -252,7 +255,7 @@ class PredictorNode(Node):
 
     def _warn_about_undeclared_parameters(self) -> None:
         """Warn of each parameter given for this node (params file, ``-p``) that it does not declare."""
-        declared = [*NON_NUMERIC_PARAMETERS, *NUMERIC_PARAMETERS]
+        declared = [*NON_NUMERIC_PARAMETERS, *NUMERIC_PARAMETERS, *NODE_LEARNING_PARAMETERS]
         for name in sorted(set(self._parameter_overrides) - set(declared)):
             if name.startswith(IGNORED_OVERRIDE_PREFIXES):
                 continue
@@ -294,6 +297,7 @@ class PredictorNode(Node):
     def _handle_observation(self, message) -> None:
         begin = time.perf_counter()
         outcome = self.session.step_message(message)
+        self.learning.observe(outcome, message)
         movements = self.session.counts["movements"]
         # The sample that ends a movement may start the next. (One call site per severity: rclpy refuses a
         # call site whose severity changes.)
@@ -355,6 +359,7 @@ class PredictorNode(Node):
     # ----------------------------------------------------------------- services
     def _on_reset(self, request, response):
         with self._lock:
+            self.learning.before_reset()
             self.session.reset()
         response.success = True
         response.message = ("movement reset; the next sample starts a new one"
@@ -370,6 +375,7 @@ class PredictorNode(Node):
             prepared = self.session.prepare_library(path)
             with self._lock:
                 library = self.session.use_library(prepared)
+                self.learning.reloaded(library)
         except LibraryFormatError as error:
             return self._reload_failed(response, str(error))
         except Exception as error:                 # whatever else loading raised: the old library stays
@@ -415,6 +421,7 @@ class PredictorNode(Node):
             "update_latency_median_ms": f"{np.median(latencies):.3f}" if latencies.size else "n/a",
             "update_latency_max_ms": f"{latencies.max():.3f}" if latencies.size else "n/a",
             **_latency_values("stamp_to_publish", stamp_latencies),
+            **self.learning.diagnostic_values(),
         }
         if dropped:
             level, text = DiagnosticStatus.WARN, f"dropped {dropped} of {received} samples in the last {elapsed:.1f} s"

@@ -73,6 +73,15 @@ SERVICES = {
     "reload_library": "std_srvs/srv/Trigger",
 }
 
+#: The learning's services (issue 14, :mod:`~promp_predictor_ros.node_learning`) and their type.
+LEARNING_SERVICES = {
+    "learn_last": "std_srvs/srv/Trigger",
+    "save_library": "std_srvs/srv/Trigger",
+}
+#: The topic of the learning's decisions, relative to the node's name, and what it carries.
+LEARNING_TOPIC_NAME = "learning"
+LEARNING_TOPIC = Topic("std_msgs/msg/String", "the learning's decision at each end of a movement, as JSON")
+
 #: Parameters that decide how the live node takes its samples, not what it predicts: an offline
 #: replay of a params file leaves them out.
 LIVE_ONLY_PARAMETERS = ("input_thread",)

@@ -1,5 +1,7 @@
 """Online library growth (issue 14): incremental primitives, the end-of-movement decision, its replay."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -433,3 +435,79 @@ def test_replay_learning_parameters_come_from_the_params_file(joint_library, tmp
                  str(tmp_path / "out"), "--overwrite"]) == 2
     assert "learning_max_dropped" in capsys.readouterr().err
 
+
+
+# ------------------------------------------------------------------ the node
+def test_the_node_learns_publishes_saves_and_reverts_as_the_offline_session_does(ros_context, joint_library,
+                                                                                  tmp_path):
+    pytest.importorskip("rclpy")
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+    from test_node import Harness
+
+    from promp_predictor_ros.messages import time_message
+    from promp_predictor_ros.node_interface import NODE_NAME
+
+    library_file = joint_library.save(tmp_path / "lib.npz")
+    before = library_file.read_bytes()
+    harness = Harness(ros_context, {"library_path": str(library_file), "learning": "auto"})
+    try:
+        decisions = []
+        harness.probe.create_subscription(String, f"{NODE_NAME}/learning", decisions.append, 10)
+        offline = PredictionSession(joint_library, joint_names=JOINTS)
+        offline_learning = SessionLearning(offline, "auto")
+        rng = np.random.default_rng(30)
+        stamp, offline_means = 100.0, []
+        for values in (novel(56, rng), novel(56, rng), bump(51, 1.02), novel(56, rng)):
+            assert harness.call(Trigger, "reset", Trigger.Request()).success
+            offline_learning.end_movement("reset")
+            offline_learning.before_reset()
+            offline.reset()
+            messages = []
+            for row in np.r_[values, np.tile(values[-1], (20, 1))]:
+                stamp += 1 / RATE
+                message = JointState(name=list(JOINTS), position=[float(v) for v in row])
+                message.header.stamp = time_message(stamp)
+                messages.append(message)
+                outcome = offline.step_message(message)
+                if outcome.prediction is not None:
+                    offline_learning.observe(outcome, *offline.extract(message))
+                else:
+                    offline_learning.observe(outcome)
+                if outcome.publish:
+                    offline_means.append(outcome.prediction.mean)
+            harness.feed(*messages)
+        harness.spin_until(lambda: len(decisions) == 4)
+        reports = [json.loads(m.data) for m in decisions]
+        assert [(r["verdict"], r["primitive"], r["applied"]) for r in reports] == [
+            ("added", "learned_1", True), ("merged", "learned_1", True), ("merged", "up", True),
+            ("merged", "learned_1", True)]
+        assert [(str(d.verdict), d.primitive) for d in offline_learning.decisions] == [
+            (r["verdict"], r["primitive"]) for r in reports]
+        node_means = [np.asarray(m.data).reshape(-1, 2) for m in harness.received["mean"]]
+        assert len(node_means) == len(offline_means)
+        for node_mean, offline_mean in zip(node_means, offline_means):
+            np.testing.assert_allclose(node_mean, offline_mean, rtol=1e-12, atol=1e-12)
+
+        values = {kv.key: kv.value for kv in harness.node.diagnostic_status().values}
+        assert values["learning"] == "auto" and values["learning_added"] == "1" and values["learning_merged"] == "3"
+        assert values["primitives"] == "3"
+        refused = harness.call(Trigger, "learn_last", Trigger.Request())
+        assert not refused.success and "already" in refused.message
+        saved = harness.call(Trigger, "save_library", Trigger.Request())
+        assert saved.success and str(tmp_path / "lib.learned.npz") in saved.message
+        grown = ProMPLibrary.load(tmp_path / "lib.learned.npz")
+        assert grown.names == ("up", "down", "learned_1") and grown["learned_1"].n_demos == 3
+        assert library_file.read_bytes() == before
+        assert not harness.set_parameter("learning", "always").successful
+        assert not harness.set_parameter("learning_max_dropped", 2.0).successful
+        assert harness.set_parameter("save_path", str(library_file)).successful
+        assert harness.call(Trigger, "save_library", Trigger.Request()).success     # named: overwritten
+        assert ProMPLibrary.load(library_file).names == grown.names
+        library_file.write_bytes(before)
+        assert harness.call(Trigger, "reload_library", Trigger.Request()).success
+        assert harness.node.session.library.names == ("up", "down")
+        assert harness.node.learning.learning.library is harness.node.session.library
+    finally:
+        harness.close()

@@ -37,6 +37,9 @@ from promp_predictor_ros.node_interface import (
     DIAGNOSTICS_TYPE,
     INPUT_MESSAGE_TYPES,
     INPUT_TOPIC,
+    LEARNING_SERVICES,
+    LEARNING_TOPIC,
+    LEARNING_TOPIC_NAME,
     NODE_NAME,
     PREDICTION_TOPICS,
     SERVICES,
@@ -608,15 +611,16 @@ def test_the_node_publishes_subscribes_and_serves_the_interface_names_and_types(
         return {name: types for name, types in query(NODE_NAME, namespace)}
 
     expected = {f"{namespace}/{NODE_NAME}/{name}": [topic.type]
-                for name, topic in prediction_topics(InputType.JOINT_STATE).items()}
+                for name, topic in {**prediction_topics(InputType.JOINT_STATE),
+                                    LEARNING_TOPIC_NAME: LEARNING_TOPIC}.items()}
     published = by_node(node.get_publisher_names_and_types_by_node)
     assert {name: types for name, types in published.items() if name.startswith(f"{namespace}/")} == expected
     assert published[DIAGNOSTICS_TOPIC] == [DIAGNOSTICS_TYPE]
     assert by_node(node.get_subscriber_names_and_types_by_node)[f"{namespace}/{INPUT_TOPIC}"] == [
         INPUT_MESSAGE_TYPES[InputType.JOINT_STATE]]
     services = by_node(node.get_service_names_and_types_by_node)
-    assert {name: services[f"{namespace}/{NODE_NAME}/{name}"] for name in SERVICES} == {
-        name: [service_type] for name, service_type in SERVICES.items()}
+    assert {name: services[f"{namespace}/{NODE_NAME}/{name}"] for name in {**SERVICES, **LEARNING_SERVICES}} == {
+        name: [service_type] for name, service_type in {**SERVICES, **LEARNING_SERVICES}.items()}
 
 
 # ------------------------------------------------------------------ what is sent
