@@ -58,6 +58,8 @@ class SessionLearning:
         if outcome.ended is not None or (outcome.started and self.recorder.active):
             decision = self.end_movement(str(outcome.ended or "reset"))
         if outcome.started:
+            if not self.session.in_movement:        # a grown library swapped in has restarted the session
+                return decision
             self.recorder.start()
         if outcome.status in (Status.PROCESSED, Status.PUBLISHED):
             self.recorder.add(stamp, values, outcome.prediction.contributions)

@@ -511,3 +511,17 @@ def test_the_node_learns_publishes_saves_and_reverts_as_the_offline_session_does
         assert harness.node.learning.learning.library is harness.node.session.library
     finally:
         harness.close()
+
+
+def test_in_first_sample_mode_the_swap_restarts_the_movement_and_no_empty_movement_is_decided(joint_library):
+    session = PredictionSession(joint_library, joint_names=JOINTS, start_mode="first_sample")
+    learning = SessionLearning(session, "auto")
+    rng, stamp = np.random.default_rng(31), 0.0
+    for values in (novel(56, rng), novel(56, rng)):
+        for row in np.r_[values, np.tile(values[-1], (20, 1))]:
+            stamp += 1 / RATE
+            outcome = session.step(stamp, row)
+            learning.observe(outcome, stamp, row) if outcome.prediction is not None else learning.observe(outcome)
+    assert [(str(d.verdict), d.primitive) for d in learning.decisions] == [("added", "learned_1"),
+                                                                           ("merged", "learned_1")]
+    assert session.library is learning.library
