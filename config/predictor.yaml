@@ -17,14 +17,14 @@
     frame_id: "world"
     # 'library': the paper's library method (Oikonomou et al. 2024); 'baseline': classify and condition (Dermy et al. 2017)
     method: "library"
-    # 'service': a movement starts at the first sample after start-up or after ~/reset; once it ends, samples are ignored until the next ~/reset; 'first_sample': as 'service', but after a movement ends the next sample starts a new one; 'motion': a movement starts when the speed exceeds start_speed after a rest (the last rest sample is its phase 0) and ends after rest_time below start_speed
+    # 'service': a movement starts at the first sample after start-up or after ~/reset; once it ends, samples are ignored until the next ~/reset; 'first_sample': as 'service', but after a movement ends the next sample starts a new one; 'motion': a movement starts when the speed exceeds start_speed after a rest and ends after rest_time below start_speed; its first sample is where the speed began to rise (start_backdate) or the last sample below start_speed
     start_mode: "service"
-    # movement duration in seconds that maps time to phase; 0 uses the library's mean duration; range [0, 86400]
-    duration: 0.0
     # speed (Euclidean norm over the DoFs, input units per second) above which a movement starts, and below which the body rests, in start_mode 'motion'; range (0, 1e+06]
     start_speed: 0.05
     # seconds below start_speed that end a movement in start_mode 'motion'; range (0, 3600]
     rest_time: 0.5
+    # in start_mode 'motion', start a movement where the speed began to rise (the latest sample from which it rose step after step to above start_speed, at most 1000 samples back) instead of at the last sample below start_speed; range {false, true} (or 0, 1)
+    start_backdate: true
     # a movement ends when its phase passes 1 + overrun; range [0, 10]
     overrun: 0.2
     # most predictions published per second of stamp time; 0 publishes after every sample; range [0, 100000]
@@ -35,6 +35,22 @@
     band_sigma: 2.0
     # a sample stamped more than this many seconds after the previous one is dropped (stamp_jump); range (0, 1e+09]
     max_stamp_jump: 10.0
+    # movement duration in seconds that maps time to phase; 0 estimates it online; range [0, 86400]
+    duration: 0.0
+    # slowest speed considered, relative to each primitive's mean demonstration duration (the longest duration hypothesis is its duration / speed_min); range [0.05, 1]
+    speed_min: 0.5
+    # fastest speed considered, relative to each primitive's mean demonstration duration; range [1, 20]
+    speed_max: 2.0
+    # candidate speeds per primitive, log-spaced over [speed_min, speed_max]; range [3, 201]
+    speed_candidates: 15
+    # standard deviation of the prior on the log speed added (in quadrature) to each primitive's relative duration spread in the library; range [0.001, 10]
+    speed_prior_std: 0.15
+    # prior standard deviation of a sample about a primitive's affine fit, as a fraction of each DoF's range (library method's duration estimate); range [0.0001, 10]
+    timing_noise: 0.02
+    # independent samples a movement of the library's mean duration counts as in the library method's duration estimate (samples along a smooth curve are not independent); range [0.1, 100000]
+    timing_evidence: 20.0
+    # least time between samples the library method's duration estimate scores, as a fraction of the library's mean duration (0: every sample); range [0, 0.1]
+    timing_interval: 0.005
     # RLS forgetting factor lambda of the target weights (Eq. 5), per 1 % of phase; range [0.5, 1]
     forgetting_factor: 0.95
     # RLS forgetting factor of the scale/shift fit (Eqs. 4, 8), per 1 % of phase; range [0.5, 1]

@@ -63,6 +63,7 @@ from scipy.ndimage import maximum_filter1d
 from .core import ProMPLibrary
 from .messages import prediction_messages
 from .node_interface import LIVE_ONLY_PARAMETERS
+from .node_interface import PREDICTION_TOPICS as NODE_PREDICTION_TOPICS
 from .session import NUMERIC_PARAMETERS, PredictionSession, check_joint_names, stamp_seconds
 
 #: Message definitions of ROS 2 Jazzy, used for every bag read or written.
@@ -782,17 +783,7 @@ class BagWriter:
 NODE_NAMESPACE = "/promp_predictor"
 
 #: Every topic the node publishes predictions on, relative to its name, and its type.
-PREDICTION_TOPICS = {
-    "mean": "std_msgs/msg/Float64MultiArray",
-    "lower": "std_msgs/msg/Float64MultiArray",
-    "upper": "std_msgs/msg/Float64MultiArray",
-    "variance": "std_msgs/msg/Float64MultiArray",
-    "phase": "std_msgs/msg/Float64MultiArray",
-    "coefficients": "std_msgs/msg/Float64MultiArray",
-    "trajectory": "trajectory_msgs/msg/JointTrajectory",
-    "path": "nav_msgs/msg/Path",
-    "markers": "visualization_msgs/msg/MarkerArray",
-}
+PREDICTION_TOPICS = {name: topic.type for name, topic in NODE_PREDICTION_TOPICS.items()}
 
 INPUT_TYPE_OF = {JOINT_STATE: "joint_state", POINT_STAMPED: "point"}
 

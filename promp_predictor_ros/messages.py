@@ -1,9 +1,9 @@
 """ROS messages of a prediction: what the node publishes and the offline replay records.
 
-Every builder is a pure function of a core :class:`~promp_predictor_ros.core.Prediction`
-and a header; :func:`prediction_messages` assembles all topics of one
-published sample from a :class:`~promp_predictor_ros.session.PredictionSession`
-and its :class:`~promp_predictor_ros.session.Outcome`.
+Every builder is a pure function of a core prediction in time
+(:class:`~promp_predictor_ros.core.timing.TimedPrediction`) and a header;
+:func:`prediction_messages` assembles all topics of one published sample
+from a :class:`~promp_predictor_ros.session.PredictionSession` and its :class:`~promp_predictor_ros.session.Outcome`.
 
 Array layouts (``std_msgs/Float64MultiArray``, data row-major, ``data_offset`` 0,
 strides as ``std_msgs/MultiArrayLayout`` defines them: ``dim[i].stride`` is the
@@ -17,11 +17,15 @@ topic              dim[0]                                      dim[1]
 ``variance``       as ``mean``
 ``phase``          ``time`` T, stride T: the horizon's phases
 ``coefficients``   ``primitive`` N, stride N*(1+2D)            ``coefficient`` 1+2D, stride 1+2D
+``timing``         ``timing`` 5, stride 5: ``TIMING_FIELDS``
 =================  ==========================================  =====================================
 
 A row of ``coefficients`` is ``[contribution, scale_1 .. scale_D, shift_1 .. shift_D]``
 of one primitive (d_n, u_n, v_n of Eqs. 8 and 12), primitives in library
-order. ``Float64MultiArray`` has no header: the arrays of one sample are
+order. ``timing`` holds :data:`~promp_predictor_ros.node_interface.TIMING_FIELDS`
+in that order. Times in the stamped messages (``time_from_start``, the path's
+stamps, the markers' x) are the prediction's own (``prediction.time``: with
+``duration`` 0 on the movement's estimated duration). ``Float64MultiArray`` has no header: the arrays of one sample are
 published together, right before the stamped trajectory/path and markers.
 """
 
@@ -38,7 +42,7 @@ from std_msgs.msg import ColorRGBA, Float64MultiArray, Header, MultiArrayDimensi
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .node_interface import PREDICTION_TOPICS, InputType
+from .node_interface import PREDICTION_TOPICS, TIMING_FIELDS, InputType
 
 MEAN_COLOR = ColorRGBA(r=0.12, g=0.47, b=0.71, a=1.0)
 BAND_COLOR = ColorRGBA(r=0.12, g=0.47, b=0.71, a=0.35)
@@ -90,17 +94,24 @@ def coefficients_array(prediction) -> Float64MultiArray:
     return multi_array(table, ("primitive", "coefficient"))
 
 
-def joint_trajectory(prediction, header: Header, joint_names, duration: float) -> JointTrajectory:
+def timing_array(prediction) -> Float64MultiArray:
+    """``TIMING_FIELDS`` of a prediction in time, layout ``timing``."""
+    remaining = max(prediction.duration - prediction.observed_time, 0.0)
+    values = dict(phase=prediction.observed_phase, speed=prediction.speed, duration=prediction.duration,
+                  duration_std=prediction.duration_std, remaining=remaining)
+    return multi_array(np.array([values[name] for name in TIMING_FIELDS]), ("timing",))
+
+
+def joint_trajectory(prediction, header: Header, joint_names) -> JointTrajectory:
     """The predicted mean from the last observation on, as a JointTrajectory.
 
     Its points are the horizon phases after the observed one;
-    ``time_from_start`` counts from ``header.stamp`` (the observation),
-    ``(phase - observed_phase) * duration``, with ``duration`` the seconds from
-    phase 0 to 1. Once the movement has passed phase 1 the trajectory has no
-    points.
+    ``time_from_start`` counts from ``header.stamp`` (the observation):
+    ``prediction.time - prediction.observed_time``. Once the movement has
+    passed phase 1 the trajectory has no points.
     """
     ahead = prediction.phase > prediction.observed_phase
-    offsets = (prediction.phase[ahead] - prediction.observed_phase) * duration
+    offsets = prediction.time[ahead] - prediction.observed_time
     points = [JointTrajectoryPoint(positions=array.array("d", row.tobytes()), time_from_start=duration_message(t))
               for row, t in zip(prediction.mean[ahead], offsets.tolist())]
     return JointTrajectory(header=header, joint_names=list(joint_names), points=points)
@@ -113,16 +124,16 @@ def points_3d(values: np.ndarray, axes: str, fill) -> np.ndarray:
     return points
 
 
-def path(prediction, header: Header, axes: str, fill, movement_start: float, duration: float) -> Path:
+def path(prediction, header: Header, axes: str, fill, movement_start: float) -> Path:
     """The predicted mean of a point as a nav_msgs/Path over the whole movement.
 
-    Each pose is stamped ``movement_start + phase * duration``; coordinates not
+    Each pose is stamped ``movement_start + prediction.time``; coordinates not
     in ``axes`` are taken from ``fill`` (the observed point); orientations are
     the identity.
     """
     poses = []
-    for (x, y, z), phase in zip(points_3d(prediction.mean, axes, fill).tolist(), prediction.phase.tolist()):
-        pose = PoseStamped(header=Header(stamp=time_message(movement_start + phase * duration),
+    for (x, y, z), time in zip(points_3d(prediction.mean, axes, fill).tolist(), prediction.time.tolist()):
+        pose = PoseStamped(header=Header(stamp=time_message(movement_start + time),
                                          frame_id=header.frame_id))
         pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
         pose.pose.orientation.w = 1.0
@@ -156,16 +167,16 @@ def point_markers(prediction, lower, upper, header: Header, axes: str, fill, wid
     return MarkerArray(markers=[mean_marker, band_marker])
 
 
-def joint_markers(prediction, lower, upper, header: Header, joint_names, duration: float,
-                  lane_spacing: float, width: float) -> MarkerArray:
-    """A strip chart in the x-y plane: x is time since the movement start (s), y the joint value.
+def joint_markers(prediction, lower, upper, header: Header, joint_names, lane_spacing: float,
+                  width: float) -> MarkerArray:
+    """A strip chart in the x-y plane: x is time since the movement start (s, ``prediction.time``), y the joint value.
 
     Joint j is drawn in lane ``y + j * lane_spacing``: its mean as a LINE_STRIP
     (ns ``mean``, id j), its band as a LINE_LIST of vertical bars from lower to
     upper at every horizon phase (ns ``band``, id j) and its name as text
     (ns ``label``, id j) at the lane's start.
     """
-    time = prediction.phase * duration
+    time = prediction.time
     zeros = np.zeros_like(time)
     markers = []
     for j, name in enumerate(joint_names):
@@ -177,7 +188,7 @@ def joint_markers(prediction, lower, upper, header: Header, joint_names, duratio
         band_marker.points = _points(bars.reshape(-1, 3))
         label = _marker(header, "label", j, Marker.TEXT_VIEW_FACING, 2.0 * width + 0.3 * lane_spacing, TEXT_COLOR)
         label.text = name
-        label.pose.position.x, label.pose.position.y = -0.05 * duration, offset
+        label.pose.position.x, label.pose.position.y = -0.05 * prediction.duration, offset
         markers += [mean_marker, band_marker, label]
     return MarkerArray(markers=markers)
 
@@ -204,8 +215,8 @@ def prediction_messages(session, outcome, header, frame_id: str = "world", point
     Returns
     -------
     dict
-        ``mean``, ``lower``, ``upper``, ``variance``, ``phase`` and
-        ``coefficients`` always; with ``outcome.display`` also ``trajectory``
+        ``mean``, ``lower``, ``upper``, ``variance``, ``phase``,
+        ``coefficients`` and ``timing`` always; with ``outcome.display`` also ``trajectory``
         (joint input) or ``path`` (point input), and ``markers``.
     """
     prediction = outcome.prediction
@@ -218,6 +229,7 @@ def prediction_messages(session, outcome, header, frame_id: str = "world", point
         "variance": lambda: multi_array(prediction.variance, ("time", "dof")),
         "phase": lambda: multi_array(prediction.phase, ("time",)),
         "coefficients": lambda: coefficients_array(prediction),
+        "timing": lambda: timing_array(prediction),
     }
     messages = {name: build() for name, build in arrays.items() if name in wanted}
     if not outcome.display:
@@ -226,18 +238,17 @@ def prediction_messages(session, outcome, header, frame_id: str = "world", point
                      frame_id=header.frame_id or frame_id)
     scale = session.data_scale
     width = 0.01 * scale
-    duration = session.duration
     if session.input_type == InputType.JOINT_STATE:
         names = session.joint_names or session.library.dof_names
         if "trajectory" in wanted:
-            messages["trajectory"] = joint_trajectory(prediction, stamped, names, duration)
+            messages["trajectory"] = joint_trajectory(prediction, stamped, names)
         if "markers" in wanted:
-            messages["markers"] = joint_markers(prediction, lower, upper, stamped, names, duration,
-                                                lane_spacing=1.5 * scale, width=width)
+            messages["markers"] = joint_markers(prediction, lower, upper, stamped, names, lane_spacing=1.5 * scale,
+                                                width=width)
     else:
         fill = (0.0, 0.0, 0.0) if point is None else (point.x, point.y, point.z)
         if "path" in wanted:
-            messages["path"] = path(prediction, stamped, session.point_axes, fill, session.movement_start, duration)
+            messages["path"] = path(prediction, stamped, session.point_axes, fill, session.movement_start)
         if "markers" in wanted:
             messages["markers"] = point_markers(prediction, lower, upper, stamped, session.point_axes, fill, width)
     return messages

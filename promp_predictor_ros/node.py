@@ -232,7 +232,7 @@ class PredictorNode(Node):
             ready()
         self.get_logger().info(
             f"library {self._library_path}: {len(library)} primitives ({', '.join(library.names)}) x "
-            f"{library.n_dofs} DoFs, {self.session.duration:.3g} s; method {self.session.method} "
+            f"{library.n_dofs} DoFs, {library.duration:.3g} s, {self._duration_text()}; method {self.session.method} "
             f"({self.session.predictor.kernel} kernel), start_mode {self.session.parameters['start_mode']}, "
             f"input {self.session.input_type}{self._joints_text()}, taken by {self._input_path_text()}")
 
@@ -265,6 +265,10 @@ class PredictorNode(Node):
         if self.session.input_type == InputType.JOINT_STATE and names and tuple(names) != tuple(library.dof_names):
             self.get_logger().warning(f"joint_names {list(names)} differ from the library's DoF names "
                                       f"{list(library.dof_names)}: joint i is predicted with DoF i")
+
+    def _duration_text(self) -> str:
+        duration = self.session.parameters["duration"]
+        return f"duration fixed at {duration:g} s" if duration else "duration estimated online"
 
     def _joints_text(self) -> str:
         if self.session.input_type != InputType.JOINT_STATE:
@@ -407,6 +411,7 @@ class PredictorNode(Node):
             "start_mode": session.parameters["start_mode"],
             "library": self._library_path,
             "in_movement": str(session.in_movement),
+            **_timing_values(session.last_prediction, session.parameters["duration"]),
             "input_path": self._input.path,
             **({"input_fallback_reason": self._input.fallback_reason} if self._input.fallback_reason else {}),
             **{name: str(count) for name, count in session.counts.items()},
@@ -434,6 +439,16 @@ class PredictorNode(Node):
         self._diagnostics.publish(array)
 
 
+def _timing_values(prediction, fixed: float) -> dict:
+    """The movement's timing after its last sample as diagnostic values (n/a outside a movement)."""
+    values = {"timing": f"fixed {fixed:g} s" if fixed else "estimated"}
+    names = ("phase", "speed", "duration_s", "duration_std_s")
+    if prediction is None:
+        return {**values, **dict.fromkeys(names, "n/a")}
+    numbers = (prediction.observed_phase, prediction.speed, prediction.duration, prediction.duration_std)
+    return {**values, **{name: f"{number:.4g}" for name, number in zip(names, numbers)}}
+
+
 def _latency_values(name: str, milliseconds: np.ndarray) -> dict:
     """Median, p99 and max of ``milliseconds`` as diagnostic values ``{name}_{median,p99,max}_ms``."""
     if not milliseconds.size:
@@ -455,7 +470,7 @@ def usage() -> str:
         lines.append(f"  out  ~/{name:<18}{topic.type}, {topic.description}{only}")
     lines += [
         f"  out  {DIAGNOSTICS_TOPIC:<20}{DIAGNOSTICS_TYPE}, every {DIAGNOSTICS_PERIOD:g} s: counts, drops, "
-        "kernel, input path, latencies",
+        "kernel, input path, latencies, the movement's phase, speed and duration estimate",
         "Services: " + ", ".join(f"~/{name} ({service_type})" for name, service_type in SERVICES.items()),
         f"Environment: {KERNEL_VARIABLE}=auto|compiled|numpy chooses the library method's kernel (default auto)",
         "Parameters (set with --ros-args -p NAME:=VALUE or --params-file FILE):",

@@ -46,6 +46,12 @@ class Topic:
     input_type: InputType | None = None
 
 
+#: What ``~/timing`` holds, in this order (dim ``timing``): the phase the last sample was given, the speed
+#: relative to the library's primitives (1: as demonstrated), the movement's estimated total duration (s) and
+#: its standard deviation (s; 0 when ``duration`` fixes it), and the time from the last sample to the
+#: estimated end (s; 0 past it).
+TIMING_FIELDS = ("phase", "speed", "duration", "duration_std", "remaining")
+
 #: The topics of a prediction, relative to the node's name (``~/mean`` ...), in the order they are sent.
 PREDICTION_TOPICS = {
     "mean": Topic(FLOAT64_MULTI_ARRAY, "the predicted mean, dims time x dof"),
@@ -54,6 +60,7 @@ PREDICTION_TOPICS = {
     "variance": Topic(FLOAT64_MULTI_ARRAY, "the predicted variance, dims time x dof"),
     "phase": Topic(FLOAT64_MULTI_ARRAY, "the horizon's phases"),
     "coefficients": Topic(FLOAT64_MULTI_ARRAY, "primitive x [contribution, scale(D), shift(D)]"),
+    "timing": Topic(FLOAT64_MULTI_ARRAY, f"[{', '.join(TIMING_FIELDS)}] of the movement, dim timing"),
     "trajectory": Topic("trajectory_msgs/msg/JointTrajectory", "the mean ahead of the last sample",
                         InputType.JOINT_STATE),
     "path": Topic("nav_msgs/msg/Path", "the mean over the whole movement", InputType.POINT),

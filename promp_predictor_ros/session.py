@@ -1,9 +1,10 @@
 """Everything the predictor node does that is not ROS: one movement after another.
 
 A :class:`PredictionSession` turns a stream of stamped samples into core
-predictions. It decides when a movement starts and ends, maps time to phase,
-drops bad samples with a reason, limits the publish rate and applies live
-parameter changes. The ROS node (:mod:`promp_predictor_ros.node`) and the
+predictions. It decides when a movement starts and ends, feeds the core's live
+timing layer (:mod:`promp_predictor_ros.core.timing`) with the time since the
+movement's start, drops bad samples with a reason, limits the publish rate and
+applies live parameter changes. The ROS node (:mod:`promp_predictor_ros.node`) and the
 offline bag replay both feed their messages through :meth:`PredictionSession.step_message`,
 so for the same samples they produce the same predictions.
 
@@ -21,9 +22,16 @@ from enum import StrEnum
 
 import numpy as np
 
-from .core import METHODS, PARAMETERS, LibraryFormatError, Method, ParameterSpec, ProMPLibrary, make_predictor
+from .core import METHODS, PARAMETERS, LibraryFormatError, Method, ParameterSpec, ProMPLibrary
 from .core.parameters import TOOL_DEFAULTS
 from .core.predictors import Prediction
+from .core.timing import (
+    TIMING_NAMES,
+    TIMING_PARAMETERS,
+    TimedPrediction,
+    make_timed_predictor,
+    validate_timing_parameters,
+)
 from .node_interface import InputType
 
 
@@ -78,21 +86,27 @@ CHOICES = {
         StartMode.SERVICE: "a movement starts at the first sample after start-up or after ~/reset; "
                            "once it ends, samples are ignored until the next ~/reset",
         StartMode.FIRST_SAMPLE: "as 'service', but after a movement ends the next sample starts a new one",
-        StartMode.MOTION: "a movement starts when the speed exceeds start_speed after a rest (the last rest "
-                          "sample is its phase 0) and ends after rest_time below start_speed",
+        StartMode.MOTION: "a movement starts when the speed exceeds start_speed after a rest and ends after "
+                          "rest_time below start_speed; its first sample is where the speed began to rise "
+                          "(start_backdate) or the last sample below start_speed",
     },
 }
 
-#: Numeric parameters of the session (the predictor's own are in ``core.PARAMETERS``).
+#: The most samples before a movement's detected start that ``start_backdate`` looks back over.
+START_LOOKBACK = 1000
+
+#: Numeric parameters of the session (the predictor's own are in ``core.PARAMETERS``, the timing layer's,
+#: ``duration`` among them, in ``core.timing.TIMING_PARAMETERS``).
 SESSION_PARAMETERS = (
-    ParameterSpec("duration", 0.0, 0.0, 86400.0,
-                  "movement duration in seconds that maps time to phase; 0 uses the library's "
-                  "mean duration"),
     ParameterSpec("start_speed", 0.05, 0.0, 1e6,
                   "speed (Euclidean norm over the DoFs, input units per second) above which a movement "
                   "starts, and below which the body rests, in start_mode 'motion'", low_open=True),
     ParameterSpec("rest_time", 0.5, 0.0, 3600.0,
                   "seconds below start_speed that end a movement in start_mode 'motion'", low_open=True),
+    ParameterSpec("start_backdate", True, 0, 1,
+                  "in start_mode 'motion', start a movement where the speed began to rise (the latest sample "
+                  f"from which it rose step after step to above start_speed, at most {START_LOOKBACK} samples "
+                  "back) instead of at the last sample below start_speed", boolean=True),
     ParameterSpec("overrun", 0.2, 0.0, 10.0,
                   "a movement ends when its phase passes 1 + overrun"),
     ParameterSpec("publish_rate", 0.0, 0.0, 100000.0,
@@ -107,14 +121,17 @@ SESSION_PARAMETERS = (
                   "(stamp_jump)", low_open=True),
 )
 
-#: Every numeric parameter a session accepts: its own and both predictors' (shared ones once).
-NUMERIC_PARAMETERS = {spec.name: spec for spec in SESSION_PARAMETERS}
+#: Every numeric parameter a session accepts: its own, the timing layer's and both predictors' (shared ones once).
+NUMERIC_PARAMETERS = {spec.name: spec for spec in (*SESSION_PARAMETERS, *TIMING_PARAMETERS)}
 for _method in METHODS:
     NUMERIC_PARAMETERS.update({spec.name: spec for spec in PARAMETERS[_method]})
 
 #: The session's default of each numeric parameter: the spec's, but the tools' where they differ (the node
 #: calibrates its bands by default; the core's default is the method as published).
 NUMERIC_DEFAULTS = {name: TOOL_DEFAULTS.get(name, spec.default) for name, spec in NUMERIC_PARAMETERS.items()}
+
+#: Parameters whose change rebuilds the predictor and feeds it the movement under way again.
+REBUILD_PARAMETERS = ("method", "calibration", *TIMING_NAMES)
 
 #: Samples in a row whose stamps follow each other but not the stream before them (each dropped as
 #: stamp_not_increasing or stamp_jump) after which the session takes the stream to run on a new clock: it
@@ -237,10 +254,10 @@ class Outcome:
     status : Status
         Published, processed (not published because of ``publish_rate``),
         idle (no movement under way) or dropped.
-    prediction : Prediction or None
-        The core's prediction after this sample (processed or published).
+    prediction : TimedPrediction or None
+        The core's prediction after this sample (processed or published), in time.
     phase : float or None
-        The sample's phase in the movement.
+        The phase the predictor gave the sample.
     reason : DropReason or None
         Why a dropped sample was dropped.
     detail : str
@@ -256,7 +273,7 @@ class Outcome:
     """
 
     status: Status
-    prediction: Prediction | None = None
+    prediction: TimedPrediction | None = None
     phase: float | None = None
     reason: DropReason | None = None
     detail: str = ""
@@ -270,7 +287,7 @@ class Outcome:
 
 
 class _History:
-    """The current movement's samples, kept to rebuild the predictor when method or duration change."""
+    """The current movement's samples, kept to rebuild the predictor when a parameter of REBUILD_PARAMETERS changes."""
 
     def __init__(self, n_dofs: int):
         self.stamps = np.empty(256)
@@ -288,6 +305,48 @@ class _History:
         self.size = 0
 
 
+class _RecentSamples:
+    """The last START_LOOKBACK samples taken outside a movement, with the speed of the step into each (a ring)."""
+
+    def __init__(self, n_dofs: int):
+        self.stamps = np.empty(START_LOOKBACK)
+        self.values = np.empty((START_LOOKBACK, n_dofs))
+        self.speeds = np.empty(START_LOOKBACK)
+        self.clear()
+
+    def append(self, stamp: float, values: np.ndarray, speed: float | None) -> None:
+        slot = self._next
+        self.stamps[slot], self.values[slot] = stamp, values
+        self.speeds[slot] = math.nan if speed is None else speed
+        self._next = (slot + 1) % START_LOOKBACK
+        self.size = min(self.size + 1, START_LOOKBACK)
+
+    def clear(self) -> None:
+        self.size = 0
+        self._next = 0
+
+    def rise_start(self, stamp: float) -> int:
+        """How many samples before the last one the speed began to rise to the step after it (0: at the last).
+
+        The last sample must be the one at ``stamp`` (else 0). Going back from it, the start moves one sample
+        earlier while the step into the sample is faster than the step into the one before it (both known):
+        the speed rose step after step from there.
+        """
+        if self.size == 0 or self.stamps[self._next - 1] != stamp:
+            return 0
+        order = (self._next - 1 - np.arange(self.size)) % START_LOOKBACK            # newest first
+        speeds = self.speeds[order]
+        back = 0
+        while back + 1 < self.size and speeds[back + 1] < speeds[back]:             # NaN compares False
+            back += 1
+        return back
+
+    def last(self, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """Stamps (count,) and values (count, D) of the last ``count`` samples, oldest first."""
+        order = (self._next - count + np.arange(count)) % START_LOOKBACK
+        return self.stamps[order], self.values[order]
+
+
 @dataclass(frozen=True)
 class PreparedLibrary:
     """A library loaded and checked for a session, with a predictor built for it.
@@ -298,7 +357,7 @@ class PreparedLibrary:
     path: str
     library: ProMPLibrary
     predictor: object
-    #: The method and predictor parameters the predictor was built with.
+    #: The method and predictor and timing parameters the predictor was built with.
     method: Method
     parameters: dict
 
@@ -321,7 +380,8 @@ class PredictionSession:
     point_axes : str
         For ``point``: the coordinates to pick, e.g. ``'xy'``; one per library DoF.
     **parameters
-        ``method``, ``start_mode``, any of :data:`SESSION_PARAMETERS` and any
+        ``method``, ``start_mode``, any of :data:`SESSION_PARAMETERS`, any
+        timing parameter (``core.timing.TIMING_PARAMETERS``) and any
         predictor parameter of either method (``core.PARAMETERS``); the rest
         take their defaults. Predictor parameters of the other method are kept
         for when ``method`` switches.
@@ -334,12 +394,20 @@ class PredictionSession:
 
     Notes
     -----
-    Phase is ``(stamp - start) / duration`` with ``start`` the stamp of the
-    movement's first sample and ``duration`` the ``duration`` parameter, or the
-    library's mean duration when it is 0. A movement ends at the first sample
-    whose phase exceeds ``1 + overrun`` (and, in start mode ``motion``, after
-    ``rest_time`` at rest); that sample is not part of it. Speed is the norm of
-    the difference of consecutive samples over their stamp difference.
+    The predictor is the core's timing layer over the method
+    (:func:`~promp_predictor_ros.core.timing.make_timed_predictor`, calibrated
+    when ``calibration`` is on), fed ``observe(stamp - start, values)`` with
+    ``start`` the stamp of the movement's first sample: with ``duration`` 0 it
+    estimates the movement's duration online, a positive ``duration`` fixes it
+    (phase ``(stamp - start) / duration``). A movement ends at the first sample
+    whose ``(stamp - start) / duration`` exceeds ``1 + overrun``, ``duration``
+    the fixed one or the estimate after the sample before (and, in start mode
+    ``motion``, after ``rest_time`` at rest); that sample is not part of it.
+    Speed is the norm of the difference of consecutive samples over their
+    stamp difference. In start mode ``motion`` a movement is detected when the
+    speed passes ``start_speed``, after it began: with ``start_backdate`` its
+    first sample is where the speed began to rise, found among the last
+    :data:`START_LOOKBACK` samples, and every sample from there is fed.
 
     The publish- and display-rate limits count stamp time, not wall time, so
     that a replay at any speed publishes the same predictions; the first
@@ -370,6 +438,7 @@ class PredictionSession:
         self.drops = dict.fromkeys(DROP_REASONS, 0)
         self._predictor = None
         self.movement_start = None
+        self._last_prediction = None
         self.configure(**parameters)
         _try_predictor(self._predictor, library)
         self.reset()
@@ -381,13 +450,19 @@ class PredictionSession:
 
     @property
     def predictor(self):
-        """The core predictor (LibraryPredictor or BaselinePredictor) in use."""
+        """The core predictor in use: a TimedPredictor over the method (calibrated when ``calibration`` is on)."""
         return self._predictor
 
     @property
     def duration(self) -> float:
-        """Seconds that span phase 0 to 1."""
-        return self.parameters["duration"] or self._library_duration
+        """Seconds that span phase 0 to 1: the fixed ``duration``, else the movement's estimate after its last
+        sample (the library's mean duration before its first)."""
+        return self._duration
+
+    @property
+    def last_prediction(self) -> TimedPrediction | None:
+        """The prediction after the movement's last sample; None outside a movement."""
+        return self._last_prediction if self.in_movement else None
 
     @property
     def data_scale(self) -> float:
@@ -410,15 +485,17 @@ class PredictionSession:
         return prediction.mean - half_width, prediction.mean + half_width
 
     def predictor_parameters(self, method: Method | str | None = None) -> dict:
-        """The current values of the parameters of ``method`` (default: the method in use)."""
-        return {spec.name: self.parameters[spec.name] for spec in PARAMETERS[method or self.method]}
+        """The current values of the predictor parameters of ``method`` (default: the method in use) and of the
+        timing parameters."""
+        names = (*(spec.name for spec in PARAMETERS[method or self.method]), *TIMING_NAMES)
+        return {name: self.parameters[name] for name in names}
 
     # ------------------------------------------------------------ configuration
     def configure(self, **changes) -> None:
         """Change parameters live; every value is checked first and none changes if one is invalid.
 
-        A change of ``method``, ``duration`` or ``calibration`` rebuilds the predictor and feeds
-        it the current movement's samples again, so the movement goes on.
+        A change of ``method``, ``calibration`` or a timing parameter (:data:`REBUILD_PARAMETERS`)
+        rebuilds the predictor and feeds it the current movement's samples again, so the movement goes on.
 
         Raises
         ------
@@ -438,19 +515,20 @@ class PredictionSession:
             else:
                 raise ValueError(f"unknown parameter '{name}' (known: "
                                  f"{', '.join(sorted([*CHOICES, *NUMERIC_PARAMETERS]))})")
+        validate_timing_parameters({name: merged[name] for name in TIMING_NAMES})     # their ranges together
         method = merged["method"]
         core_values = {spec.name: merged[spec.name] for spec in PARAMETERS[method]}
-        rebuild = (self._predictor is None or method != self.method
-                   or merged["duration"] != self.parameters["duration"]
-                   or merged["calibration"] != self.parameters["calibration"])
+        rebuild = self._predictor is None or any(merged[name] != self.parameters[name] for name in REBUILD_PARAMETERS)
         if rebuild:
-            predictor = make_predictor(method, self.library, **core_values)
-            if self._predictor is not None:
-                self._replay_history(predictor, merged["duration"] or self._library_duration)
+            predictor = build_predictor(method, self.library, {**core_values,
+                                                               **{name: merged[name] for name in TIMING_NAMES}})
+            replayed = None if self._predictor is None else self._replay_history(predictor)
             self._predictor = predictor
         else:
             self._predictor.configure(**core_values)
         self.parameters = merged
+        if rebuild:
+            self._duration = self._prior_duration() if replayed is None else replayed
         if not self.in_movement and merged["start_mode"] == StartMode.FIRST_SAMPLE:
             self._armed = True
 
@@ -471,7 +549,7 @@ class PredictionSession:
         method, parameters = self.method, self.predictor_parameters()
         try:
             self._check_input_fits(library)
-            predictor = make_predictor(method, library, **parameters)
+            predictor = build_predictor(method, library, parameters)
             _try_predictor(predictor, library)
         except (ValueError, ArithmeticError) as error:
             raise LibraryFormatError(f"{path}: {error}") from None
@@ -491,7 +569,7 @@ class PredictionSession:
         predictor = prepared.predictor
         if (prepared.method, prepared.parameters) != (self.method, self.predictor_parameters()):
             try:
-                predictor = make_predictor(self.method, prepared.library, **self.predictor_parameters())
+                predictor = build_predictor(self.method, prepared.library, self.predictor_parameters())
             except (ValueError, ArithmeticError) as error:
                 raise LibraryFormatError(f"{prepared.path}: {error}") from None
         self._set_library(prepared.library)
@@ -504,6 +582,7 @@ class PredictionSession:
         self._data_scale = float(library.data_scale().max())
         self._library_duration = library.duration      # a mean over the primitives: not once per sample
         self._history = _History(library.n_dofs)
+        self._recent = _RecentSamples(library.n_dofs)
         self._joints = self.joint_names or named_dofs(library)
 
     def _check_input_fits(self, library: ProMPLibrary) -> None:
@@ -513,17 +592,23 @@ class PredictionSession:
             raise ValueError(f"{what} selects {len(selected)} values ({', '.join(selected)}), the library has "
                              f"{library.n_dofs} DoFs ({', '.join(library.dof_names)})")
 
-    def _replay_history(self, predictor, duration: float) -> None:
+    def _prior_duration(self) -> float:
+        """The duration before a movement's first sample: the fixed one, else the library's mean."""
+        return self.parameters["duration"] or self._library_duration
+
+    def _replay_history(self, predictor) -> float | None:
+        """Feed the movement under way to ``predictor``; its duration after the last sample (None: no sample)."""
         history = self._history
-        if not self.in_movement:
-            return
-        phases = (history.stamps[:history.size] - self.movement_start) / duration
-        for k, (phase, values) in enumerate(zip(phases, history.values[:history.size])):
+        if not self.in_movement or history.size == 0:
+            return None
+        times = history.stamps[:history.size] - self.movement_start
+        for k, (time, values) in enumerate(zip(times, history.values[:history.size])):
             try:
-                predictor.update(phase, values)
+                prediction = predictor.observe(time, values)
             except Exception as error:                 # the new predictor's: the change is refused
                 raise ValueError(f"the rebuilt predictor failed on sample {k + 1} of the movement under way "
                                  f"({type(error).__name__}: {error}); change it after ~/reset") from None
+        return 1.0 / prediction.phase_rate
 
     # ---------------------------------------------------------------- movements
     def reset(self) -> None:
@@ -531,8 +616,9 @@ class PredictionSession:
 
         In start modes ``service`` and ``first_sample`` the next sample starts
         it; in ``motion`` the next motion after a rest does. Counters are kept.
-        In ``motion`` the last rest sample is fed as the movement's phase 0 (it
-        was counted ``idle`` when it arrived).
+        In ``motion`` the samples from the movement's first (see ``start_backdate``)
+        to the last rest sample are fed before the sample that started it (they
+        were counted ``idle`` when they arrived).
         """
         self._end_movement()
         self._armed = True
@@ -540,11 +626,14 @@ class PredictionSession:
         self._last_values = None
         self._last_speed = None
         self._off_clock_run = None
+        self._recent.clear()
 
     def _start_movement(self, stamp: float) -> None:
         self._predictor.reset()
         self._history.clear()
+        self._recent.clear()
         self.movement_start = stamp
+        self._duration = self._prior_duration()
         self._last_publish = None
         self._last_display = None
         self._last_moving = stamp
@@ -552,6 +641,7 @@ class PredictionSession:
 
     def _end_movement(self) -> None:
         self.movement_start = None
+        self._duration = self._prior_duration()
         self._armed = self.parameters["start_mode"] == StartMode.FIRST_SAMPLE
 
     # ------------------------------------------------------------------ samples
@@ -620,7 +710,7 @@ class PredictionSession:
         if self.in_movement:
             if speed is not None and speed > start_speed:
                 last_moving = stamp
-            if (stamp - self.movement_start) / self.duration > 1.0 + self.parameters["overrun"]:
+            if (stamp - self.movement_start) / self._duration > 1.0 + self.parameters["overrun"]:
                 ended = EndReason.OVERRUN
             elif motion and stamp - last_moving >= self.parameters["rest_time"]:
                 ended = EndReason.REST
@@ -628,12 +718,14 @@ class PredictionSession:
                 self._end_movement()
 
         started = False
+        before = (), ()                                # samples before this one that the movement starts with
         if not self.in_movement:
             if motion:
                 rested = previous_speed is not None and previous_speed <= start_speed
                 if not (rested and speed > start_speed):
                     return self._idle(stamp, values, speed, ended)
-                self._start_movement(previous_stamp)
+                before = self._motion_start(previous_stamp, previous_values)
+                self._start_movement(before[0][0])
             elif self._armed:
                 self._start_movement(stamp)
             else:
@@ -642,8 +734,8 @@ class PredictionSession:
             last_moving = self._last_moving
 
         try:
-            if started and motion:
-                self._feed(previous_stamp, previous_values)
+            for earlier_stamp, earlier_values in zip(*before):
+                self._feed(earlier_stamp, earlier_values)
             phase, prediction = self._feed(stamp, values)
         except SampleError as error:
             return self._predictor_failed(error, started, ended)
@@ -682,8 +774,17 @@ class PredictionSession:
         self._off_clock_run = (count, stamp)
         return count
 
+    def _motion_start(self, rest_stamp: float, rest_values: np.ndarray) -> tuple:
+        """Stamps and values of the samples a movement detected by motion starts with, up to the last rest sample
+        (at ``rest_stamp``): from where the speed began to rise with ``start_backdate``, else that sample alone."""
+        back = self._recent.rise_start(rest_stamp) if self.parameters["start_backdate"] else 0
+        if back == 0:
+            return (rest_stamp,), (rest_values,)
+        return self._recent.last(back + 1)
+
     def _idle(self, stamp: float, values: np.ndarray, speed, ended: EndReason | None) -> Outcome:
         self._last_stamp, self._last_values, self._last_speed = stamp, values, speed
+        self._recent.append(stamp, values, speed)
         self.counts["idle"] += 1
         return Outcome(Status.IDLE, ended=ended)
 
@@ -697,12 +798,14 @@ class PredictionSession:
             self.reset()
         return self._drop(error.reason, error.detail, ended)
 
-    def _feed(self, stamp: float, values: np.ndarray) -> tuple[float, Prediction]:
-        """Update the predictor; SampleError ``out_of_range`` (it refused the sample, and changed nothing) or
-        ``predictor_error`` (it failed, or its prediction is not finite)."""
-        phase = (stamp - self.movement_start) / self.duration
+    def _feed(self, stamp: float, values: np.ndarray) -> tuple[float, TimedPrediction]:
+        """Feed the predictor the sample at ``stamp - movement_start`` s; the phase it took and the prediction.
+
+        SampleError ``out_of_range`` (it refused the sample, and changed nothing) or ``predictor_error`` (it
+        failed, or its prediction is not finite)."""
+        time = stamp - self.movement_start
         try:
-            prediction = self._predictor.update(phase, values)
+            prediction = self._predictor.observe(time, values)
         except np.linalg.LinAlgError as error:         # a ValueError, but the predictor's failure
             raise SampleError(DropReason.PREDICTOR_ERROR, f"LinAlgError: {error}") from None
         except ValueError as error:
@@ -710,9 +813,12 @@ class PredictionSession:
         except Exception as error:                     # whatever the predictor raises: this sample's failure
             raise SampleError(DropReason.PREDICTOR_ERROR, f"{type(error).__name__}: {error}") from None
         if not _finite(prediction):
-            raise SampleError(DropReason.PREDICTOR_ERROR, f"the prediction at phase {phase:.6g} is not finite")
+            raise SampleError(DropReason.PREDICTOR_ERROR, f"the prediction at {time:.6g} s into the movement is "
+                                                          "not finite")
         self._history.append(stamp, values)
-        return phase, prediction
+        self._duration = 1.0 / prediction.phase_rate
+        self._last_prediction = prediction
+        return prediction.observed_phase, prediction
 
 
 def _distance(a: np.ndarray, b: np.ndarray) -> float:
@@ -720,15 +826,24 @@ def _distance(a: np.ndarray, b: np.ndarray) -> float:
     return math.hypot(*map(operator.sub, a.tolist(), b.tolist()))
 
 
-def _finite(prediction: Prediction) -> bool:
+def build_predictor(method: Method | str, library: ProMPLibrary, parameters: dict):
+    """The predictor a session runs: the timing layer over ``method``, calibrated when ``calibration`` is on.
+
+    ``parameters`` are the method's and the timing parameters (:meth:`PredictionSession.predictor_parameters`).
+    """
+    return make_timed_predictor(method, library, **parameters)
+
+
+def _finite(prediction: TimedPrediction) -> bool:
     """Whether every published value of ``prediction`` is finite."""
     return all(np.isfinite(values).all() for values in (prediction.mean, prediction.variance,
                                                          prediction.contributions, prediction.scale,
-                                                         prediction.shift))
+                                                         prediction.shift, prediction.time)) and all(
+        math.isfinite(value) for value in (prediction.duration, prediction.duration_std, prediction.speed))
 
 
 def _try_predictor(predictor, library: ProMPLibrary) -> None:
-    """Update ``predictor`` once with the mean of the library's first primitive at phase 0, then reset it.
+    """Feed ``predictor`` the mean of the library's first primitive at time 0 once, then reset it.
 
     Raises
     ------
@@ -737,7 +852,7 @@ def _try_predictor(predictor, library: ProMPLibrary) -> None:
     """
     start, _ = library.primitives[0].trajectory(library.basis, [0.0])
     try:
-        finite = _finite(predictor.update(0.0, start[0]))
+        finite = _finite(predictor.observe(0.0, start[0]))
     except Exception as error:                         # the predictor's, whatever it is
         raise ValueError(f"the {predictor.method} predictor fails on the library's start: "
                          f"{type(error).__name__}: {error}") from None

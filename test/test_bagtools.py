@@ -37,7 +37,8 @@ from promp_predictor_ros.bagtools import (
 )
 from promp_predictor_ros.cli import main
 from promp_predictor_ros.cli_support import load_params_file
-from promp_predictor_ros.core import ProMPLibrary, make_predictor
+from promp_predictor_ros.core import ProMPLibrary
+from promp_predictor_ros.core.timing import make_timed_predictor
 from promp_predictor_ros.live_replay import replay_live
 from promp_predictor_ros.session import stamp_seconds
 
@@ -293,25 +294,28 @@ def test_events_come_in_log_time_order(demo_bag):
 
 # ------------------------------------------------------------------ replay
 def offline_means(library, bag, movements):
-    """The core fed directly: a fresh predictor per marked movement, phase from the stamps."""
+    """The core fed directly: a fresh timed predictor per marked movement, fed the time since its first sample."""
     observations = read_observations(bag, "/joints")
     stamps = np.array([stamp_seconds(TYPESTORE.types["builtin_interfaces/msg/Time"](
         sec=(START_NS + k * PERIOD_NS) // 10**9, nanosec=(START_NS + k * PERIOD_NS) % 10**9))
         for k in range(len(observations))])
     values = np.array([o.values for o in observations])
-    predictor = make_predictor("library", library)
+    predictor = make_timed_predictor("library", library)
     means = []
     # The session starts a movement at the first sample after each start marker and
-    # (start_mode 'service') at the very first sample; it ends after phase 1 + overrun.
+    # (start_mode 'service') at the very first sample; it ends once the time passes 1 + overrun of the
+    # duration estimated after the sample before.
     starts = [0] + [first for _, first, _ in movements]
     ends = starts[1:] + [len(values)]
     for start, end in zip(starts, ends):
         predictor.reset()
+        duration = library.duration
         for k in range(start, end):
-            phase = (stamps[k] - stamps[start]) / library.duration
-            if phase > 1.2:
+            if (stamps[k] - stamps[start]) / duration > 1.2:
                 break
-            means.append(predictor.update(phase, values[k]).mean)
+            prediction = predictor.observe(stamps[k] - stamps[start], values[k])
+            means.append(prediction.mean)
+            duration = 1.0 / prediction.phase_rate
     return means
 
 
@@ -322,13 +326,13 @@ def test_offline_replay_writes_the_node_topics_and_the_core_predictions(tmp_path
     node = "/promp_predictor/"
     assert types == {"/joints": "sensor_msgs/msg/JointState", "/markers": "std_msgs/msg/String",
                      **{node + name: "std_msgs/msg/Float64MultiArray"
-                        for name in ("mean", "lower", "upper", "variance", "phase", "coefficients")},
+                        for name in ("mean", "lower", "upper", "variance", "phase", "coefficients", "timing")},
                      node + "trajectory": "trajectory_msgs/msg/JointTrajectory",
                      node + "markers": "visualization_msgs/msg/MarkerArray"}
     processed = result.counts["processed"]
     assert result.samples == len(read_observations(bag, "/joints"))
     assert result.written["/joints"] == result.samples
-    for name in ("mean", "lower", "upper", "variance", "phase", "coefficients"):
+    for name in ("mean", "lower", "upper", "variance", "phase", "coefficients", "timing"):
         assert result.written[node + name] == processed, name
     means = read_multi_arrays(tmp_path / "out", node + "mean")
     expected = offline_means(library, bag, movements)

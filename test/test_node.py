@@ -27,8 +27,9 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from promp_predictor_ros import subscription_thread
-from promp_predictor_ros.bagtools import open_bag, read_markers
+from promp_predictor_ros.bagtools import movements_from_bag, open_bag, read_markers, read_observations
 from promp_predictor_ros.core import PARAMETERS, ProMPLibrary
+from promp_predictor_ros.core.timing import TIMING_PARAMETERS, make_timed_predictor
 from promp_predictor_ros.messages import TIME_SEC_RANGE, time_message
 from promp_predictor_ros.node import INPUT_QOS, PARAMS_FILE_KEY, PredictorNode, main, params_file_text
 from promp_predictor_ros.node_interface import (
@@ -40,6 +41,7 @@ from promp_predictor_ros.node_interface import (
     NODE_NAME,
     PREDICTION_TOPICS,
     SERVICES,
+    TIMING_FIELDS,
     InputType,
     message_class,
     prediction_topics,
@@ -173,7 +175,7 @@ def test_parameters_are_declared_with_descriptions_and_ranges(harness_factory):
     assert (horizon.integer_range[0].from_value, horizon.integer_range[0].to_value) == (2, 100000)
     assert forgetting.floating_point_range[0].to_value == 1.0 and "Eq. 5" in forgetting.description
     assert library_path.read_only
-    defaults = {spec.name: NUMERIC_DEFAULTS[spec.name] for spec in PARAMETERS["library"]}
+    defaults = {spec.name: NUMERIC_DEFAULTS[spec.name] for spec in (*PARAMETERS["library"], *TIMING_PARAMETERS)}
     assert node.session.predictor.params == defaults
     assert node.get_parameter("forgetting_factor").value == defaults["forgetting_factor"]
 
@@ -191,9 +193,13 @@ OPEN_LOW = next(spec for spec in NUMERIC_PARAMETERS.values() if spec.low_open an
     ("library_path", "/elsewhere.npz", "read-only"),
     ("band_sigma", "wide", "must be a number"),
     ("input_thread", False, "read-only"),
+    ("speed_min", 0.01, "speed_min"),                 # outside the declared FloatingPointRange
+    ("speed_candidates", 2, "speed_candidates"),
+    ("speed_max", 1.0, "parameter 'speed_min' (1) must be below 'speed_max' (1)"),   # with speed_min:=1 given
+    ("timing_interval", "often", "parameter 'timing_interval' must be a number in [0, 0.1], got 'often'"),
 ])
 def test_bad_parameter_values_are_refused_with_a_reason_and_the_old_value_stays(harness_factory, name, value, reason):
-    harness = harness_factory()
+    harness = harness_factory({"speed_min": 1.0} if name == "speed_max" else {})
     before = harness.node.get_parameter(name).value
     session_before = dict(harness.node.session.parameters)
     result = harness.set_parameter(name, value)
@@ -223,6 +229,10 @@ def test_good_parameter_values_apply_live(harness_factory):
     assert unpack(harness.received["mean"][-1]).shape == (40, 7)
     assert harness.set_parameter("method", "baseline").successful
     assert harness.node.session.predictor.method == "baseline"
+    assert harness.set_parameter("speed_prior_std", 0.3).successful           # a timing parameter: rebuilt
+    assert harness.node.session.predictor.timing["speed_prior_std"] == 0.3
+    assert harness.set_parameter("duration", 4).successful
+    assert harness.node.session.duration == 4.0
 
 
 # -------------------------------------------------------------------- services
@@ -336,7 +346,7 @@ def test_every_hostile_library_file_on_reload_is_refused_in_one_line_and_predict
 def test_a_predictor_failure_drops_the_sample_and_the_node_goes_on(harness_factory, capfd, error, reason):
     harness = harness_factory({"start_mode": "first_sample"})
     harness.feed(*a_movement(10))
-    predictor = harness.node.session.predictor
+    predictor = harness.node.session.predictor.predictor                 # the method under the timing layer
     real = predictor.update
 
     def failing_once(phase, y):
@@ -363,7 +373,7 @@ def test_movements_ending_for_different_reasons_are_logged_without_ending_the_no
     for k in range(3):
         start = 100.0 + 2.0 * duration * k
         harness.feed(joint_state(start), joint_state(start + 0.01))
-        predictor = harness.node.session.predictor
+        predictor = harness.node.session.predictor.predictor             # the method under the timing layer
         real = predictor.update
 
         def failing_once(phase, y, predictor=predictor, real=real):
@@ -641,18 +651,64 @@ def test_published_arrays_have_labelled_row_major_layouts(harness_factory):
     assert [(d.label, d.size, d.stride) for d in coefficients.layout.dim] == [("primitive", 3, 45),
                                                                              ("coefficient", 15, 15)]
     assert unpack(coefficients)[:, 0].sum() == pytest.approx(1.0)        # contributions d_n
+    timing = harness.received["timing"][-1]
+    assert [(d.label, d.size, d.stride) for d in timing.layout.dim] == [("timing", 5, 5)]
+    observed, speed, duration, duration_std, remaining = unpack(timing)
+    assert remaining == pytest.approx(duration - 0.5) and duration_std > 0 and speed > 0
     trajectory = harness.received["trajectory"][-1]
     assert trajectory.joint_names == JOINTS
     assert (trajectory.header.stamp.sec, trajectory.header.stamp.nanosec) == (100, 500_000_000)
-    observed = 0.5 / harness.node.session.duration
     ahead = phase > observed
     assert len(trajectory.points) == ahead.sum()
     offsets = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in trajectory.points]
-    np.testing.assert_allclose(offsets, (phase[ahead] - observed) * harness.node.session.duration, atol=1e-9)
+    # the estimated times: from the sample's phase to 1 in the remaining time
+    np.testing.assert_allclose(offsets, (phase[ahead] - observed) / (1.0 - observed) * remaining, atol=1e-9)
     np.testing.assert_allclose([p.positions for p in trajectory.points], mean[ahead])
     markers = harness.received["markers"][-1].markers
     assert {(m.ns, m.id) for m in markers} == {(ns, j) for ns in ("mean", "band", "label") for j in range(7)}
     assert all(m.header.frame_id == "world" for m in markers)
+
+
+def expected_timing(prediction) -> list:
+    """``TIMING_FIELDS`` of a prediction in time, as ~/timing should hold them."""
+    return [prediction.observed_phase, prediction.speed, prediction.duration, prediction.duration_std,
+            max(prediction.duration - prediction.observed_time, 0.0)]
+
+
+def test_the_timing_topic_and_diagnostics_hold_the_movements_timing(harness_factory):
+    harness = harness_factory({"start_mode": "first_sample"})
+    messages = a_movement(40)
+    harness.feed(*messages)
+    offline = PredictionSession(harness.node.session.library, start_mode="first_sample")
+    outcomes = [offline.step_message(message) for message in messages]
+    harness.spin_until(lambda: len(harness.received["timing"]) == len(outcomes))
+    for message, outcome in zip(harness.received["timing"], outcomes):
+        assert [(d.label, d.size, d.stride) for d in message.layout.dim] == [("timing", len(TIMING_FIELDS),
+                                                                              len(TIMING_FIELDS))]
+        assert unpack(message).tolist() == expected_timing(outcome.prediction)
+    last = outcomes[-1].prediction
+    harness.diagnostics.clear()
+    harness.spin_until(lambda: harness.diagnostics, timeout=3.0)
+    values = {kv.key: kv.value for kv in harness.diagnostics[-1].values}
+    assert values["timing"] == "estimated" and values["in_movement"] == "True"
+    assert (values["phase"], values["speed"], values["duration_s"], values["duration_std_s"]) == tuple(
+        f"{number:.4g}" for number in (last.observed_phase, last.speed, last.duration, last.duration_std))
+    # A fixed duration: phase t / duration, no spread, the speed relative to the library's mean duration.
+    assert harness.set_parameter("duration", 4.0).successful
+    assert harness.call(Trigger, "reset", Trigger.Request()).success
+    harness.feed(joint_state(200.0), joint_state(201.0, np.add(HOME, 0.01)))
+    harness.spin_until(lambda: len(harness.received["timing"]) == len(outcomes) + 2)
+    phase, speed, duration, duration_std, remaining = unpack(harness.received["timing"][-1])
+    assert (phase, duration, duration_std, remaining) == (0.25, 4.0, 0.0, 3.0)
+    assert speed == pytest.approx(harness.node.session.library.duration / 4.0)
+    harness.diagnostics.clear()
+    harness.spin_until(lambda: harness.diagnostics, timeout=3.0)
+    values = {kv.key: kv.value for kv in harness.diagnostics[-1].values}
+    assert values["timing"] == "fixed 4 s" and values["duration_s"] == "4"
+    assert harness.call(Trigger, "reset", Trigger.Request()).success
+    harness.diagnostics.clear()
+    harness.spin_until(lambda: harness.diagnostics, timeout=3.0)
+    assert {kv.key: kv.value for kv in harness.diagnostics[-1].values}["duration_s"] == "n/a"
 
 
 def test_point_input_publishes_a_path_and_markers_in_the_input_frame(harness_factory, tmp_path):
@@ -671,11 +727,13 @@ def test_point_input_publishes_a_path_and_markers_in_the_input_frame(harness_fac
     harness.spin_until(lambda: harness.received["path"] and harness.received["markers"])
     path = harness.received["path"][0]
     mean, phase = unpack(harness.received["mean"][0]), unpack(harness.received["phase"][0])
+    duration = unpack(harness.received["timing"][0])[TIMING_FIELDS.index("duration")]
+    assert duration == pytest.approx(2.0, rel=0.2)                            # the estimate at the first sample
     assert path.header.frame_id == "table" and (path.header.stamp.sec, path.header.stamp.nanosec) == (7, 250_000_000)
     positions = np.array([(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in path.poses])
     np.testing.assert_allclose(positions, np.c_[mean, np.full(len(mean), 0.3)])      # z from the observed point
     stamps = [p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in path.poses]
-    np.testing.assert_allclose(stamps, 7.25 + phase * 2.0, atol=1e-6)
+    np.testing.assert_allclose(stamps, 7.25 + phase * duration, atol=1e-6)
     markers = harness.received["markers"][0].markers
     assert [(m.ns, m.type) for m in markers] == [("mean", 4), ("band", 5)]          # LINE_STRIP, LINE_LIST
     assert all(m.header.frame_id == "table" for m in markers)
@@ -748,6 +806,43 @@ def test_bag_replay_through_the_node_equals_the_offline_session(harness_factory,
     expected = [o.prediction.mean for o in outcomes if o.publish]
     for message, mean in zip(harness.received["mean"], expected, strict=True):
         np.testing.assert_allclose(unpack(message), mean, rtol=1e-12, atol=1e-12)
+
+
+def test_the_node_over_dds_equals_the_core_with_live_timing_on_a_bag(harness_factory):
+    """Each marked movement of the arm's test bag, the node reset before it, against a timed core fed
+    ``observe(stamp - first stamp, values)``: means, variances, the horizon's times and ~/timing, exactly."""
+    bag = ROOT / "bags" / "arm_test"
+    harness = harness_factory({"overrun": 10.0}, extra_topics=("trajectory",))
+    library = harness.node.session.library
+    messages = bag_messages(bag, "/joint_states", JointState)
+    log_times = [observation.log_time for observation in read_observations(bag, "/joint_states")]
+    movements, _ = movements_from_bag(bag, "/joint_states", "/movement_markers", dof_names=library.dof_names)
+    core = make_timed_predictor("library", library, calibration=True)
+    expected = []
+    for movement in movements:
+        core.reset()
+        indices = np.searchsorted(log_times, movement.log_times)
+        expected += [core.observe(stamp - movement.stamps[0], values)
+                     for stamp, values in zip(movement.stamps, movement.values)]
+        assert harness.call(Trigger, "reset", Trigger.Request()).success
+        harness.feed(*[messages[k] for k in indices])
+    session = harness.node.session
+    assert session.counts["movements"] == len(movements) and sum(session.drops.values()) == 0
+    assert len(harness.received["mean"]) == len(expected) == session.counts["published"]
+    harness.spin_until(lambda: len(harness.received["variance"]) == len(harness.received["timing"]) == len(expected))
+    speeds = {round(prediction.speed, 1) for prediction in expected}
+    assert len(speeds) > 1                                                # the estimate moves, it is not fixed
+    for k, prediction in enumerate(expected):
+        np.testing.assert_allclose(unpack(harness.received["mean"][k]), prediction.mean, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(unpack(harness.received["variance"][k]), prediction.variance, rtol=1e-12,
+                                   atol=1e-15)
+        assert unpack(harness.received["timing"][k]).tolist() == expected_timing(prediction)
+    harness.spin_until(lambda: harness.received["trajectory"])
+    trajectory = harness.received["trajectory"][0]                       # the first sample's (always displayed)
+    offsets = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in trajectory.points]
+    first = expected[0]
+    np.testing.assert_allclose(offsets, first.time[first.phase > first.observed_phase] - first.observed_time,
+                               atol=1e-9)
 
 
 def test_parameter_overrides_from_the_params_file_are_loaded(ros_context):

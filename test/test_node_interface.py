@@ -45,7 +45,7 @@ def test_every_type_name_is_the_ros_type_of_its_class(type_name):
 def test_each_input_type_has_its_stamped_prediction_topic():
     assert set(prediction_topics(InputType.JOINT_STATE)) == {*ARRAY_TOPICS, "trajectory", "markers"}
     assert set(prediction_topics("point")) == {*ARRAY_TOPICS, "path", "markers"}
-    assert ARRAY_TOPICS == ("mean", "lower", "upper", "variance", "phase", "coefficients")
+    assert ARRAY_TOPICS == ("mean", "lower", "upper", "variance", "phase", "coefficients", "timing")
     assert set(INPUT_MESSAGE_TYPES) == set(InputType)
 
 

@@ -6,11 +6,15 @@ import numpy as np
 import pytest
 
 from promp_predictor_ros.core import PARAMETERS, LibraryFormatError, Method, ProMPLibrary, make_predictor
+from promp_predictor_ros.core.timing import TIMING_NAMES, TIMING_PARAMETERS, make_timed_predictor
 from promp_predictor_ros.node_interface import InputType
 from promp_predictor_ros.session import (
     CHOICES,
     DROP_REASONS,
+    NUMERIC_DEFAULTS,
+    NUMERIC_PARAMETERS,
     STAMP_RESYNC_SAMPLES,
+    START_LOOKBACK,
     DropReason,
     EndReason,
     PredictionSession,
@@ -55,30 +59,116 @@ def joint_state(stamp, names, positions):
                            name=list(names), position=list(positions))
 
 
-def test_predictions_equal_the_core_fed_directly(library):
-    session = PredictionSession(library)
-    core = make_predictor("library", library, calibration=True)           # the session calibrates by default
+@pytest.mark.parametrize("method", ["library", "baseline"])
+def test_predictions_equal_the_core_with_live_timing_fed_directly(library, method):
+    session = PredictionSession(library, method=method)
+    core = make_timed_predictor(method, library, calibration=True)        # the session calibrates by default
+    stamps, values = movement(rate=20.0, start=START)
+    stamps = START + (stamps - START) * 1.3                               # 30 % slower than the library
+    for stamp, sample in zip(stamps, values):
+        outcome = session.step(stamp, sample)
+        expected = core.observe(stamp - START, sample)
+        assert outcome.publish and outcome.phase == expected.observed_phase
+        np.testing.assert_array_equal(outcome.prediction.mean, expected.mean)
+        np.testing.assert_array_equal(outcome.prediction.variance, expected.variance)
+        np.testing.assert_array_equal(outcome.prediction.time, expected.time)
+        assert (outcome.prediction.duration, outcome.prediction.duration_std) == (expected.duration,
+                                                                                  expected.duration_std)
+        assert session.duration == 1.0 / expected.phase_rate
+    assert session.counts["processed"] == session.counts["published"] == len(stamps)
+    assert expected.duration == pytest.approx(1.3 * DURATION, rel=0.1)    # estimated, not the library's 2 s
+    assert session.predictor.predictor.params["calibration"]               # the layer is over the calibrated one
+
+
+def test_a_fixed_duration_feeds_the_known_phase_as_before(library):
+    session = PredictionSession(library, duration=DURATION)
+    core = make_predictor("library", library, calibration=True)
     stamps, values = movement()
     for stamp, sample in zip(stamps, values):
         outcome = session.step(stamp, sample)
         expected = core.update((stamp - START) / DURATION, sample)
-        assert outcome.publish
         np.testing.assert_array_equal(outcome.prediction.mean, expected.mean)
         np.testing.assert_array_equal(outcome.prediction.variance, expected.variance)
-    assert session.counts["processed"] == session.counts["published"] == len(stamps)
+        np.testing.assert_allclose(outcome.prediction.time, (expected.phase - 0.0) * DURATION, atol=1e-12)
+    assert outcome.prediction.duration_std == 0.0 and session.duration == DURATION
 
 
-def test_phase_uses_library_duration_or_parameter(library):
-    session = PredictionSession(library)
-    session.step(START, [0.0, 0.0])
-    assert session.step(START + 0.5, [0.1, 0.1]).phase == pytest.approx(0.25)
+def test_phase_uses_the_fixed_duration_or_the_estimate(library):
     session = PredictionSession(library, duration=4.0)
     session.step(START, [0.0, 0.0])
     assert session.step(START + 0.5, [0.1, 0.1]).phase == pytest.approx(0.125)
+    session = PredictionSession(library)
+    assert session.duration == pytest.approx(DURATION)                    # before a movement: the library's
+    session.step(START, [0.0, 0.0])
+    outcome = session.step(START + 0.5, [0.1, 0.1])
+    assert outcome.phase == pytest.approx(0.5 / outcome.prediction.duration) == pytest.approx(0.5 / session.duration)
+
+
+def test_timing_parameters_are_the_cores_with_its_ranges_and_defaults():
+    for spec in TIMING_PARAMETERS:
+        assert NUMERIC_PARAMETERS[spec.name] is spec and NUMERIC_DEFAULTS[spec.name] == spec.default
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"speed_min": 2.0}, "parameter 'speed_min' must be in [0.05, 1], got 2.0"),
+    ({"speed_max": 0.5}, "parameter 'speed_max' must be in [1, 20], got 0.5"),
+    ({"speed_candidates": 2.5}, "parameter 'speed_candidates' must be an integer in [3, 201], got 2.5"),
+    ({"speed_prior_std": 0.0}, "parameter 'speed_prior_std' must be in [0.001, 10], got 0.0"),
+    ({"timing_noise": -1.0}, "parameter 'timing_noise' must be in [0.0001, 10], got -1.0"),
+    ({"timing_evidence": "many"}, "parameter 'timing_evidence' must be a number in [0.1, 100000], got 'many'"),
+    ({"timing_interval": 0.5}, "parameter 'timing_interval' must be in [0, 0.1], got 0.5"),
+    ({"duration": -1.0}, "parameter 'duration' must be in [0, 86400], got -1.0"),
+    ({"speed_min": 1.0, "speed_max": 1.0}, "parameter 'speed_min' (1) must be below 'speed_max' (1)"),
+])
+def test_bad_timing_parameters_are_refused_naming_the_range_and_nothing_changes(library, changes, message):
+    session = PredictionSession(library)
+    before, predictor = dict(session.parameters), session.predictor
+    with pytest.raises(ValueError) as error:
+        session.configure(**changes)
+    assert str(error.value) == message
+    assert session.parameters == before and session.predictor is predictor
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")):
+        PredictionSession(library, **changes)
+
+
+@pytest.mark.parametrize("name, value", [("speed_prior_std", 0.3), ("speed_min", 0.7), ("speed_candidates", 9),
+                                         ("timing_evidence", 5.0), ("duration", 3.0)])
+def test_a_timing_parameter_change_mid_movement_feeds_the_movement_again(library, name, value):
+    session = PredictionSession(library)
+    stamps, values = movement()
+    for stamp, sample in zip(stamps[:40], values[:40]):
+        session.step(stamp, sample)
+    session.configure(**{name: value})
+    outcome = session.step(stamps[40], values[40])
+    core = make_timed_predictor("library", library, calibration=True, **{name: value})
+    for stamp, sample in zip(stamps[:41], values[:41]):
+        expected = core.observe(stamp - START, sample)
+    assert session.predictor.timing[name] == value
+    assert outcome.prediction.n_observations == 41
+    np.testing.assert_array_equal(outcome.prediction.mean, expected.mean)
+    assert outcome.prediction.duration == expected.duration
+
+
+def test_a_slow_movement_ends_by_overrun_at_its_estimated_duration(library):
+    stamps, values = movement(rate=25.0)
+    slow = START + (stamps - START) * 1.6                                 # 3.2 s: past 1 + overrun of the 2 s
+    rest = slow[-1] + np.arange(1, 40) / 25.0
+    fixed = PredictionSession(library, duration=DURATION, overrun=0.2)
+    estimated = PredictionSession(library, overrun=0.2)
+    for session in (fixed, estimated):
+        outcomes = [session.step(stamp, sample) for stamp, sample in zip(slow, values)]
+        ended = [(stamp, o.ended) for stamp, o in zip(slow, outcomes) if o.ended]
+        outcomes = [session.step(stamp, values[-1]) for stamp in rest]
+        ended += [(stamp, o.ended) for stamp, o in zip(rest, outcomes) if o.ended]
+        session.ends = ended
+    assert fixed.ends[0][1] == "overrun" and fixed.ends[0][0] - START == pytest.approx(1.2 * DURATION, abs=0.05)
+    (stamp, reason), = estimated.ends
+    assert reason == "overrun" and stamp - START > slow[-1] - START
+    assert stamp - START == pytest.approx(1.2 * estimated.predictor.estimator.estimate()[0], abs=0.05)
 
 
 def test_service_mode_ends_at_overrun_and_waits_for_reset(library):
-    session = PredictionSession(library, start_mode="service", overrun=0.1)
+    session = PredictionSession(library, start_mode="service", overrun=0.1, duration=DURATION)
     first = session.step(START, [0.0, 0.0])
     assert first.started and first.publish
     assert session.step(START + DURATION * 1.09, [0.0, 0.0]).publish          # phase 1.09: still in
@@ -92,7 +182,7 @@ def test_service_mode_ends_at_overrun_and_waits_for_reset(library):
 
 
 def test_first_sample_mode_restarts_after_the_end(library):
-    session = PredictionSession(library, start_mode="first_sample", overrun=0.0)
+    session = PredictionSession(library, start_mode="first_sample", overrun=0.0, duration=DURATION)
     session.step(START, [0.0, 0.0])
     outcome = session.step(START + DURATION * 1.5, [0.0, 0.0])
     assert outcome.ended == "overrun" and outcome.started and outcome.phase == 0.0
@@ -117,6 +207,58 @@ def test_motion_mode_starts_on_motion_after_rest_and_ends_after_rest_time(librar
     assert (ended_at + 1) / RATE == pytest.approx(0.3, abs=1.5 / RATE)
     assert all(o.publish for o in rest[:ended_at]) and all(o.status == "idle" for o in rest[ended_at:])
     assert session.counts["movements"] == 1
+
+
+def rising_start(rest=20, moving=30, rate=RATE, gain=0.5):
+    """Stamps and values of a rest at [0, 0], then a motion whose speed rises from 0 (y = gain (t - t0)^3 in both
+    DoFs from t0, the last rest sample); and t0."""
+    stamps = START + np.arange(rest + moving) / rate
+    start = stamps[rest - 1]
+    offset = gain * np.maximum(stamps - start, 0.0) ** 3
+    return stamps, np.c_[offset, offset], start
+
+
+@pytest.mark.parametrize("backdate", [True, False])
+def test_a_motion_start_is_back_dated_to_where_the_speed_began_to_rise(library, backdate):
+    session = PredictionSession(library, start_mode="motion", start_speed=0.05, start_backdate=backdate)
+    stamps, values, true_start = rising_start()
+    outcomes = [session.step(stamp, sample) for stamp, sample in zip(stamps, values)]
+    first = next(k for k, o in enumerate(outcomes) if o.started)
+    speeds = np.linalg.norm(np.diff(values, axis=0), axis=1) * RATE               # speeds[k]: into sample k + 1
+    assert speeds[first - 1] > 0.05 >= speeds[first - 2]                         # detected where it passes 0.05
+    last_rest = stamps[first - 1]
+    assert true_start < last_rest - 0.1                                          # the detection lags by > 0.1 s
+    assert session.movement_start == (true_start if backdate else last_rest)
+    core = make_timed_predictor("library", library, calibration=True)
+    fed = stamps >= session.movement_start
+    for stamp, sample in zip(stamps[fed][:first + 1 - np.argmax(fed)], values[fed]):
+        expected = core.observe(stamp - session.movement_start, sample)
+    assert outcomes[first].prediction.n_observations == expected.n_observations
+    np.testing.assert_array_equal(outcomes[first].prediction.mean, expected.mean)
+    assert session.counts["idle"] == first and session.counts["processed"] == len(stamps) - first
+
+
+def test_the_back_dating_stops_at_the_noise_and_at_start_lookback_samples(library):
+    rng = np.random.default_rng(3)
+    stamps, values, true_start = rising_start()
+    noisy = values + np.where(stamps[:, None] <= true_start, rng.normal(0.0, 1e-4, values.shape), 0.0)
+    session = PredictionSession(library, start_mode="motion", start_speed=0.05)
+    outcomes = [session.step(stamp, sample) for stamp, sample in zip(stamps, noisy)]
+    first = next(k for k, o in enumerate(outcomes) if o.started)
+    speeds = np.linalg.norm(np.diff(noisy, axis=0), axis=1)                      # speeds[k]: into sample k + 1
+    k = int(np.searchsorted(stamps, session.movement_start))
+    # The first steps of the rise (4e-6, 3e-5, 8e-5 in 20 ms) are within the noise (1e-4): the start is where
+    # the noise last dipped, a few samples after the true start and well before the detection.
+    assert stamps[k] - true_start <= 3 / RATE and stamps[first - 1] - stamps[k] >= 5 / RATE
+    assert speeds[k - 2] >= speeds[k - 1] and np.all(np.diff(speeds[k - 1:first]) > 0)
+    # A rise slower than start_speed for longer than START_LOOKBACK samples: back START_LOOKBACK - 1 at most.
+    n = START_LOOKBACK + 200
+    slow = START + np.arange(n + 5) / 1000.0
+    ramp = 3e-8 * np.arange(n + 5) ** 2 / 2 + np.r_[np.zeros(n), 0.01 * np.arange(1, 6)]
+    session = PredictionSession(library, start_mode="motion", start_speed=0.05)
+    outcomes = [session.step(stamp, [y, 0.0]) for stamp, y in zip(slow, ramp)]
+    first = next(k for k, o in enumerate(outcomes) if o.started)
+    assert session.movement_start == slow[first - 1 - (START_LOOKBACK - 1)]
 
 
 def test_motion_mode_does_not_start_while_already_moving(library):
@@ -239,15 +381,15 @@ def test_method_switch_mid_movement_replays_the_movement(library):
         session.step(stamp, sample)
     session.configure(method="baseline")
     switched = session.step(stamps[40], values[40])
-    baseline = make_predictor("baseline", library, **session.predictor_parameters())
+    baseline = make_timed_predictor("baseline", library, **session.predictor_parameters())
     for stamp, sample in zip(stamps[:41], values[:41]):
-        expected = baseline.update((stamp - START) / DURATION, sample)
+        expected = baseline.observe(stamp - START, sample)
     assert switched.prediction.n_observations == 41 and switched.prediction.chosen is not None
     np.testing.assert_allclose(switched.prediction.mean, expected.mean)
     # Library-method parameters are kept while the baseline runs.
     session.configure(approach_decay=3.0)
     assert session.parameters["approach_decay"] == 3.0 and "approach_decay" not in session.predictor.params
-    assert set(session.predictor.params) == {spec.name for spec in PARAMETERS["baseline"]}
+    assert set(session.predictor.params) == {*(spec.name for spec in PARAMETERS["baseline"]), *TIMING_NAMES}
 
 
 def test_duration_change_mid_movement_keeps_phases_increasing(library):
@@ -293,8 +435,7 @@ def test_phase_follows_the_duration_of_a_reloaded_library(library, tmp_path):
     assert session.duration == pytest.approx(DURATION)
     session.use_library(session.prepare_library(tmp_path / "slower.npz"))
     assert session.duration == pytest.approx(4.0)
-    session.step(START, [0.0, 0.0])
-    assert session.step(START + 1.0, [0.1, 0.1]).phase == pytest.approx(0.25)
+    assert session.step(START, [0.0, 0.0]).prediction.duration == pytest.approx(4.0)     # the new library's prior
 
 
 def _message(names, positions, stamp, nanosec=0):
@@ -449,15 +590,15 @@ def test_max_stamp_jump_must_be_positive(library):
 
 # ------------------------------------------------------------ predictor failures
 def _fail_once(session, monkeypatch, error):
-    """Make the session's predictor raise ``error`` at its next update (once)."""
+    """Make the session's predictor raise ``error`` at its next observation (once)."""
     predictor = session.predictor
-    real = predictor.update
+    real = predictor.observe
 
-    def update(phase, y):
-        monkeypatch.setattr(predictor, "update", real)
+    def observe(t, y):
+        monkeypatch.setattr(predictor, "observe", real)
         raise error
 
-    monkeypatch.setattr(predictor, "update", update)
+    monkeypatch.setattr(predictor, "observe", observe)
 
 
 def test_a_sample_the_predictor_refuses_is_dropped_and_changes_nothing(library, monkeypatch):
@@ -498,14 +639,14 @@ def test_a_predictor_failure_drops_the_sample_and_resets_the_movement(library, m
 def test_a_non_finite_prediction_is_a_predictor_error(library, monkeypatch):
     session = PredictionSession(library)
     session.step(START, [0.0, 0.0])
-    real = session.predictor.update
+    real = session.predictor.observe
 
-    def update(phase, y):
-        prediction = real(phase, y)
+    def observe(t, y):
+        prediction = real(t, y)
         prediction.mean[3, 1] = np.nan
         return prediction
 
-    monkeypatch.setattr(session.predictor, "update", update)
+    monkeypatch.setattr(session.predictor, "observe", observe)
     failed = session.step(START + 0.02, [0.01, 0.01])
     assert failed.reason == "predictor_error" and "not finite" in failed.detail
 

@@ -74,10 +74,11 @@ def resolve(message, fields: str):
 
 def marker_namespaces() -> set[str]:
     """The namespaces of the node's markers, joint and point input, from the node's own message builders."""
-    prediction = SimpleNamespace(phase=np.linspace(0, 1, 5), mean=np.zeros((5, 2)))     # what the builders read
+    prediction = SimpleNamespace(phase=np.linspace(0, 1, 5), time=np.linspace(0, 2, 5), duration=2.0,
+                                 mean=np.zeros((5, 2)))                                  # what the builders read
     header = messages.Header(frame_id="world")
     lower, upper = prediction.mean - 1, prediction.mean + 1
-    joints = messages.joint_markers(prediction, lower, upper, header, ("a", "b"), 2.0, lane_spacing=1.0, width=0.01)
+    joints = messages.joint_markers(prediction, lower, upper, header, ("a", "b"), lane_spacing=1.0, width=0.01)
     points = messages.point_markers(prediction, lower, upper, header, "xy", (0, 0, 0), width=0.01)
     return {marker.ns for marker in joints.markers + points.markers}
 
