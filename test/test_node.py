@@ -27,7 +27,15 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from promp_predictor_ros import subscription_thread
-from promp_predictor_ros.bagtools import movements_from_bag, open_bag, read_markers, read_observations
+from promp_predictor_ros.bagtools import (
+    NODE_NAMESPACE,
+    movements_from_bag,
+    open_bag,
+    read_markers,
+    read_multi_arrays,
+    read_observations,
+    replay_offline,
+)
 from promp_predictor_ros.core import PARAMETERS, ProMPLibrary
 from promp_predictor_ros.core.timing import TIMING_PARAMETERS, make_timed_predictor
 from promp_predictor_ros.messages import TIME_SEC_RANGE, time_message
@@ -777,7 +785,9 @@ BAGS = {
 
 @pytest.mark.parametrize("input_thread", [True, False])
 @pytest.mark.parametrize("name", sorted(BAGS))
-def test_bag_replay_through_the_node_equals_the_offline_session(harness_factory, name, input_thread):
+def test_bag_replay_through_the_node_equals_the_offline_replay(harness_factory, tmp_path, name, input_thread):
+    """start_mode motion (back-dated starts) and live timing: the node over DDS publishes what
+    ``promp-predictor replay`` writes offline, the stamped trajectory or path with its estimated times too."""
     case = BAGS[name]
     input_type = case["overrides"]["input_type"]
     bag = ROOT / "bags" / case["bag"]
@@ -788,12 +798,14 @@ def test_bag_replay_through_the_node_equals_the_offline_session(harness_factory,
     harness = harness_factory(overrides, extra_topics=(stamped,))
     assert harness.node.input_path == (InputPath.THREAD if input_thread else InputPath.EXECUTOR)
 
-    offline = PredictionSession(harness.node.session.library, input_type=input_type,
-                                point_axes=overrides.get("point_axes", "xy"), start_mode="motion")
-    outcomes = [offline.step_message(message) for message in messages]
+    library = harness.node.session.library
+    offline = replay_offline(bag, library, tmp_path / "offline", topic=case["topic"], parameters=overrides)
+    written = {topic: read_multi_arrays(tmp_path / "offline", f"{NODE_NAMESPACE}/{topic}") for topic in ARRAY_TOPICS}
+    stamped_type = message_class(PREDICTION_TOPICS[stamped].type)
+    displayed = bag_messages(tmp_path / "offline", f"{NODE_NAMESPACE}/{stamped}", stamped_type)
     harness.feed(*messages)
-    displayed = [(m.header.stamp.sec, m.header.stamp.nanosec) for m, o in zip(messages, outcomes) if o.display]
-    harness.spin_until(lambda: len(harness.received[stamped]) == len(displayed))
+    harness.spin_until(lambda: len(harness.received[stamped]) == len(displayed)
+                       and all(len(harness.received[topic]) == len(written[topic]) for topic in ARRAY_TOPICS))
 
     session = harness.node.session
     assert session.counts["received"] == len(messages)
@@ -802,10 +814,10 @@ def test_bag_replay_through_the_node_equals_the_offline_session(harness_factory,
     n_movements = sum(m.text.startswith("start:") for m in read_markers(bag, "/movement_markers"))
     assert session.counts["movements"] == n_movements
     assert session.counts["published"] == session.counts["processed"] == len(harness.received["mean"])
-    assert [(m.header.stamp.sec, m.header.stamp.nanosec) for m in harness.received[stamped]] == displayed
-    expected = [o.prediction.mean for o in outcomes if o.publish]
-    for message, mean in zip(harness.received["mean"], expected, strict=True):
-        np.testing.assert_allclose(unpack(message), mean, rtol=1e-12, atol=1e-12)
+    for topic in ARRAY_TOPICS:
+        for message, array in zip(harness.received[topic], written[topic], strict=True):
+            np.testing.assert_allclose(unpack(message), array, rtol=1e-12, atol=1e-12, err_msg=topic)
+    assert harness.received[stamped] == displayed                          # stamps, times, positions
 
 
 def test_the_node_over_dds_equals_the_core_with_live_timing_on_a_bag(harness_factory):
