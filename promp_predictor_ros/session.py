@@ -726,6 +726,7 @@ class PredictionSession:
                     return self._idle(stamp, values, speed, ended)
                 before = self._motion_start(previous_stamp, previous_values)
                 self._start_movement(before[0][0])
+                self._last_moving = previous_stamp            # rest_time counts from the detection, back-dated or not
             elif self._armed:
                 self._start_movement(stamp)
             else:
