@@ -114,6 +114,7 @@ class OfflinePrediction:
     mean: np.ndarray              # (T, D)
     variance: np.ndarray          # (T, D)
     phase: np.ndarray             # (T,)
+    time: np.ndarray              # (T,) of each phase, s since movement_start (the prediction's time map)
     lower: np.ndarray             # (T, D)
     upper: np.ndarray             # (T, D)
     movement_start: float         # stamp of the movement's phase 0, s
@@ -195,8 +196,8 @@ def stop_node(node: subprocess.Popen, log_path: Path) -> None:
         raise SystemExit(f"demo: the node exited with status {node.returncode}; its log: {log_path}")
 
 
-def offline_predictions(case: Case, method: Method) -> tuple[list[OfflinePrediction], float, float]:
-    """Every prediction an offline run of ``case``'s bag publishes, in order; the duration; the run's seconds.
+def offline_predictions(case: Case, method: Method) -> tuple[list[OfflinePrediction], float]:
+    """Every prediction an offline run of ``case``'s bag publishes, in order; the run's seconds.
 
     The session gets the node's parameters: the params file's, the case's and ``method``. BLAS runs on one
     thread: the baseline's products of a few hundred rows gain nothing from more, and lose much on a busy machine.
@@ -215,17 +216,18 @@ def offline_predictions(case: Case, method: Method) -> tuple[list[OfflinePredict
                 prediction = outcome.prediction
                 lower, upper = replay.session.band(prediction)
                 out.append(OfflinePrediction(index, prediction.mean, prediction.variance, prediction.phase,
-                                             lower, upper, replay.session.movement_start))
-    return out, replay.session.duration, time.monotonic() - started
+                                             prediction.time, lower, upper, replay.session.movement_start))
+    return out, time.monotonic() - started
 
 
-def remainder_errors(mean, variance, horizon, stamps, truth, observed: int, start: float, duration: float):
-    """Mean distance and Mahalanobis error over the samples after ``observed`` inside the horizon."""
-    phase = (stamps[observed + 1:] - start) / duration
-    inside = phase <= horizon[-1]
-    phase, truth = phase[inside], truth[observed + 1:][inside]
-    predicted = np.column_stack([np.interp(phase, horizon, mean[:, d]) for d in range(mean.shape[1])])
-    spread = np.column_stack([np.interp(phase, horizon, variance[:, d]) for d in range(mean.shape[1])])
+def remainder_errors(mean, variance, times, stamps, truth, observed: int, start: float):
+    """Mean distance and Mahalanobis error over the samples after ``observed`` inside the horizon, whose phases
+    are at ``times`` (s since ``start``)."""
+    since = stamps[observed + 1:] - start
+    inside = since <= times[-1]
+    since, truth = since[inside], truth[observed + 1:][inside]
+    predicted = np.column_stack([np.interp(since, times, mean[:, d]) for d in range(mean.shape[1])])
+    spread = np.column_stack([np.interp(since, times, variance[:, d]) for d in range(mean.shape[1])])
     error = truth - predicted
     return float(np.mean(np.linalg.norm(error, axis=1))), float(np.mean(np.sqrt(np.sum(error ** 2 / spread, axis=1))))
 
@@ -240,11 +242,11 @@ def run_case(case: Case, out: Path, domain_id: int, rate: float, figure_fraction
     observations = read_observations(case.bag, case.topic)
     log_times = np.array([o.log_time for o in observations])
 
-    result, means, variances, lower, upper, horizon = run_live(case, live_bag, log_path, domain_id, rate, timing,
+    result, means, variances, lower, upper = run_live(case, live_bag, log_path, domain_id, rate, timing,
                                                                (log_times[-1] - log_times[0]) / 1e9)
-    offline, duration, seconds = offline_predictions(case, Method.LIBRARY)
+    offline, seconds = offline_predictions(case, Method.LIBRARY)
     timing.add(f"{case.name}: offline library", seconds, "the node's logic over the bag, to check the node")
-    baseline, _, seconds = offline_predictions(case, Method.BASELINE)
+    baseline, seconds = offline_predictions(case, Method.BASELINE)
     timing.add(f"{case.name}: offline baseline", seconds,
                "the same with method baseline (each update conditions on the whole movement so far)")
     if len(means) != len(offline):
@@ -255,8 +257,8 @@ def run_case(case: Case, out: Path, domain_id: int, rate: float, figure_fraction
           f"max |node mean - offline mean| = {difference:.1e}")
     if difference > EQUAL:
         raise SystemExit("demo: the node's predictions differ from the offline run of the same logic")
-    return score_movements(case, library, log_times, offline, baseline, duration, (means, variances, lower, upper,
-                                                                                  horizon), figure_fraction)
+    return score_movements(case, library, log_times, offline, baseline, (means, variances, lower, upper),
+                           figure_fraction)
 
 
 def run_live(case: Case, live_bag: Path, log_path: Path, domain_id: int, rate: float, timing: Timing,
@@ -279,13 +281,16 @@ def run_live(case: Case, live_bag: Path, log_path: Path, domain_id: int, rate: f
     timing.add(f"{case.name}: live replay", time.monotonic() - started,
                f"{bag_seconds / rate:.1f} s of bag at {rate:g}x, discovery, waits at resets")
     return (result, *(read_multi_arrays(live_bag, prediction_topic(name))
-                      for name in ("mean", "variance", "lower", "upper", "phase")))
+                      for name in ("mean", "variance", "lower", "upper")))
 
 
-def score_movements(case: Case, library: ProMPLibrary, log_times, offline, baseline, duration: float, live,
+def score_movements(case: Case, library: ProMPLibrary, log_times, offline, baseline, live,
                     figure_fraction: float) -> list[ShownMovement]:
-    """Print both methods' errors per movement; the movements the figure shows."""
-    means, variances, lower, upper, horizon = live
+    """Print both methods' errors per movement; the movements the figure shows.
+
+    The node's arrays are placed in time by the offline run's time map of the same prediction (they are equal).
+    """
+    means, variances, lower, upper = live
     by_sample = {prediction.index: k for k, prediction in enumerate(offline)}
     movements, _ = movements_from_bag(case.bag, case.topic, marker_topic=MARKER_TOPIC,
                                       dof_names=library.dof_names)
@@ -298,12 +303,11 @@ def score_movements(case: Case, library: ProMPLibrary, log_times, offline, basel
             observed = observed_index(len(movement.stamps), fraction)
             k = by_sample[first + observed]
             start = offline[k].movement_start
-            row["errors"].append(remainder_errors(means[k], variances[k], horizon[k], movement.stamps,
-                                                  movement.values, observed, start, duration))
+            row["errors"].append(remainder_errors(means[k], variances[k], offline[k].time, movement.stamps,
+                                                  movement.values, observed, start))
             prediction = baseline[k]
-            row["baseline_distance"].append(remainder_errors(prediction.mean, prediction.variance, prediction.phase,
-                                                             movement.stamps, movement.values, observed, start,
-                                                             duration)[0])
+            row["baseline_distance"].append(remainder_errors(prediction.mean, prediction.variance, prediction.time,
+                                                             movement.stamps, movement.values, observed, start)[0])
             if movement.primitive in case.shown and fraction == figure_fraction:
                 since = start - movement.stamps[0]
                 shown.append(ShownMovement(
@@ -312,8 +316,8 @@ def score_movements(case: Case, library: ProMPLibrary, log_times, offline, basel
                     values=movement.values, dof_names=library.dof_names, unit=case.unit, plane=case.plane,
                     fraction=fraction, observed=observed,
                     predictions={
-                        Method.LIBRARY: ShownPrediction(since + horizon[k] * duration, means[k], lower[k], upper[k]),
-                        Method.BASELINE: ShownPrediction(since + prediction.phase * duration, prediction.mean,
+                        Method.LIBRARY: ShownPrediction(since + offline[k].time, means[k], lower[k], upper[k]),
+                        Method.BASELINE: ShownPrediction(since + prediction.time, prediction.mean,
                                                          prediction.lower, prediction.upper)}))
         rows.append(row)
     missing = set(case.shown) - {movement.name for movement in shown}
