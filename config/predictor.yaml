@@ -25,7 +25,7 @@
     rest_time: 0.5
     # in start_mode 'motion', start a movement where the speed began to rise (the latest sample from which it rose step after step to above start_speed, at most 1000 samples back) instead of at the last sample below start_speed; range {false, true} (or 0, 1)
     start_backdate: true
-    # a movement ends when its phase passes 1 + overrun; range [0, 10]
+    # a movement ends when its time passes (1 + overrun) x its duration (the fixed one or the estimate); range [0, 10]
     overrun: 0.2
     # most predictions published per second of stamp time; 0 publishes after every sample; range [0, 100000]
     publish_rate: 0.0

@@ -108,7 +108,8 @@ SESSION_PARAMETERS = (
                   f"from which it rose step after step to above start_speed, at most {START_LOOKBACK} samples "
                   "back) instead of at the last sample below start_speed", boolean=True),
     ParameterSpec("overrun", 0.2, 0.0, 10.0,
-                  "a movement ends when its phase passes 1 + overrun"),
+                  "a movement ends when its time passes (1 + overrun) x its duration (the fixed one or the "
+                  "estimate)"),
     ParameterSpec("publish_rate", 0.0, 0.0, 100000.0,
                   "most predictions published per second of stamp time; 0 publishes after every sample"),
     ParameterSpec("display_rate", 10.0, 0.0, 100000.0,
