@@ -125,6 +125,7 @@ class OfflinePrediction:
     mean: np.ndarray              # (T, D)
     variance: np.ndarray          # (T, D)
     phase: np.ndarray             # (T,)
+    time: np.ndarray              # (T,) of each phase, s since movement_start (the prediction's time map)
     lower: np.ndarray             # (T, D)
     upper: np.ndarray             # (T, D)
     movement_start: float         # stamp of the movement's phase 0, s
@@ -206,8 +207,8 @@ def stop_node(node: subprocess.Popen, log_path: Path) -> None:
         raise SystemExit(f"demo: the node exited with status {node.returncode}; its log: {log_path}")
 
 
-def offline_predictions(case: Case, method: Method) -> tuple[list[OfflinePrediction], float, float]:
-    """Every prediction an offline run of ``case``'s bag publishes, in order; the duration; the run's seconds.
+def offline_predictions(case: Case, method: Method) -> tuple[list[OfflinePrediction], float]:
+    """Every prediction an offline run of ``case``'s bag publishes, in order; the run's seconds.
 
     The session gets the node's parameters: the params file's, the case's and ``method``. BLAS runs on one
     thread: the baseline's products of a few hundred rows gain nothing from more, and lose much on a busy machine.
@@ -226,20 +227,21 @@ def offline_predictions(case: Case, method: Method) -> tuple[list[OfflinePredict
                 prediction = outcome.prediction
                 lower, upper = replay.session.band(prediction)
                 out.append(OfflinePrediction(index, prediction.mean, prediction.variance, prediction.phase,
-                                             lower, upper, replay.session.movement_start))
-    return out, replay.session.duration, time.monotonic() - started
+                                             prediction.time, lower, upper, replay.session.movement_start))
+    return out, time.monotonic() - started
 
 
 #: What the tables report per method and fraction: mean distance, Mahalanobis error (Eq. 16), ±2 sd coverage, CRPS.
 SCORES = ("dist", "mahal", "cov2", "crps")
 
 
-def remainder_errors(mean, variance, horizon, stamps, truth, observed: int, start: float, duration: float) -> dict:
-    """:data:`SCORES` of a prediction over the samples after ``observed``; past the horizon, its end value."""
-    phase = (stamps[observed + 1:] - start) / duration
+def remainder_errors(mean, variance, times, stamps, truth, observed: int, start: float) -> dict:
+    """:data:`SCORES` of a prediction over the samples after ``observed``, its horizon at ``times`` (s since
+    ``start``); past the horizon, its end value."""
+    since = stamps[observed + 1:] - start
     truth = truth[observed + 1:]
-    predicted = np.column_stack([np.interp(phase, horizon, mean[:, d]) for d in range(mean.shape[1])])
-    spread = np.column_stack([np.interp(phase, horizon, variance[:, d]) for d in range(mean.shape[1])])
+    predicted = np.column_stack([np.interp(since, times, mean[:, d]) for d in range(mean.shape[1])])
+    spread = np.column_stack([np.interp(since, times, variance[:, d]) for d in range(mean.shape[1])])
     band = band_scores_of(predicted, spread, truth)
     return {"dist": mean_distance_of(predicted, truth), "mahal": mahalanobis_of(predicted, spread, truth),
             "cov2": band["coverage"]["2"], "crps": band["crps"]}
@@ -255,11 +257,11 @@ def run_case(case: Case, out: Path, domain_id: int, rate: float, figure_fraction
     observations = read_observations(case.bag, case.topic)
     log_times = np.array([o.log_time for o in observations])
 
-    result, means, variances, lower, upper, horizon = run_live(case, live_bag, log_path, domain_id, rate, timing,
+    result, means, variances, lower, upper = run_live(case, live_bag, log_path, domain_id, rate, timing,
                                                                (log_times[-1] - log_times[0]) / 1e9)
-    offline, duration, seconds = offline_predictions(case, Method.LIBRARY)
+    offline, seconds = offline_predictions(case, Method.LIBRARY)
     timing.add(f"{case.name}: offline library", seconds, "the node's logic over the bag, to check the node")
-    baseline, _, seconds = offline_predictions(case, Method.BASELINE)
+    baseline, seconds = offline_predictions(case, Method.BASELINE)
     timing.add(f"{case.name}: offline baseline", seconds,
                "the same with method baseline (each update conditions on the whole movement so far)")
     if len(means) != len(offline):
@@ -270,8 +272,8 @@ def run_case(case: Case, out: Path, domain_id: int, rate: float, figure_fraction
           f"max |node mean - offline mean| = {difference:.1e}")
     if difference > EQUAL:
         raise SystemExit("demo: the node's predictions differ from the offline run of the same logic")
-    shown, movements = score_movements(case, library, log_times, offline, baseline, duration,
-                                       (means, variances, lower, upper, horizon), figure_fraction)
+    shown, movements = score_movements(case, library, log_times, offline, baseline,
+                                       (means, variances, lower, upper), figure_fraction)
     started = time.monotonic()
     print_timed_table(case, timed_scores(case, library, movements))
     timing.add(f"{case.name}: fed by time", time.monotonic() - started,
@@ -299,7 +301,7 @@ def run_live(case: Case, live_bag: Path, log_path: Path, domain_id: int, rate: f
     timing.add(f"{case.name}: live replay", time.monotonic() - started,
                f"{bag_seconds / rate:.1f} s of bag at {rate:g}x, discovery, waits at resets")
     return (result, *(read_multi_arrays(live_bag, prediction_topic(name))
-                      for name in ("mean", "variance", "lower", "upper", "phase")))
+                      for name in ("mean", "variance", "lower", "upper")))
 
 
 def movement_label(movement) -> str:
@@ -307,10 +309,13 @@ def movement_label(movement) -> str:
     return f"{movement.primitive} {movement.stamps[-1] - movement.stamps[0]:.1f}s"
 
 
-def score_movements(case: Case, library: ProMPLibrary, log_times, offline, baseline, duration: float, live,
+def score_movements(case: Case, library: ProMPLibrary, log_times, offline, baseline, live,
                     figure_fraction: float) -> tuple[list[ShownMovement], list]:
-    """Print both methods' scores per movement; the movements the figure shows, and the bag's movements."""
-    means, variances, lower, upper, horizon = live
+    """Print both methods' scores per movement; the movements the figure shows, and the bag's movements.
+
+    The node's arrays are placed in time by the offline run's time map of the same prediction (they are equal).
+    """
+    means, variances, lower, upper = live
     by_sample = {prediction.index: k for k, prediction in enumerate(offline)}
     movements, _ = movements_from_bag(case.bag, case.topic, marker_topic=MARKER_TOPIC,
                                       dof_names=library.dof_names)
@@ -325,12 +330,12 @@ def score_movements(case: Case, library: ProMPLibrary, log_times, offline, basel
             observed = observed_index(len(movement.stamps), fraction)
             k = by_sample[first + observed]
             start = offline[k].movement_start
-            row["scores"][Method.LIBRARY].append(remainder_errors(means[k], variances[k], horizon[k], movement.stamps,
-                                                                  movement.values, observed, start, duration))
+            row["scores"][Method.LIBRARY].append(remainder_errors(means[k], variances[k], offline[k].time,
+                                                                  movement.stamps, movement.values, observed, start))
             prediction = baseline[k]
             row["scores"][Method.BASELINE].append(remainder_errors(prediction.mean, prediction.variance,
-                                                                   prediction.phase, movement.stamps,
-                                                                   movement.values, observed, start, duration))
+                                                                   prediction.time, movement.stamps,
+                                                                   movement.values, observed, start))
             if drawn and fraction == figure_fraction:
                 since = start - movement.stamps[0]
                 shown.append(ShownMovement(
@@ -339,8 +344,8 @@ def score_movements(case: Case, library: ProMPLibrary, log_times, offline, basel
                     values=movement.values, dof_names=library.dof_names, unit=case.unit, plane=case.plane,
                     fraction=fraction, observed=observed,
                     predictions={
-                        Method.LIBRARY: ShownPrediction(since + horizon[k] * duration, means[k], lower[k], upper[k]),
-                        Method.BASELINE: ShownPrediction(since + prediction.phase * duration, prediction.mean,
+                        Method.LIBRARY: ShownPrediction(since + offline[k].time, means[k], lower[k], upper[k]),
+                        Method.BASELINE: ShownPrediction(since + prediction.time, prediction.mean,
                                                          prediction.lower, prediction.upper)}))
         rows.append(row)
     missing = set(case.shown) - {movement.name for movement in shown}
