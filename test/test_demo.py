@@ -86,14 +86,15 @@ def test_wait_until_up_returns_the_start_up_line_and_stops_on_a_node_that_died(t
 
 def test_remainder_scores_hold_the_prediction_at_its_end_past_the_horizon():
     horizon = np.linspace(0.0, 1.0, 11)
+    times = 2.0 * horizon                                    # the prediction's time map: it ends at 2 s
     mean = np.column_stack([horizon, 2 * horizon])
     variance = np.full_like(mean, 0.01)
     stamps = np.linspace(0.0, 3.0, 31)                       # the movement lasts 3 s, the prediction 2 s
     truth = np.column_stack([np.minimum(stamps / 2, 1.0), np.minimum(stamps, 2.0)])
-    scores = demo.remainder_errors(mean, variance, horizon, stamps, truth, observed=9, start=0.0, duration=2.0)
+    scores = demo.remainder_errors(mean, variance, times, stamps, truth, observed=9, start=0.0)
     assert scores["dist"] == pytest.approx(0.0, abs=1e-12) and scores["mahal"] == pytest.approx(0.0, abs=1e-10)
     assert scores["cov2"] == 1.0 and scores["crps"] == pytest.approx(0.1 * (np.sqrt(2) - 1) / np.sqrt(np.pi))
-    late = demo.remainder_errors(mean, variance, horizon, stamps, truth + 0.5, observed=9, start=0.0, duration=2.0)
+    late = demo.remainder_errors(mean, variance, times, stamps, truth + 0.5, observed=9, start=0.0)
     assert late["dist"] == pytest.approx(0.5 * np.sqrt(2)) and late["cov2"] == 0.0
 
 
