@@ -85,3 +85,19 @@
     calibration_forgetting: 0.99
     # weight of the calibration's prior (the raw variance), in standardized errors of one sample per 1 % of phase; range [0, 10000]
     calibration_prior_weight: 30.0
+    # at the end of a movement, 'off': nothing; 'suggest': decide added / merged / ignored and publish it on ~/learning; 'auto': also grow the library (from the next movement on); one of off, suggest, auto
+    learning: "suggest"
+    # merged into the nearest primitive when its novelty (mean distance over the time-normalized movement, fraction of the library's range, over sqrt(1 + 1/n_demos)) is at most this; range [0, 10]
+    learning_merge_distance: 0.05
+    # added as a new primitive when the nearest primitive's novelty is at least this (between the two: ignored as ambiguous); not below learning_merge_distance; range [0, 10]
+    learning_add_distance: 0.06
+    # ignored when shorter than this times the library's mean duration; range [0, 100]
+    learning_min_duration: 0.3
+    # ignored when the RMS residual of the movement's own weight fit (Eq. 1) is above this fraction of the library's range; range [0, 10]
+    learning_max_residual: 0.05
+    # ignored when more than this fraction of the movement's samples was dropped; range [0, 1]
+    learning_max_dropped: 0.05
+    # largest library learning grows (further novel movements are ignored); range [1, 1000]
+    max_primitives: 20
+    # where ~/save_library writes the grown library; empty: beside library_path with '.learned' before its suffix (the library_path file itself only when named here)
+    save_path: ""

@@ -101,9 +101,23 @@ def import_command_module(name: str, needed_by: str = "this command"):
                          f"({INSTALL_HINT})") from None
 
 
+def write_text_atomically(path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file beside it (with the permissions a new file gets, or
+    those of the file it replaces), then a rename over it; on failure ``path`` is untouched."""
+    target = Path(os.path.realpath(path))
+    temporary = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with open(descriptor, "w", encoding="utf-8") as stream:
+            stream.write(text)
+        if target.exists():
+            os.chmod(temporary, target.stat().st_mode & 0o7777)
+        os.replace(temporary, target)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+
+
 def write_json_atomically(path, document) -> None:
-    """Write ``document`` as indented JSON to ``path`` through a temporary file in its folder and a rename."""
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(json.dumps(document, indent=2), encoding="utf-8")
-    os.replace(temporary, path)
+    """Write ``document`` as indented JSON to ``path`` atomically (:func:`write_text_atomically`)."""
+    write_text_atomically(path, json.dumps(document, indent=2))

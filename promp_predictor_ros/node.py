@@ -38,6 +38,7 @@ from rclpy.signals import SignalHandlerOptions, install_signal_handlers
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 
+from .cli_support import write_text_atomically
 from .core import LibraryFormatError, Method, ProMPLibrary
 from .core.predictors import KERNEL_VARIABLE
 from .messages import prediction_messages
@@ -48,6 +49,7 @@ from .node_interface import (
     FULLY_QUALIFIED_NODE_NAME,
     INPUT_MESSAGE_TYPES,
     INPUT_TOPIC,
+    LEARNING_SERVICES,
     NODE_NAME,
     PREDICTION_TOPICS,
     SERVICES,
@@ -55,7 +57,7 @@ from .node_interface import (
     message_class,
     prediction_topics,
 )
-from .node_learning import NODE_LEARNING_PARAMETERS, NodeLearning
+from .node_learning import NODE_LEARNING_PARAMETERS, NodeLearning, learning_parameter_entries
 from .package_share import PACKAGE
 from .session import (
     CHOICES,
@@ -478,7 +480,8 @@ def usage() -> str:
     lines += [
         f"  out  {DIAGNOSTICS_TOPIC:<20}{DIAGNOSTICS_TYPE}, every {DIAGNOSTICS_PERIOD:g} s: counts, drops, "
         "kernel, input path, latencies, the movement's phase, speed and duration estimate",
-        "Services: " + ", ".join(f"~/{name} ({service_type})" for name, service_type in SERVICES.items()),
+        "Services: " + ", ".join(f"~/{name} ({service_type})"
+                                 for name, service_type in {**SERVICES, **LEARNING_SERVICES}.items()),
         f"Environment: {KERNEL_VARIABLE}=auto|compiled|numpy chooses the library method's kernel (default auto)",
         "Parameters (set with --ros-args -p NAME:=VALUE or --params-file FILE):",
     ]
@@ -488,6 +491,7 @@ def usage() -> str:
                      f"(default {default})")
     lines += [f"  {name}: {spec.description} (default {json.dumps(_ros_value(spec, NUMERIC_DEFAULTS[name]))}, "
               f"range {spec.range_text()})" for name, spec in NUMERIC_PARAMETERS.items()]
+    lines += [f"  {name}: {text} (default {json.dumps(value)})" for name, value, text in learning_parameter_entries()]
     return "\n".join(lines)
 
 
@@ -509,6 +513,8 @@ def params_file_text() -> str:
     for name, spec in NUMERIC_PARAMETERS.items():
         value = _ros_value(spec, NUMERIC_DEFAULTS[name])
         lines += entry(name, value, f"{spec.description}; range {spec.range_text()}")
+    for name, value, text in learning_parameter_entries():
+        lines += entry(name, value, text)
     return "\n".join(lines) + "\n"
 
 
@@ -538,20 +544,8 @@ def freeze_start_up_objects() -> None:
 
 
 def write_params_file(path: str) -> None:
-    """Write :func:`params_file_text` to ``path`` atomically: a temporary file beside it (with the permissions a
-    new file gets, or those of the file it replaces), then renamed over it. On failure ``path`` is untouched."""
-    target = Path(os.path.realpath(path))
-    temporary = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with open(descriptor, "w", encoding="utf-8") as stream:
-            stream.write(params_file_text())
-        if target.exists():
-            os.chmod(temporary, target.stat().st_mode & 0o7777)
-        os.replace(temporary, target)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
+    """Write :func:`params_file_text` to ``path`` atomically (:func:`~.cli_support.write_text_atomically`)."""
+    write_text_atomically(path, params_file_text())
 
 
 def run(argv, guard: SignalGuard) -> int:

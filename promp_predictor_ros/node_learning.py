@@ -39,6 +39,16 @@ SAVE_PATH_DESCRIPTION = ("where ~/save_library writes the grown library; empty: 
 NODE_LEARNING_PARAMETERS = ("learning", *(spec.name for spec in LEARNING_PARAMETERS), "save_path")
 
 
+def learning_parameter_entries() -> list[tuple[str, object, str]]:
+    """(name, default, description with its range) of every parameter this module declares, for --help and
+    --write-params."""
+    return [("learning", str(LearningMode.SUGGEST),
+             f"{LEARNING_MODE_DESCRIPTION}; one of {', '.join(str(mode) for mode in LearningMode)}"),
+            *((spec.name, int(spec.default) if spec.integer else float(spec.default),
+               f"{spec.description}; range {spec.range_text()}") for spec in LEARNING_PARAMETERS),
+            ("save_path", "", SAVE_PATH_DESCRIPTION)]
+
+
 def learned_path(library_path: Path) -> Path:
     """The default ``save_path``: ``arm.npz`` -> ``arm.learned.npz``, beside it."""
     return library_path.with_name(f"{library_path.stem}.learned{library_path.suffix}")

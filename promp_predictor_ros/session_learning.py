@@ -11,9 +11,9 @@ mode ``service`` (where nothing is predicted until the next reset anyway).
 
 from __future__ import annotations
 
-from .core import ProMPLibrary, make_predictor
+from .core import ProMPLibrary
 from .core.learning import LEARNING_PARAMETERS, Decision, Learner, LearningMode, MovementRecorder
-from .session import PredictionSession, PreparedLibrary, StartMode, Status
+from .session import PredictionSession, PreparedLibrary, StartMode, Status, build_predictor
 
 #: Names of the learning parameters (besides ``learning``, the mode).
 LEARNING_PARAMETER_NAMES = tuple(spec.name for spec in LEARNING_PARAMETERS)
@@ -98,5 +98,5 @@ class SessionLearning:
         library, self._pending = self._pending, None
         session = self.session
         parameters = session.predictor_parameters()
-        predictor = make_predictor(session.method, library, **parameters)
+        predictor = build_predictor(session.method, library, parameters)
         session.use_library(PreparedLibrary(LEARNED_LIBRARY, library, predictor, session.method, parameters))
