@@ -313,6 +313,50 @@ def test_baseline_grid_finds_primitive_and_speed_of_a_replay(library, speed):
     assert prediction.observed_phase == pytest.approx(min(times[len(times) // 2 - 1] / prediction.duration, 1.0))
 
 
+def test_baseline_conditions_on_a_whole_history_as_sample_by_sample(library):
+    """condition_history is reset() and update() on each sample, in one call; what it refuses changes nothing."""
+    rng = np.random.default_rng(5)
+    times, values, duration = replay(library, "wave", 1.2, rate=40.0)
+    values = values + rng.normal(0, 0.01, values.shape)
+    phases = np.minimum(times / (0.9 * duration), 1.0)                # reaching phase 1 before the end
+    by_sample, batch = make_predictor("baseline", library), make_predictor("baseline", library)
+    batch.update(0.3, values[5])                                        # a movement under way is replaced
+    for k in (1, 7, len(times)):
+        by_sample.reset()
+        for phase, y in zip(phases[:k], values[:k]):
+            expected = by_sample.update(phase, y)
+        got = batch.condition_history(phases[:k], values[:k])
+        for field in ("mean", "variance", "weight_mean", "weight_covariance", "contributions"):
+            np.testing.assert_allclose(getattr(got, field), getattr(expected, field), rtol=1e-9, atol=1e-12)
+        assert (got.chosen, got.observed_phase, got.n_observations) == (expected.chosen, expected.observed_phase, k)
+    a, b = by_sample.update(1.0, values[-1]), batch.update(1.0, values[-1])   # the history goes on alike
+    np.testing.assert_allclose(b.mean, a.mean, rtol=1e-9, atol=1e-12)
+    bad = values[:10].copy()
+    bad[4, 0] = np.nan
+    for args, match in (((phases[:10], bad), "NaN"), ((phases[9::-1], values[:10]), "backwards"),
+                        ((phases[:10], values[:10, :1]), "shape"), ((phases[:0], values[:0]), "k >= 1"),
+                        ((phases[:10], values[:10] + 1e5), "max_deviation")):
+        with pytest.raises(ValueError, match=match):
+            batch.condition_history(*args)
+    np.testing.assert_array_equal(batch.update(1.0, values[-1]).mean, by_sample.update(1.0, values[-1]).mean)
+
+
+def test_the_timed_baseline_refeeds_its_history_at_each_new_duration(library):
+    """Fed live, the baseline's prediction is the one conditioned on every sample at the current duration."""
+    times, values, _ = replay(library, "reach", 0.7, rate=20.0)
+    timed = make_timed_predictor("baseline", library)
+    durations = set()
+    for k, (t, y) in enumerate(zip(times, values)):
+        prediction = timed.observe(t, y)
+        durations.add(prediction.source.observed_phase and t / prediction.source.observed_phase)
+        if k % 9 == 0:
+            phase_duration = timed.estimator.estimate()[0]
+            direct = make_predictor("baseline", library).condition_history(
+                np.minimum(times[:k + 1] / phase_duration, 1.0), values[:k + 1])
+            np.testing.assert_allclose(prediction.source.mean, direct.mean, rtol=1e-9, atol=1e-12)
+    assert len(durations) > 2                                          # the estimate changed on the way
+
+
 def test_speed_grid_scores_from_scratch(library):
     grid = SpeedGrid(library, validate_timing_parameters({}), np.full(library.n_dofs, 1e-4))
     times, values, _ = replay(library, "wave", 1.0, rate=20.0)

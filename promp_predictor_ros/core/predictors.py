@@ -348,7 +348,54 @@ class BaselinePredictor(_OnlinePredictor):
             self._values = np.concatenate([self._values, np.empty((k, self.n_dofs))])
         # Written past the movement's observations, which count it only once the update has succeeded
         self._phases[k], self._values[k] = phase, y
-        phases, values = self._phases[:k + 1], self._values[:k + 1]
+        result = self._condition(self._phases[:k + 1], self._values[:k + 1])
+        self.last_phase, self.n_observations = phase, k + 1
+        return self._prediction(*result)
+
+    def condition_history(self, phases, values) -> Prediction:
+        """Start a new movement with the observations ``values`` (k, D) at ``phases`` (k,), in one call.
+
+        The same prediction and state as :meth:`reset` followed by :meth:`update` on each sample in turn,
+        at the cost of one update (O(k)) instead of k of them (O(k^2)). Every sample is checked first, as
+        :meth:`update` checks it; whatever it raises, nothing changes.
+        """
+        phases, values = self._check_history(phases, values)
+        capacity = max(64, len(phases))
+        stored_phases, stored_values = np.empty(capacity), np.empty((capacity, self.n_dofs))
+        stored_phases[:len(phases)], stored_values[:len(phases)] = phases, values
+        result = self._condition(phases, values)
+        self._phases, self._values = stored_phases, stored_values
+        self.last_phase, self.n_observations = float(phases[-1]), len(phases)
+        return self._prediction(*result)
+
+    def _check_history(self, phases, values) -> tuple[np.ndarray, np.ndarray]:
+        """``phases`` (k,) and ``values`` (k, D), k >= 1, each sample checked as :meth:`update` checks it."""
+        phases = np.asarray(phases, dtype=float).reshape(-1)
+        values = np.asarray(values, dtype=float)
+        if len(phases) == 0 or values.shape != (len(phases), self.n_dofs):
+            raise ValueError(f"a history needs k >= 1 phases and values of shape (k, {self.n_dofs}), got "
+                             f"{len(phases)} phases and values of shape {values.shape}")
+        if not np.isfinite(phases).all():
+            raise ValueError(f"phase must be finite, got {phases[~np.isfinite(phases)][0]}")
+        if np.abs(phases).max() > PHASE_LIMIT:
+            raise ValueError(f"phase must be within +-{PHASE_LIMIT:g}, got {phases[np.abs(phases) > PHASE_LIMIT][0]:g}")
+        backwards = np.flatnonzero(np.diff(phases) < 0)
+        if backwards.size:
+            i = int(backwards[0]) + 1
+            raise ValueError(f"phase went backwards: {phases[i]:.6g} after {phases[i - 1]:.6g} (sample {i})")
+        inside = ((values >= self._lowest_sample) & (values <= self._highest_sample)).all(axis=1)
+        if not inside.all():                                                # also False for NaN
+            y = values[int(np.flatnonzero(~inside)[0])]
+            if not np.isfinite(y).all():
+                raise ValueError(f"observation contains NaN or Inf: {y.tolist()}")
+            raise self._out_of_range(y)
+        return phases, values
+
+    def _condition(self, phases, values) -> tuple:
+        """The arguments of :meth:`_prediction` from all observations ``values`` (k, D) at ``phases`` (k,).
+
+        Changes nothing; raises FloatingPointError if the result is not finite.
+        """
         psi = self.basis(phases)                                     # (k, M)
 
         # Recognition: log-likelihood of every observation under every primitive.
@@ -373,14 +420,13 @@ class BaselinePredictor(_OnlinePredictor):
         horizon_mean, horizon_variance = self._horizon(weight_mean, blocks)
         if not (np.isfinite(horizon_mean).all() and np.isfinite(horizon_variance).all()
                 and np.isfinite(blocks).all()):
-            raise FloatingPointError(f"the update at phase {phase:.6g} gave non-finite values and was not applied")
-        self.last_phase = phase
-        self.n_observations = k + 1
+            raise FloatingPointError(f"the update at phase {phases[-1]:.6g} gave non-finite values and was not "
+                                     "applied")
         n_prims = len(self.library)
         contributions = np.zeros(n_prims)
         contributions[chosen] = 1.0
-        return self._prediction(horizon_mean, horizon_variance, weight_mean, blocks, contributions,
-                                np.ones((n_prims, n_dofs)), np.zeros((n_prims, n_dofs)), chosen)
+        return (horizon_mean, horizon_variance, weight_mean, blocks, contributions,
+                np.ones((n_prims, n_dofs)), np.zeros((n_prims, n_dofs)), chosen)
 
 
 def _bounded_precisions(library: ProMPLibrary, ratio: float) -> np.ndarray:

@@ -21,8 +21,8 @@ The duration estimators:
 Phase from time: the library method is fed ``z_k = max(z_{k-1}, t_k / T_k)``
 once per sample (the phase may stall while the estimate grows, it never goes
 back). The baseline conditions on every observation anyway, so when its
-maximum-likelihood duration changes it is reset and fed the history again at
-the phases ``min(t_i / T, 1)`` of the new duration.
+maximum-likelihood duration changes it is conditioned on the whole history
+again, in one call, at the phases ``min(t_i / T, 1)`` of the new duration.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ import numpy as np
 
 from .library import ProMPLibrary
 from .parameters import Method, ParameterSpec
-from .predictors import Prediction, make_predictor
+from .predictors import BaselinePredictor, Prediction, make_predictor
 from .speed_bank import SpeedBank, speed_candidates
 
 __all__ = ["TIMING_PARAMETERS", "TIMING_NAMES", "TimedPrediction", "SpeedGrid", "TimedPredictor",
@@ -384,28 +384,43 @@ class TimedPredictor:
             duration, std, speed = fixed, 0.0, float(self.library.duration / fixed)
         else:
             duration, std, speed = self.estimator.estimate(step)
-        previous = self._fed_duration
-        if duration != previous:                            # the history again, at the new phases
-            self._feed_history(duration)
         phase = min(t / duration, 1.0)
-        try:
-            prediction = self.predictor.update(phase, y)
-        except Exception:
-            if duration != previous:                        # back to the history as it was
-                self._feed_history(previous)
-            raise
+        if duration == self._fed_duration:
+            prediction = self.predictor.update(phase, y)    # a sample it refuses raises here: nothing changed
+        else:                                               # the history again, at the new phases
+            prediction = self._feed_history(duration, t, y)
         self.estimator.commit(step)
         self._phase = phase
         return prediction, duration, std, speed
 
-    def _feed_history(self, duration) -> None:
-        self.predictor.reset()
-        self._fed_duration = duration
-        if duration is None:
-            return
+    def _feed_history(self, duration, t, y) -> Prediction:
+        """The baseline conditioned on the history and ``y`` at ``t`` at the phases of ``duration``.
+
+        In one call (:meth:`BaselinePredictor.condition_history`) when the wrapped predictor is the baseline
+        itself; a wrapper (the calibration layer) is reset and fed sample by sample, and if that fails, fed
+        its history again at the phases it had.
+        """
         times, values = self.estimator.history
-        for time, value in zip(times, values):
-            self.predictor.update(min(time / duration, 1.0), value)
+        times, values = np.append(times, t), np.vstack([values, y[None, :]])
+        if isinstance(self.predictor, BaselinePredictor):
+            prediction = self.predictor.condition_history(np.minimum(times / duration, 1.0), values)
+        else:
+            try:
+                prediction = self._feed_samples(times, values, duration)
+            except Exception:
+                self._feed_samples(times[:-1], values[:-1], self._fed_duration)
+                raise
+        self._fed_duration = duration
+        return prediction
+
+    def _feed_samples(self, times, values, duration):
+        """Reset the wrapped predictor and feed it ``values`` at ``times`` / ``duration``; the last prediction."""
+        self.predictor.reset()
+        prediction = None
+        if duration is not None:
+            for time, value in zip(times, values):
+                prediction = self.predictor.update(min(time / duration, 1.0), value)
+        return prediction
 
     def _horizon_slope(self, phase) -> np.ndarray:
         """The basis slope rows on the horizon grid ``phase``, kept while the grid stays the same."""
