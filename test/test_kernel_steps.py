@@ -32,25 +32,30 @@ def random_arguments(rng, n_dofs, n_primitives, n_basis, horizon, params):
     basis = library.basis
     horizon_basis = basis(np.linspace(0.0, 1.0, horizon))
     observation_variance = (params["observation_noise"] * arrays.data_scale) ** 2
-    phase = rng.uniform(0.0, 1.2)
+    # every primitive at its own phase, or (the known-phase mode) all at one
+    phases = rng.uniform(0.0, 1.2, n_primitives) if rng.uniform() < 0.7 else np.full(n_primitives, rng.uniform(0, 1.2))
     fit_information = random_spd(rng, n_primitives, n_dofs, 2)
     contributions = rng.uniform(0.01, 1.0, n_primitives)
     return dict(
         model=arrays.model(params, horizon_basis, observation_variance),
         settings=arrays.settings(params),
-        state=LibraryState(rls_covariance=random_spd(rng, n_basis) * rng.uniform(0.01, 10.0),
-                           target_weights=rng.normal(size=(n_dofs, n_basis)),
-                           confidence_sum=rng.uniform(0.0, 5.0, n_basis) + basis(phase)[0],
+        state=LibraryState(rls_covariance=random_spd(rng, n_primitives, n_basis) * rng.uniform(0.01, 10.0),
+                           target_weights=rng.normal(size=(n_primitives, n_dofs, n_basis)),
+                           confidence_sum=rng.uniform(0.0, 5.0, (n_primitives, n_basis)) + basis(phases),
                            fit_information=fit_information,
                            fit_vector=rng.normal(size=(n_primitives, n_dofs, 2))),
-        phase=phase,
-        step=rng.uniform(0.0, 0.05),
+        phases=phases,
+        steps=rng.uniform(0.0, 0.05, n_primitives),
+        phase=rng.uniform(0.0, 1.2),
         y=rng.normal(size=n_dofs),
-        psi=basis(phase)[0],
-        approach=rng.uniform(0.0, 1.0, n_basis),
+        psi=basis(phases),
+        blend_psi=basis(phases[:1])[0],
+        approach=rng.uniform(0.0, 1.0, (n_primitives, n_basis)),
         scale=rng.uniform(0.3, 2.0, (n_primitives, n_dofs)),
         shift=rng.normal(0.0, 0.5, (n_primitives, n_dofs)),
-        target_values=rng.normal(size=(n_dofs, n_basis)),
+        target_values=rng.normal(size=(n_primitives, n_dofs, n_basis)),
+        blend_values=rng.normal(size=(n_dofs, n_basis)),
+        aligned_means=rng.normal(size=(n_primitives, n_dofs, n_basis)),
         contributions=contributions / contributions.sum(),
         weight_mean=rng.normal(size=(n_dofs, n_basis)),
         weight_covariance=random_spd(rng, n_dofs, n_basis) * 0.1,
@@ -129,8 +134,8 @@ def test_eq12_far_past_the_last_center_where_every_approach_coefficient_underflo
     rng = np.random.default_rng(seed)
     params = validate_parameters(Method.LIBRARY, dict(approach_decay=approach_decay))
     arguments = random_arguments(rng, n_dofs, n_primitives, n_basis, 5, params)
-    arguments["phase"] = rng.uniform(1.0 + 746.0 / approach_decay, 11.0 + 746.0 / approach_decay)
-    assert not np.exp(-approach_decay * np.abs(arguments["phase"] - arguments["model"].centers)).any()
+    arguments["phases"] = rng.uniform(1.0 + 746.0 / approach_decay, 11.0 + 746.0 / approach_decay, n_primitives)
+    assert not np.exp(-approach_decay * np.abs(arguments["phases"][:, None] - arguments["model"].centers)).any()
     written = assert_twins_agree("primitive_contributions", arguments)
     assert written["contributions"].sum() == pytest.approx(1.0)
 
@@ -148,7 +153,7 @@ def test_eq8_with_singular_information_falls_back_to_the_prior_in_both_twins(n_d
     rows = np.stack([value, np.ones_like(value)], axis=-1) if collinear else np.zeros((n_primitives, n_dofs, 2))
     arguments["state"].fit_information[:] = magnitude * rows[..., :, None] * rows[..., None, :]
     arguments["state"].fit_vector[:] = magnitude * rows[..., 0:1] * rows * rng.uniform(0.5, 2.0)
-    arguments["step"] = 0.0                                    # no new rows: R stays singular
+    arguments["steps"][:] = 0.0                                # no new rows: R stays singular
     written = assert_twins_agree("fit_scale_shift", arguments)
     if not collinear or magnitude == 0.0:                      # nothing informs (u, v): the prior (1, 0)
         np.testing.assert_allclose(written["scale"], 1.0)
@@ -173,8 +178,8 @@ def test_eq15_with_a_blend_far_wider_than_the_noise_both_twins_bound_the_jitter(
     arguments["scale"] = arguments["scale"] * scale
     model = arguments["model"]
     blend_mean, blend_covariance = blend(arguments["contributions"], arguments["scale"], arguments["shift"],
-                                         model.means, model.blocks)
-    prior_variance = np.einsum("m,dmk,k->d", arguments["psi"], blend_covariance, arguments["psi"])
+                                         arguments["aligned_means"], model.blocks)
+    prior_variance = np.einsum("m,dmk,k->d", arguments["blend_psi"], blend_covariance, arguments["blend_psi"])
     assert (MIN_NOISE_RATIO * prior_variance > model.observation_variance).all()     # the bound acts at y
     written = assert_twins_agree("blend_and_condition", arguments,
                                  atol={"weight_mean": 1e-6 * np.abs(blend_mean).max(),

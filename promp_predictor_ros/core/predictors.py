@@ -244,7 +244,7 @@ class LibraryPredictor(_OnlinePredictor):
         super().__init__(library, **params)
         if self.kernel == Kernel.COMPILED:                        # compile, or load from numba's cache, now
             try:
-                self._run_update(0.0, 0.0, np.zeros(self.n_dofs))
+                self._run_update(np.zeros(len(library)), np.zeros(len(library)), np.zeros(self.n_dofs))
             except (ArithmeticError, np.linalg.LinAlgError):
                 pass         # compiled all the same: the library's numbers fail an update, and each will say so
             self.reset()
@@ -258,6 +258,7 @@ class LibraryPredictor(_OnlinePredictor):
     def reset(self) -> None:
         """Forget the movement so far: the next update starts a new one."""
         self.last_phase = None
+        self._last_phases = None
         self.n_observations = 0
         self._state = self._arrays.new_state()
         self._state_fields = tuple(self._state)
@@ -269,8 +270,12 @@ class LibraryPredictor(_OnlinePredictor):
 
     @property
     def target_weights(self) -> np.ndarray:
-        """The online estimate w-hat of the observed trajectory's weights (Eq. 5), shape (D, M)."""
-        return self._state.target_weights.copy()
+        """The online estimate w-hat of the observed trajectory's weights (Eq. 5), shape (D, M).
+
+        That of the first primitive's time axis: in the known-phase mode (:meth:`update`) every primitive's
+        is the same; :attr:`state` holds each primitive's (N, D, M).
+        """
+        return self._state.target_weights[0].copy()
 
     def update(self, phase, y) -> Prediction:
         """Feed one observation ``y`` (D,) at ``phase`` and return the new prediction.
@@ -279,20 +284,54 @@ class LibraryPredictor(_OnlinePredictor):
         FloatingPointError if the update gives non-finite values, and LinAlgError (a ValueError) if the
         library's covariances are not positive semi-definite; whatever it raises, nothing changes.
         """
-        phase, y = self._check_sample(phase, y)
-        step = 0.0 if self.last_phase is None else phase - self.last_phase
-        output = self._run_update(phase, step, y)
-        self.last_phase = phase
+        last_phase = self.last_phase
+        if self._last_phases is not None:             # after update_phases: not before any primitive's
+            self.last_phase = float(self._last_phases.max())
+        try:
+            phase, y = self._check_sample(phase, y)
+        finally:
+            self.last_phase = last_phase
+        return self._update(np.full(len(self.library), phase), y)
+
+    def update_phases(self, phases, y) -> Prediction:
+        """Feed ``y`` (D,) at each primitive's own phase ``phases`` (N,): each is fitted and weighed at its
+        own time scaling, and the blend is in time (its ``observed_phase`` is sum_n d_n z_n).
+
+        ``update(phase, y)`` is this with every phase the same. Each phase is checked as :meth:`update`
+        checks it, against that primitive's last phase; whatever it raises, nothing changes.
+        """
+        phases = np.array(phases, dtype=float).reshape(-1)
+        if phases.shape != (len(self.library),):
+            raise ValueError(f"phases has {phases.size} values, the library has {len(self.library)} primitives")
+        if not (np.isfinite(phases).all() and np.abs(phases).max() <= PHASE_LIMIT):
+            raise ValueError(f"phases must be finite and within +-{PHASE_LIMIT:g}, got {phases.tolist()}")
+        if self._last_phases is not None and (phases < self._last_phases).any():
+            n = int(np.flatnonzero(phases < self._last_phases)[0])
+            raise ValueError(f"phase of primitive {self.library.names[n]!r} went backwards: {phases[n]:.6g} after "
+                             f"{self._last_phases[n]:.6g} (call reset() to start a new movement)")
+        last_phase, self.last_phase = self.last_phase, None
+        try:
+            _, y = self._check_sample(phases[0], y)    # the phases are checked: the sample's values
+        finally:
+            self.last_phase = last_phase
+        return self._update(phases, y)
+
+    def _update(self, phases, y) -> Prediction:
+        steps = np.zeros_like(phases) if self._last_phases is None else phases - self._last_phases
+        output = self._run_update(phases, steps, y)
+        self.last_phase = float(output.phase[0])
+        self._last_phases = phases
         self.n_observations += 1
         return self._prediction(output.horizon_mean, output.horizon_variance, output.weight_mean,
                                 output.weight_covariance, output.contributions, output.scale, output.shift, None)
 
-    def _run_update(self, phase, step, y) -> LibraryOutput:
+    def _run_update(self, phases, steps, y) -> LibraryOutput:
         """The kernel's update, which changes the state only if it succeeds."""
         output = self._arrays.new_output(len(self.horizon_phase))
         if not self._kernel.update_from_fields(self._model_fields, self._settings_fields, self._state_fields,
-                                               tuple(output), phase, step, y):
-            raise FloatingPointError(f"the update at phase {phase:.6g} gave non-finite values and was not applied")
+                                               tuple(output), phases, steps, y):
+            raise FloatingPointError(f"the update at phase {phases.max():.6g} gave non-finite values and was not "
+                                     "applied")
         return output
 
 

@@ -1,4 +1,4 @@
-"""The basis row Psi(t_k) at the phase of the new sample (Sec. II-A)."""
+"""The basis rows Psi(t_k) at each primitive's phase of the new sample (Sec. II-A)."""
 
 from __future__ import annotations
 
@@ -8,18 +8,25 @@ from ..basis import normalized_gaussians
 from .twins import compiled_twin
 
 
-def basis_row(model, settings, phase, psi):
-    """Write Psi(t_k), the normalized Gaussians of :class:`~..basis.RBFBasis` at ``phase``, into ``psi`` (M,)."""
+def basis_row(model, settings, phases, psi):
+    """Write Psi(z_n), the normalized Gaussians of :class:`~..basis.RBFBasis` at ``phases`` (N,), into ``psi``."""
     # Psi_m(t_k) = exp(-(t_k - c_m)^2 / 2h) / sum_j exp(-(t_k - c_j)^2 / 2h)
-    psi[:] = normalized_gaussians(phase, model.centers, settings.basis_variance)[0]
+    psi[:] = normalized_gaussians(phases, model.centers, settings.basis_variance)
 
 
 @compiled_twin
-def basis_row_compiled(model, settings, phase, psi):
-    """Write Psi(t_k), the normalized Gaussians of :class:`~..basis.RBFBasis` at ``phase``, into ``psi`` (M,)."""
-    for m in range(psi.size):
-        distance = phase - model.centers[m]
-        psi[m] = distance * distance * -0.5 / settings.basis_variance
+def basis_row_compiled(model, settings, phases, psi):
+    """Write Psi(z_n), the normalized Gaussians of :class:`~..basis.RBFBasis` at ``phases`` (N,), into ``psi``."""
+    for n in range(phases.size):
+        normalized_row(model.centers, settings.basis_variance, phases[n], psi[n])
+
+
+@compiled_twin
+def normalized_row(centers, variance, phase, row):
+    """Write Psi(phase) (M,) into ``row``."""
+    for m in range(row.size):
+        distance = phase - centers[m]
+        row[m] = distance * distance * -0.5 / variance
     # Psi_m(t_k) = exp(-(t_k - c_m)^2 / 2h) / sum_j exp(-(t_k - c_j)^2 / 2h)
-    psi[:] = np.exp(psi - psi.max())
-    psi /= psi.sum()
+    row[:] = np.exp(row - row.max())
+    row /= row.sum()

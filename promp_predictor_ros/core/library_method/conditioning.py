@@ -1,4 +1,17 @@
-"""Eqs. 13-15: the blend of the fitted primitives, conditioned on the recent target values and on y.
+"""Eqs. 13-15: the blend of the fitted primitives in time, conditioned on the recent target values and on y.
+
+The primitives are blended in time, each at its own phase z_n of the sample:
+:func:`align_in_time` places them on one time axis, the blend's phase
+z = sum_n d_n z_n (its time map is the contributions' mixture of the
+primitives' durations). Primitive n at the blend's phase c is at its own phase
+rho_n c, rho_n = z_n / z: its mean is moved onto the blend's axis by
+interpolation at the centers, mu'_n = Psi_c^-1 Psi(rho_n c) mu_n, and the
+target values at the blend's centers are sum_n d_n Psi(rho_n c) w-hat_n (each
+primitive's estimate of the observed trajectory at those times). The
+covariances stay as they are on their own axes (their time alignment would
+cost M^3 per primitive and DoF each sample). When every z_n is the same (the
+known-phase mode) nothing moves: z is that phase, mu'_n = mu_n, and the target
+values are those of the (then identical) w-hat_n.
 
 Eqs. 13-14 blend, per DoF, mu_f = sum_n d_n (u_n mu_n + v_n) and
 Sigma_f = sum_n (d_n u_n)^2 Sigma_n. Eq. 15 conditions the blend (Eq. 2 with
@@ -27,6 +40,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import lapack
 
+from ..basis import normalized_gaussians
+from .basis_row import normalized_row
 from .contributions import reached_centers
 from .twins import compiled_twin
 
@@ -118,25 +133,91 @@ def _inverse_cholesky_factors(matrices):
     return inverses
 
 
-def blend_and_condition(model, settings, phase, psi, y, target_values, contributions, scale, shift,
-                        weight_mean, weight_covariance):
+def align_in_time(model, settings, state, phases, psi, target_values, contributions, phase, blend_psi,
+                  blend_values, aligned_means):
+    """Write the blend's phase z (1,) into ``phase``, Psi(z) (M,) into ``blend_psi``, the target values at the
+    blend's centers (D, M) into ``blend_values`` and mu'_n (N, D, M) into ``aligned_means``."""
+    if (phases == phases[0]).all():
+        phase[0] = phases[0]
+        blend_psi[:] = psi[0]
+        blend_values[:] = target_values[0]
+        aligned_means[:] = model.means
+        return
+    phase[0] = contributions @ phases
+    blend_psi[:] = normalized_gaussians(phase[0], model.centers, settings.basis_variance)[0]
+    # rho_n = z_n / z (1 where z <= 0: no time scaling is defined)
+    ratio = phases / phase[0] if phase[0] > 0 else np.ones_like(phases)
+    # Psi(rho_n c_m): row m of primitive n, (N, M, M)
+    rows = normalized_gaussians((ratio[:, None] * model.centers).reshape(-1), model.centers,
+                                settings.basis_variance).reshape(len(phases), len(model.centers), -1)
+    aligned_means[:] = np.einsum("jk,nkm,ndm->ndj", model.center_inverse, rows, model.means)
+    aligned_means[ratio == 1.0] = model.means[ratio == 1.0]
+    rows[ratio == 1.0] = model.center_basis
+    blend_values[:] = np.einsum("n,nkm,ndm->dk", contributions, rows, state.target_weights)
+
+
+@compiled_twin
+def align_in_time_compiled(model, settings, state, phases, psi, target_values, contributions, phase, blend_psi,
+                           blend_values, aligned_means):
+    """Write the blend's phase z (1,) into ``phase``, Psi(z) (M,) into ``blend_psi``, the target values at the
+    blend's centers (D, M) into ``blend_values`` and mu'_n (N, D, M) into ``aligned_means``."""
+    n_prims, n_dofs, n_basis = model.means.shape
+    uniform = True
+    for n in range(1, n_prims):
+        uniform = uniform and phases[n] == phases[0]
+    if uniform:
+        phase[0] = phases[0]
+        blend_psi[:] = psi[0]
+        blend_values[:, :] = target_values[0]
+        aligned_means[:, :, :] = model.means
+        return
+    blend = 0.0
+    for n in range(n_prims):
+        blend += contributions[n] * phases[n]
+    phase[0] = blend
+    normalized_row(model.centers, settings.basis_variance, blend, blend_psi)
+    blend_values[:, :] = 0.0
+    rows = np.empty((n_basis, n_basis))
+    values = np.empty(n_basis)
+    for n in range(n_prims):
+        # rho_n = z_n / z (1 where z <= 0: no time scaling is defined)
+        ratio = phases[n] / blend if blend > 0 else 1.0
+        if ratio == 1.0:
+            rows[:, :] = model.center_basis
+            aligned_means[n, :, :] = model.means[n]
+        else:
+            for m in range(n_basis):                               # Psi(rho_n c_m)
+                normalized_row(model.centers, settings.basis_variance, ratio * model.centers[m], rows[m])
+            for d in range(n_dofs):
+                # mu'_n = Psi_c^-1 Psi(rho_n c) mu_n
+                values[:] = rows @ model.means[n, d]
+                aligned_means[n, d] = model.center_inverse @ values
+        for d in range(n_dofs):
+            # sum_n d_n Psi(rho_n c) w-hat_n
+            values[:] = rows @ state.target_weights[n, d]
+            for m in range(n_basis):
+                blend_values[d, m] += contributions[n] * values[m]
+
+
+def blend_and_condition(model, settings, phase, blend_psi, y, blend_values, contributions, scale, shift,
+                        aligned_means, weight_mean, weight_covariance):
     """Write the conditioned blend's weight mean (D, M) and covariance blocks (D, M, M)."""
-    blend_mean, blend_cov = blend(contributions, scale, shift, model.means, model.blocks)
+    blend_mean, blend_cov = blend(contributions, scale, shift, aligned_means, model.blocks)
     past = model.centers <= phase
     # The via-points: Psi(c_m) for c_m <= t_k, then Psi(t_k).
-    rows = np.vstack([model.center_basis[past], psi[None, :]])               # (K, M)
+    rows = np.vstack([model.center_basis[past], blend_psi[None, :]])         # (K, M)
     # Eq. 15: variance r1 e^{r2 (t_k - c_m)} at the centers, Sigma_y at y
     noise = np.empty((len(y), len(rows)))
     growth = np.minimum(settings.noise_growth * (phase - model.centers[past]), settings.max_noise_exponent)
     noise[:, :-1] = model.noise_base_variance[:, None] * np.exp(growth)[None, :]
     noise[:, -1] = model.observation_variance
-    values = np.concatenate([target_values[:, past], y[:, None]], axis=1)
+    values = np.concatenate([blend_values[:, past], y[:, None]], axis=1)
     weight_mean[:], weight_covariance[:] = condition(blend_mean, blend_cov, rows, values, noise)
 
 
 @compiled_twin
-def blend_and_condition_compiled(model, settings, phase, psi, y, target_values, contributions, scale, shift,
-                                 weight_mean, weight_covariance):
+def blend_and_condition_compiled(model, settings, phase, blend_psi, y, blend_values, contributions, scale, shift,
+                                 aligned_means, weight_mean, weight_covariance):
     """Write the conditioned blend's weight mean (D, M) and covariance blocks (D, M, M)."""
     n_prims, n_dofs, n_basis = model.means.shape
     n_past = reached_centers(model.centers, phase)
@@ -162,7 +243,7 @@ def blend_and_condition_compiled(model, settings, phase, psi, y, target_values, 
             coefficient = mean_scale * mean_scale
             for m in range(n_basis):
                 # Eq. 13: mu_f = sum_n d_n (u_n mu_n + v_n)
-                blend_mean[m] += mean_scale * model.means[n, d, m] + mean_shift
+                blend_mean[m] += mean_scale * aligned_means[n, d, m] + mean_shift
                 # Eq. 14: Sigma_f = sum_n (d_n u_n)^2 Sigma_n
                 for k in range(n_basis):
                     blend_cov[m, k] += coefficient * model.blocks[n, d, m, k]
@@ -176,12 +257,12 @@ def blend_and_condition_compiled(model, settings, phase, psi, y, target_values, 
         for k in range(n_basis):
             total = 0.0
             for m in range(n_basis):
-                total += psi[m] * blend_cov[m, k]
+                total += blend_psi[m] * blend_cov[m, k]
             cross[n_past, k] = total
         for i in range(n_rows):
             total = 0.0
             for k in range(n_basis):
-                total += cross[i, k] * psi[k]
+                total += cross[i, k] * blend_psi[k]
             innovation[i, n_past] = innovation[n_past, i] = total
         # S = Psi Sigma_f Psi^T + Sigma_y: r1 e^{r2 (t_k - c_m)} at the centers, Sigma_y at y, each at least
         # MIN_NOISE_RATIO times the prior variance Psi Sigma_f Psi^T at its point
@@ -194,10 +275,10 @@ def blend_and_condition_compiled(model, settings, phase, psi, y, target_values, 
             total = 0.0
             for m in range(n_basis):
                 total += model.center_basis[i, m] * blend_mean[m]
-            residual[i] = target_values[d, i] - total
+            residual[i] = blend_values[d, i] - total
         total = 0.0
         for m in range(n_basis):
-            total += psi[m] * blend_mean[m]
+            total += blend_psi[m] * blend_mean[m]
         residual[n_past] = y[d] - total
         # S = L L^T; A = L^-1 Psi Sigma_f and a = L^-1 (y - Psi mu_f) by forward substitution
         cholesky_factor(innovation, factor)

@@ -13,6 +13,11 @@ coefficients b_m = a_m e^{-r |t_k - c_m|}, so they are taken relative to the
 nearest center c_j summed over: e^{-r (|t_k - c_m| - |t_k - c_j|)} = e^{-r |c_m - c_j|}
 (all the centers summed over lie on one side of t_k). Far past the last center
 (r |t_k - c_m| > 745) b_m itself underflows to 0 at every center.
+
+Each primitive is weighed at its own time scaling: its target values are those
+of its own w-hat_n (on its own time axis), and its centers reached and approach
+coefficients are those of its own phase z_n. The posterior at center m compares
+the primitives at the same fraction c_m of each one's own movement.
 """
 
 from __future__ import annotations
@@ -22,8 +27,8 @@ import numpy as np
 from .twins import compiled_twin
 
 
-def primitive_contributions(model, settings, state, phase, scale, shift, target_values, contributions):
-    """Write Psi(c_m) w-hat (D, M) into ``target_values`` and d_n (N,) into ``contributions``."""
+def primitive_contributions(model, settings, state, phases, scale, shift, target_values, contributions):
+    """Write Psi(c_m) w-hat_n (N, D, M) into ``target_values`` and d_n (N,) into ``contributions``."""
     target_values[:] = state.target_weights @ model.center_basis.T
     # Eq. 9 at the centers: u_n Psi(c_m) mu_n + v_n; Eq. 11: u_n^2 Psi(c_m) Sigma_n Psi(c_m)^T + sigma_w-hat^2
     fitted_mean = scale[..., None] * model.center_means + shift[..., None]
@@ -44,21 +49,23 @@ def primitive_contributions(model, settings, state, phase, scale, shift, target_
     posterior /= posterior.sum(axis=0, keepdims=True)              # (N, M)
     # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n (every center before the first;
     # the centers are sorted)
-    past = model.centers <= phase
-    n_past = np.count_nonzero(past)
+    past = model.centers[None, :] <= phases[:, None]                 # (N, M)
+    n_past = np.count_nonzero(past, axis=1)
     # b_m e^{r |t_k - c_j|} sum_i sum_k Psi_i(t_k) = sum_k Psi_m(t_k) e^{-r |c_m - c_j|}, c_j the nearest center
     # summed over
-    evidence = state.confidence_sum * model.center_approach[max(n_past - 1, 0)]
-    contributions[:] = posterior @ (evidence * past if n_past > 0 else evidence)
+    evidence = state.confidence_sum * model.center_approach[np.maximum(n_past - 1, 0)]
+    evidence = np.where((n_past > 0)[:, None], evidence * past, evidence)
+    contributions[:] = (posterior * evidence).sum(axis=1)
     contributions /= contributions.sum()
 
 
 @compiled_twin
-def primitive_contributions_compiled(model, settings, state, phase, scale, shift, target_values, contributions):
-    """Write Psi(c_m) w-hat (D, M) into ``target_values`` and d_n (N,) into ``contributions``."""
+def primitive_contributions_compiled(model, settings, state, phases, scale, shift, target_values, contributions):
+    """Write Psi(c_m) w-hat_n (N, D, M) into ``target_values`` and d_n (N,) into ``contributions``."""
     n_prims, n_dofs = scale.shape
     n_basis = model.centers.size
-    target_values[:, :] = state.target_weights @ model.center_basis.T
+    for n in range(n_prims):
+        target_values[n, :, :] = state.target_weights[n] @ model.center_basis.T
     log_posterior = np.zeros((n_prims, n_basis))
     for n in range(n_prims):
         log_prior = 0.0
@@ -70,7 +77,7 @@ def primitive_contributions_compiled(model, settings, state, phase, scale, shift
             for m in range(n_basis):
                 # Eq. 11: u_n^2 Psi(c_m) Sigma_n Psi(c_m)^T + sigma_w-hat^2; Eq. 9: u_n Psi(c_m) mu_n + v_n
                 variance = scale[n, d] ** 2 * model.center_variances[n, d, m] + model.target_variance[d]
-                misfit = target_values[d, m] - (scale[n, d] * model.center_means[n, d, m] + shift[n, d])
+                misfit = target_values[n, d, m] - (scale[n, d] * model.center_means[n, d, m] + shift[n, d])
                 log_posterior[n, m] += misfit * misfit / variance + np.log(variance)
         log_posterior[n] = -0.5 * log_posterior[n] - 0.5 * log_prior
     # Eq. 10: p(X'_n | w-hat_m) = p(w-hat_m | X'_n) p(X'_n) / sum_j p(w-hat_m | X'_j) p(X'_j)
@@ -80,15 +87,16 @@ def primitive_contributions_compiled(model, settings, state, phase, scale, shift
         log_posterior[:, m] = column / column.sum()                 # now the posterior, (N, M)
     # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n (every center before the first;
     # the centers are sorted)
-    n_past = reached_centers(model.centers, phase)
-    n_summed = n_past if n_past > 0 else n_basis
-    nearest = max(n_past - 1, 0)
-    # b_m e^{r |t_k - c_j|} sum_i sum_k Psi_i(t_k) = sum_k Psi_m(t_k) e^{-r |c_m - c_j|}, c_j the nearest center
-    # summed over
-    evidence = np.zeros(n_basis)
-    for m in range(n_summed):
-        evidence[m] = state.confidence_sum[m] * model.center_approach[nearest, m]
-    contributions[:] = log_posterior @ evidence
+    for n in range(n_prims):
+        n_past = reached_centers(model.centers, phases[n])
+        n_summed = n_past if n_past > 0 else n_basis
+        nearest = max(n_past - 1, 0)
+        # b_m e^{r |t_k - c_j|} sum_i sum_k Psi_i(t_k) = sum_k Psi_m(t_k) e^{-r |c_m - c_j|}, c_j the nearest
+        # center summed over
+        total = 0.0
+        for m in range(n_summed):
+            total += log_posterior[n, m] * state.confidence_sum[n, m] * model.center_approach[nearest, m]
+        contributions[n] = total
     contributions /= contributions.sum()
 
 

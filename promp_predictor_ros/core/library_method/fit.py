@@ -30,27 +30,30 @@ SINGULAR_FIT = 1e-12
 FIT_PRIOR_FLOOR = 1e-9
 
 
-def fit_scale_shift(model, settings, state, psi, approach, step, y, scale, shift):
-    """Add this sample's rows to ``state.fit_information``/``fit_vector``; write u_n, v_n (N, D)."""
-    expected_now = model.means @ psi                                # E[X_n(t_k)], (N, D)
+def fit_scale_shift(model, settings, state, psi, approach, steps, y, scale, shift):
+    """Add this sample's rows to ``state.fit_information``/``fit_vector``; write u_n, v_n (N, D).
+
+    Primitive n's rows are at its own phase: ``psi``, ``approach`` (N, M), its w-hat_n and ``steps`` (N,).
+    """
+    expected_now = np.einsum("ndm,nm->nd", model.means, psi)       # E[X_n(t_k)], (N, D)
     squared_approach = approach ** 2
     h1, h2 = settings.continuity_weight ** 2, (settings.scale_penalty * model.data_scale) ** 2
     # sum_m b_m^2 mu_m^2, sum_m b_m^2 mu_m and sum_m b_m^2 mu_m w-hat_m, each (N, D)
-    squares, sums = model.mean_moments @ squared_approach
-    products = (model.means_by_dof @ (squared_approach * state.target_weights)[..., None])[..., 0].T
+    squares, sums = np.einsum("xndm,nm->xnd", model.mean_moments, squared_approach)
+    products = np.einsum("ndm,nm,ndm->nd", model.means, squared_approach, state.target_weights)
     continuity = h1 * expected_now
     # The normal equations of the rows: R_k = sum of [u-u, u-v; v-u, v-v] products, q_k likewise.
     gram = np.empty_like(state.fit_information)
     gram[..., 0, 0] = squares + continuity * expected_now + h2
     gram[..., 0, 1] = gram[..., 1, 0] = sums + continuity
-    gram[..., 1, 1] = squared_approach.sum() + h1
+    gram[..., 1, 1] = squared_approach.sum(axis=1)[:, None] + h1
     rhs = np.empty_like(state.fit_vector)
     rhs[..., 0] = products + continuity * y + h2 * settings.scale_penalty_target
-    rhs[..., 1] = state.target_weights @ squared_approach + h1 * y
+    rhs[..., 1] = np.einsum("ndm,nm->nd", state.target_weights, squared_approach) + h1 * y
     # R <- mu R + (dz / phase_unit) R_k and q likewise, mu = fit_forgetting_factor^(dz / phase_unit)
-    fit_forgetting = settings.fit_forgetting_factor ** (step / settings.phase_unit)
-    weight = step / settings.phase_unit
-    state.fit_information[:] = fit_forgetting * state.fit_information + weight * gram
+    fit_forgetting = (settings.fit_forgetting_factor ** (steps / settings.phase_unit))[:, None, None]
+    weight = (steps / settings.phase_unit)[:, None, None]
+    state.fit_information[:] = fit_forgetting[..., None] * state.fit_information + weight[..., None] * gram
     state.fit_vector[:] = fit_forgetting * state.fit_vector + weight * rhs
     # (u, v) = R^-1 q, by Cramer's rule
     information, vector = state.fit_information, state.fit_vector
@@ -70,22 +73,25 @@ def fit_scale_shift(model, settings, state, psi, approach, step, y, scale, shift
 
 
 @compiled_twin
-def fit_scale_shift_compiled(model, settings, state, psi, approach, step, y, scale, shift):
-    """Add this sample's rows to ``state.fit_information``/``fit_vector``; write u_n, v_n (N, D)."""
+def fit_scale_shift_compiled(model, settings, state, psi, approach, steps, y, scale, shift):
+    """Add this sample's rows to ``state.fit_information``/``fit_vector``; write u_n, v_n (N, D).
+
+    Primitive n's rows are at its own phase: ``psi``, ``approach`` (N, M), its w-hat_n and ``steps`` (N,).
+    """
     n_prims, n_dofs = scale.shape
-    squared_approach = approach * approach
     h1 = settings.continuity_weight ** 2
-    # mu = fit_forgetting_factor^(dz / phase_unit); the rows weigh dz / phase_unit
-    fit_forgetting = settings.fit_forgetting_factor ** (step / settings.phase_unit)
-    weight = step / settings.phase_unit
-    approach_total = squared_approach.sum()
-    for d in range(n_dofs):
-        h2 = (settings.scale_penalty * model.data_scale[d]) ** 2
-        weighted_targets = squared_approach * state.target_weights[d]
-        target_sum = weighted_targets.sum()
-        for n in range(n_prims):
+    for n in range(n_prims):
+        squared_approach = approach[n] * approach[n]
+        # mu = fit_forgetting_factor^(dz / phase_unit); the rows weigh dz / phase_unit
+        fit_forgetting = settings.fit_forgetting_factor ** (steps[n] / settings.phase_unit)
+        weight = steps[n] / settings.phase_unit
+        approach_total = squared_approach.sum()
+        for d in range(n_dofs):
+            h2 = (settings.scale_penalty * model.data_scale[d]) ** 2
+            weighted_targets = squared_approach * state.target_weights[n, d]
+            target_sum = weighted_targets.sum()
             mean = model.means[n, d]
-            expected_now = mean @ psi                               # E[X_n(t_k)]
+            expected_now = mean @ psi[n]                            # E[X_n(t_k)]
             # sum_m b_m^2 mu_m^2, sum_m b_m^2 mu_m and sum_m b_m^2 mu_m w-hat_m
             squares = (mean * mean) @ squared_approach
             sums = mean @ squared_approach

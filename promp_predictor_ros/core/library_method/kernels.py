@@ -31,7 +31,8 @@ KERNEL_VARIABLE = "PROMP_PREDICTOR_KERNEL"
 LibraryKernel = namedtuple("LibraryKernel", STEP_NAMES + ("library_update", "update_from_fields"))
 
 #: The module of each step, in the order of STEP_NAMES.
-STEP_MODULES = dict(zip(STEP_NAMES, (basis_row, rls, approach, fit, contributions, conditioning, horizon)))
+STEP_MODULES = dict(zip(STEP_NAMES, (basis_row, rls, approach, fit, contributions, conditioning, conditioning,
+                                       horizon)))
 
 
 def _numpy_kernel() -> LibraryKernel:

@@ -47,6 +47,7 @@ LibraryModel = namedtuple("LibraryModel", (
     "noise_base_variance",   # r1 of Eq. 15, (D,)
     "target_variance",       # sigma_w-hat^2 of Eq. 11, (D,)
     "observation_variance",  # Sigma_y of Eq. 15 and of the horizon, (D,)
+    "center_inverse",        # Psi_c^-1: weights from values at the centers, (M, M)
 ))
 
 #: The library method's parameters: the first fields of :class:`LibrarySettings`.
@@ -55,9 +56,9 @@ LibrarySettings = namedtuple("LibrarySettings", PARAMETER_SETTINGS + (
     "basis_variance", "phase_unit", "rls_max_trace", "max_noise_exponent"))
 
 LibraryState = namedtuple("LibraryState", (
-    "rls_covariance",   # P of Eq. 5, (M, M)
-    "target_weights",   # w-hat of Eq. 5, (D, M)
-    "confidence_sum",   # numerator of Eq. 6, (M,)
+    "rls_covariance",   # P of Eq. 5 per primitive (on its own time axis), (N, M, M)
+    "target_weights",   # w-hat of Eq. 5 per primitive, (N, D, M)
+    "confidence_sum",   # numerator of Eq. 6 per primitive, (N, M)
     "fit_information",  # R of the (u, v) fit in information form R theta = q, (N, D, 2, 2)
     "fit_vector",       # q, (N, D, 2)
 ))
@@ -70,6 +71,7 @@ LibraryOutput = namedtuple("LibraryOutput", (
     "weight_covariance",  # per-DoF blocks, (D, M, M)
     "horizon_mean",       # (T, D)
     "horizon_variance",   # (T, D)
+    "phase",              # the blend's phase of the sample, (1,)
 ))
 
 
@@ -95,6 +97,7 @@ class LibraryArrays:
             center_variances=np.einsum("km,ndml,kl->ndk", center_basis, blocks, center_basis),
             center_cross=cross,
             center_gram=np.ascontiguousarray(cross @ center_basis.T),
+            center_inverse=np.linalg.inv(center_basis),
         )
 
     def model(self, params, horizon_basis, observation_variance) -> LibraryModel:
@@ -128,8 +131,9 @@ class LibraryArrays:
         fit_information[..., 1, 1] = 1.0
         fit_vector = np.zeros((n_prims, n_dofs, 2))
         fit_vector[..., 0] = self.data_scale ** 2
-        return LibraryState(rls_covariance=np.eye(n_basis), target_weights=np.zeros((n_dofs, n_basis)),
-                            confidence_sum=np.zeros(n_basis), fit_information=fit_information,
+        return LibraryState(rls_covariance=np.tile(np.eye(n_basis), (n_prims, 1, 1)),
+                            target_weights=np.zeros((n_prims, n_dofs, n_basis)),
+                            confidence_sum=np.zeros((n_prims, n_basis)), fit_information=fit_information,
                             fit_vector=fit_vector)
 
     def new_output(self, horizon: int) -> LibraryOutput:
@@ -138,7 +142,8 @@ class LibraryArrays:
         return LibraryOutput(scale=np.empty((n_prims, n_dofs)), shift=np.empty((n_prims, n_dofs)),
                              contributions=np.empty(n_prims), weight_mean=np.empty((n_dofs, n_basis)),
                              weight_covariance=np.empty((n_dofs, n_basis, n_basis)),
-                             horizon_mean=np.empty((horizon, n_dofs)), horizon_variance=np.empty((horizon, n_dofs)))
+                             horizon_mean=np.empty((horizon, n_dofs)), horizon_variance=np.empty((horizon, n_dofs)),
+                             phase=np.empty(1))
 
 
 

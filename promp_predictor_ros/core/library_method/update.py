@@ -13,7 +13,7 @@ import numpy as np
 
 from .approach import approach_coefficients
 from .basis_row import basis_row
-from .conditioning import blend_and_condition
+from .conditioning import align_in_time, blend_and_condition
 from .contributions import primitive_contributions
 from .fit import fit_scale_shift
 from .horizon import horizon
@@ -22,27 +22,34 @@ from .rls import rls_update
 
 #: The steps of an update, in order: every kernel provides each under this name.
 STEP_NAMES = ("basis_row", "rls_update", "approach_coefficients", "fit_scale_shift", "primitive_contributions",
-              "blend_and_condition", "horizon")
+              "align_in_time", "blend_and_condition", "horizon")
 
 
-def library_update(model, settings, state, output, phase, step, y):
-    """Update ``state`` with the sample ``y`` (D,) at ``phase``, ``step`` after the last; write ``output``."""
-    n_dofs, n_basis = state.target_weights.shape
-    psi = np.empty(n_basis)
-    approach = np.empty(n_basis)
-    target_values = np.empty((n_dofs, n_basis))
-    basis_row(model, settings, phase, psi)
-    rls_update(model, settings, state, psi, step, y)                                       # Eq. 5
-    approach_coefficients(model, settings, state, psi, phase, approach)                    # Eqs. 6-7
-    fit_scale_shift(model, settings, state, psi, approach, step, y, output.scale, output.shift)      # Eq. 8
-    primitive_contributions(model, settings, state, phase, output.scale, output.shift, target_values,  # Eqs. 9-12
+def library_update(model, settings, state, output, phases, steps, y):
+    """Update ``state`` with the sample ``y`` (D,) at each primitive's phase ``phases`` (N,), ``steps`` (N,)
+    after its last; write ``output``."""
+    n_prims, n_dofs, n_basis = state.target_weights.shape
+    psi = np.empty((n_prims, n_basis))
+    approach = np.empty((n_prims, n_basis))
+    target_values = np.empty((n_prims, n_dofs, n_basis))
+    blend_psi = np.empty(n_basis)
+    blend_values = np.empty((n_dofs, n_basis))
+    aligned_means = np.empty((n_prims, n_dofs, n_basis))
+    basis_row(model, settings, phases, psi)
+    rls_update(model, settings, state, psi, steps, y)                                      # Eq. 5
+    approach_coefficients(model, settings, state, psi, phases, approach)                   # Eqs. 6-7
+    fit_scale_shift(model, settings, state, psi, approach, steps, y, output.scale, output.shift)     # Eq. 8
+    primitive_contributions(model, settings, state, phases, output.scale, output.shift, target_values,  # Eqs. 9-12
                             output.contributions)
-    blend_and_condition(model, settings, phase, psi, y, target_values, output.contributions,      # Eqs. 13-15
-                        output.scale, output.shift, output.weight_mean, output.weight_covariance)
+    align_in_time(model, settings, state, phases, psi, target_values, output.contributions, output.phase,
+                  blend_psi, blend_values, aligned_means)
+    blend_and_condition(model, settings, output.phase[0], blend_psi, y, blend_values,             # Eqs. 13-15
+                        output.contributions, output.scale, output.shift, aligned_means, output.weight_mean,
+                        output.weight_covariance)
     horizon(model, output.weight_mean, output.weight_covariance, output.horizon_mean, output.horizon_variance)
 
 
-def update_from_fields(model, settings, state, output, phase, step, y):
+def update_from_fields(model, settings, state, output, phases, steps, y):
     """:func:`library_update` on the records given as plain tuples; ``state`` changes only if it succeeds.
 
     The update runs on a copy of the state, written back only when every output
@@ -54,7 +61,7 @@ def update_from_fields(model, settings, state, output, phase, step, y):
     state, output = LibraryState(*state), LibraryOutput(*output)
     working = LibraryState(state.rls_covariance.copy(), state.target_weights.copy(), state.confidence_sum.copy(),
                            state.fit_information.copy(), state.fit_vector.copy())
-    library_update(LibraryModel(*model), LibrarySettings(*settings), working, output, phase, step, y)
+    library_update(LibraryModel(*model), LibrarySettings(*settings), working, output, phases, steps, y)
     # Every other output and every state array feeds the horizon, and NaN and Inf propagate through its sums
     # (as they do through these two: the predictions are far below the 1e308 at which a finite sum overflows).
     if not np.isfinite(output.horizon_mean.sum() + output.horizon_variance.sum()):
