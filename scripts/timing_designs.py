@@ -5,6 +5,8 @@ Used by ``scripts/live_timing_benchmark.py --design``; the kept design lives in
 ``reset()``, ``propose(t, y) -> step``, ``commit(step)``, ``estimate(step) ->
 (duration, std, speed)``.
 
+* ``one_phase``: the SpeedBank, every primitive fed the phase of the estimate's
+  mean duration (the layer before the kernel took a phase per primitive).
 * ``shared_scale``: the SpeedBank with one scale a for all DoFs of a candidate
   (a shift b per DoF), instead of one per DoF.
 * ``integrated``: the SpeedBank, but the phase fed to the library method is
@@ -83,7 +85,13 @@ class IntegratedPhasePredictor(TimedPredictor):
         prediction = self.predictor.update(phase, y)
         self.estimator.commit(step)
         self._phase = phase
-        return prediction, duration, std, speed
+        return prediction, duration, std, speed, 1.0 / duration
+
+
+class OnePhasePredictor(TimedPredictor):
+    """The TimedPredictor feeding every primitive the phase of the estimate's mean duration."""
+
+    per_primitive = False
 
 
 class PhaseFilter:
@@ -183,5 +191,6 @@ class PhaseFilter:
 
 
 #: design name: (estimator class or None for the kept SpeedBank, predictor class or None for TimedPredictor)
-DESIGNS = {"bank": (None, None), "shared_scale": (SharedScaleBank, None),
-           "integrated": (None, IntegratedPhasePredictor), "raw": (RawValueBank, None), "filter": (PhaseFilter, None)}
+DESIGNS = {"bank": (None, None), "one_phase": (None, OnePhasePredictor),
+           "shared_scale": (SharedScaleBank, OnePhasePredictor), "integrated": (None, IntegratedPhasePredictor),
+           "raw": (RawValueBank, OnePhasePredictor), "filter": (PhaseFilter, OnePhasePredictor)}

@@ -47,6 +47,7 @@ def random_arguments(rng, n_dofs, n_primitives, n_basis, horizon, params):
         phases=phases,
         steps=rng.uniform(0.0, 0.05, n_primitives),
         phase=rng.uniform(0.0, 1.2),
+        blend_phase=np.full(1, np.nan),
         y=rng.normal(size=n_dofs),
         psi=basis(phases),
         blend_psi=basis(phases[:1])[0],
@@ -177,6 +178,7 @@ def test_eq15_with_a_blend_far_wider_than_the_noise_both_twins_bound_the_jitter(
     arguments = random_arguments(rng, n_dofs, n_primitives, n_basis, 5, params)
     arguments["scale"] = arguments["scale"] * scale
     model = arguments["model"]
+    arguments["aligned_means"] = model.means.copy()              # the library's own (smooth) means
     blend_mean, blend_covariance = blend(arguments["contributions"], arguments["scale"], arguments["shift"],
                                          arguments["aligned_means"], model.blocks)
     prior_variance = np.einsum("m,dmk,k->d", arguments["blend_psi"], blend_covariance, arguments["blend_psi"])
@@ -193,3 +195,34 @@ def test_step_arguments_are_the_ones_the_steps_take():
     arguments = random_arguments(np.random.default_rng(0), 2, 2, 5, 7, validate_parameters(Method.LIBRARY, {}))
     for name in STEP_NAMES:
         assert set(inspect.signature(getattr(KERNELS[Kernel.NUMPY], name)).parameters) <= set(arguments), name
+
+
+@settings(max_examples=30, deadline=None)
+@given(n_dofs=st.integers(1, 4), n_primitives=st.integers(1, 4), n_basis=st.integers(3, 16),
+       seed=st.integers(0, 2**16), uniform=st.booleans())
+def test_the_primitives_are_blended_in_time(n_dofs, n_primitives, n_basis, seed, uniform):
+    """align_in_time: at one phase nothing moves (exactly); at their own phases z_n each primitive's mean on the
+    blend's axis z = sum_n d_n z_n takes, at the blend's centers c, its own values at rho_n c (rho_n = z_n / z),
+    and the target values there are the contributions' mixture of each w-hat_n at those times."""
+    rng = np.random.default_rng(seed)
+    arguments = random_arguments(rng, n_dofs, n_primitives, n_basis, 5, validate_parameters(Method.LIBRARY, {}))
+    uniform = uniform or n_primitives == 1                     # one primitive: one phase
+    phases = np.full(n_primitives, 0.4) if uniform else rng.uniform(0.2, 1.1, n_primitives)
+    basis_rows = make_library(n_dofs, n_primitives, n_basis, seed=0).basis
+    arguments.update(phases=phases, psi=basis_rows(phases))
+    written = assert_twins_agree("align_in_time", arguments)
+    model, state, contributions = arguments["model"], arguments["state"], arguments["contributions"]
+    if uniform:
+        assert written["blend_phase"][0] == 0.4
+        np.testing.assert_array_equal(written["aligned_means"], model.means)
+        np.testing.assert_array_equal(written["blend_values"], arguments["target_values"][0])
+        np.testing.assert_array_equal(written["blend_psi"], arguments["psi"][0])
+        return
+    blend_phase = contributions @ phases
+    assert written["blend_phase"][0] == pytest.approx(blend_phase)
+    np.testing.assert_allclose(written["blend_psi"], basis_rows(blend_phase)[0], rtol=1e-12)
+    own = np.stack([basis_rows(phase / blend_phase * model.centers) for phase in phases])    # Psi(rho_n c), (N, M, M)
+    np.testing.assert_allclose(np.einsum("km,ndm->ndk", model.center_basis, written["aligned_means"]),
+                               np.einsum("nkm,ndm->ndk", own, model.means), atol=1e-9)
+    np.testing.assert_allclose(written["blend_values"],
+                               np.einsum("n,nkm,ndm->dk", contributions, own, state.target_weights), atol=1e-9)

@@ -158,7 +158,7 @@ def test_the_two_kernels_take_the_same_bank_steps(library):
         outputs = {}
         for kernel, step in BANK_STEPS.items():
             next_state = new_state(bank.model)
-            log_posterior, summary = np.empty_like(bank.log_posterior), np.empty(3 + len(library))
+            log_posterior, summary = np.empty_like(bank.log_posterior), np.empty(3 + 2 * len(library))
             step(bank.model, state, next_state, t, y, weight, log_posterior, summary)
             outputs[kernel] = (next_state, log_posterior, summary)
         (a_state, a_post, a_sum), (b_state, b_post, b_sum) = outputs.values()

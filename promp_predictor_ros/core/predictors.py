@@ -161,6 +161,14 @@ class _OnlinePredictor:
             raise ValueError(f"phase must be finite, got {phase}")
         if abs(phase) > PHASE_LIMIT:
             raise ValueError(f"phase must be within +-{PHASE_LIMIT:g}, got {phase:g}")
+        y = self._check_values(y)
+        if self.last_phase is not None and phase < self.last_phase:
+            raise ValueError(f"phase went backwards: {phase:.6g} after {self.last_phase:.6g} "
+                             "(call reset() to start a new movement)")
+        return phase, y
+
+    def _check_values(self, y) -> np.ndarray:
+        """The observation ``y`` as a (D,) array, checked as :meth:`_check_sample` checks it."""
         y = np.asarray(y, dtype=float).reshape(-1)
         if y.shape != (self.n_dofs,):
             raise ValueError(f"observation has {y.size} values, the library has {self.n_dofs} DoFs "
@@ -169,10 +177,7 @@ class _OnlinePredictor:
             if not np.isfinite(y).all():
                 raise ValueError(f"observation contains NaN or Inf: {y.tolist()}")
             raise self._out_of_range(y)
-        if self.last_phase is not None and phase < self.last_phase:
-            raise ValueError(f"phase went backwards: {phase:.6g} after {self.last_phase:.6g} "
-                             "(call reset() to start a new movement)")
-        return phase, y
+        return y
 
     def _out_of_range(self, y) -> OutOfRangeError:
         d = int(np.flatnonzero((y < self._lowest_sample) | (y > self._highest_sample))[0])
@@ -300,6 +305,7 @@ class LibraryPredictor(_OnlinePredictor):
         ``update(phase, y)`` is this with every phase the same. Each phase is checked as :meth:`update`
         checks it, against that primitive's last phase; whatever it raises, nothing changes.
         """
+        y = self._check_values(y)
         phases = np.array(phases, dtype=float).reshape(-1)
         if phases.shape != (len(self.library),):
             raise ValueError(f"phases has {phases.size} values, the library has {len(self.library)} primitives")
@@ -309,11 +315,6 @@ class LibraryPredictor(_OnlinePredictor):
             n = int(np.flatnonzero(phases < self._last_phases)[0])
             raise ValueError(f"phase of primitive {self.library.names[n]!r} went backwards: {phases[n]:.6g} after "
                              f"{self._last_phases[n]:.6g} (call reset() to start a new movement)")
-        last_phase, self.last_phase = self.last_phase, None
-        try:
-            _, y = self._check_sample(phases[0], y)    # the phases are checked: the sample's values
-        finally:
-            self.last_phase = last_phase
         return self._update(phases, y)
 
     def _update(self, phases, y) -> Prediction:

@@ -120,8 +120,8 @@ def new_state(model: BankModel) -> BankState:
 def bank_step(model, state, next_state, t, y, weight, log_posterior, summary):
     """Score the sample ``y`` (D,) at ``t`` with ``weight``: ``state``'s sums plus this sample into ``next_state``.
 
-    Writes the log-posterior (N, K J) and ``summary`` (3 + N,): duration, its std, the speed relative
-    to the demonstrations, each primitive's posterior weight.
+    Writes the log-posterior (N, K J) and ``summary`` (3 + 2 N,): duration, its std, the speed relative
+    to the demonstrations, each primitive's posterior weight, each primitive's duration.
     """
     accumulate(model, state, next_state, t, y, weight)
     log_posterior[:] = model.log_prior + shape_log_likelihood(model, next_state)
@@ -172,7 +172,8 @@ def shape_log_likelihood(model, state) -> np.ndarray:
 
 
 def summarize(model, log_posterior, summary) -> None:
-    """Write ``summary`` (3 + N,) of the log-posterior (N, K J): duration, its std, speed, the primitives' weights."""
+    """Write ``summary`` (3 + 2 N,) of the log-posterior (N, K J): duration, its std, speed, the primitives'
+    weights and their durations D_n exp(-E[log s | n])."""
     top = log_posterior.max(axis=1)
     within = np.exp(log_posterior - top[:, None])
     mass = within.sum(axis=1)
@@ -188,7 +189,8 @@ def summarize(model, log_posterior, summary) -> None:
     summary[0] = duration
     summary[1] = math.sqrt(max(variance, 0.0))
     summary[2] = weights @ np.exp(mean_log)
-    summary[3:] = weights
+    summary[3:3 + len(weights)] = weights
+    summary[3 + len(weights):] = durations
 
 
 # ------------------------------------------------------------------ one step, compiled
@@ -316,7 +318,8 @@ def bank_step_compiled(model, state, next_state, t, y, weight, log_posterior, su
     summary[0] = duration
     summary[1] = math.sqrt(max(variance, 0.0))
     summary[2] = speed
-    summary[3:] = weights
+    summary[3:3 + n_prims] = weights
+    summary[3 + n_prims:] = durations
 
 
 #: One scored sample per kernel of the library method.
@@ -456,11 +459,16 @@ class SpeedBank:
     @property
     def primitive_weights(self) -> np.ndarray:
         """Posterior probability of each primitive, (N,)."""
-        return self._summary[3:].copy()
+        return self._summary[3:3 + len(self.library)].copy()
+
+    def primitive_durations(self, step: BankStep | None = None) -> np.ndarray:
+        """Each primitive's own duration estimate D_n exp(-E[log s | n]), s, (N,), now or after ``step``."""
+        summary = self._summary if step is None else step.summary
+        return summary[3 + len(self.library):].copy()
 
 
 def _prior_summary(model: BankModel) -> np.ndarray:
     """The summary of the prior alone (no sample scored)."""
-    summary = np.empty(3 + model.log_prior.shape[0])
+    summary = np.empty(3 + 2 * model.log_prior.shape[0])
     summarize(model, model.log_prior, summary)
     return summary

@@ -18,9 +18,13 @@ The duration estimators:
   (raw values, samples independent, as the baseline's recognition),
   recomputed from scratch at each sample, as the baseline is.
 
-Phase from time: the library method is fed ``z_k = max(z_{k-1}, t_k / T_k)``
-once per sample (the phase may stall while the estimate grows, it never goes
-back). The baseline conditions on every observation anyway, so when its
+Phase from time: the library method is fed, per primitive n, ``z_nk =
+max(z_n(k-1), t_k / T_nk)`` once per sample, T_nk that primitive's own duration
+estimate (the phase may stall while the estimate grows, it never goes back):
+each primitive is fitted and weighed at its own time scaling, and the blend is
+in time (:func:`~.library_method.conditioning.align_in_time`); the prediction's
+time map is the blend's, phase ``sum_n d_n z_n`` at ``sum_n d_n / T_n`` per
+second. The baseline conditions on every observation anyway, so when its
 maximum-likelihood duration changes it is conditioned on the whole history
 again, in one call, at the phases ``min(t_i / T, 1)`` of the new duration.
 """
@@ -36,7 +40,7 @@ import numpy as np
 
 from .library import ProMPLibrary
 from .parameters import Method, ParameterSpec
-from .predictors import BaselinePredictor, Prediction, make_predictor
+from .predictors import BaselinePredictor, LibraryPredictor, Prediction, make_predictor
 from .speed_bank import SpeedBank, speed_candidates
 
 __all__ = ["TIMING_PARAMETERS", "TIMING_NAMES", "TimedPrediction", "SpeedGrid", "TimedPredictor",
@@ -114,7 +118,8 @@ class TimedPrediction(Prediction):
     observed_time : float
         Time of the last observation, s.
     phase_rate : float
-        Phase per second ahead of the last observation (1 / the current duration estimate).
+        Phase per second ahead of the last observation (1 / the current duration estimate; the library
+        method with a duration per primitive: sum_n d_n / T_n, the rate of its blend's phase).
     speed : float
         Estimated speed relative to the demonstrations (1 = as the library's primitives).
     source : Prediction
@@ -297,6 +302,10 @@ class TimedPredictor:
     Everything else the wrapped predictor has is reachable on this object too.
     """
 
+    #: The library method: each primitive at its own estimated duration (``update_phases``); False: every
+    #: primitive at the estimate's mean duration (one phase).
+    per_primitive = True
+
     def __init__(self, predictor, **timing):
         self.predictor = predictor
         self.timing = validate_timing_parameters(timing)
@@ -360,23 +369,35 @@ class TimedPredictor:
         self._enter("observe")
         fixed = self.timing["duration"]
         if self.predictor.method == Method.LIBRARY:
-            prediction, duration, std, speed = self._observe_library(t, y, fixed)
+            prediction, duration, std, speed, rate = self._observe_library(t, y, fixed)
         else:
             prediction, duration, std, speed = self._observe_baseline(t, y, fixed)
+            rate = 1.0 / duration
         self.last_time = t
-        return self._timed(prediction, t, duration, std, speed)
+        return self._timed(prediction, t, rate, std, speed)
 
     def _observe_library(self, t, y, fixed):
         step = None if fixed > 0 else self.estimator.propose(t, y)
+        own = isinstance(self.predictor, LibraryPredictor)     # a wrapper (the calibration layer): one phase
         if fixed > 0:
             duration, std, speed = fixed, 0.0, float(self.library.duration / fixed)
         else:
             duration, std, speed = self.estimator.estimate(step)
-        phase = t / duration if self._phase is None else max(self._phase, t / duration)
-        prediction = self.predictor.update(phase, y)        # a sample it refuses raises here: nothing changed
+        if fixed == 0 and own and self.per_primitive:
+            durations = self.estimator.primitive_durations(step)
+        else:
+            durations = np.full(len(self.library), duration)
+        phases = t / durations if self._phase is None else np.maximum(self._phase, t / durations)
+        if own:
+            prediction = self.predictor.update_phases(phases, y)   # a sample it refuses raises: nothing changed
+        else:
+            prediction = self.predictor.update(phases[0], y)
         self.estimator.commit(step)
-        self._phase = phase
-        return prediction, duration, std, speed
+        self._phase = phases
+        # the blend's phase sum_n d_n z_n runs at sum_n d_n / T_n
+        uniform = (durations == durations[0]).all()
+        rate = 1.0 / durations[0] if uniform else float(prediction.contributions @ (1.0 / durations))
+        return prediction, duration, std, speed, rate
 
     def _observe_baseline(self, t, y, fixed):
         step = self.estimator.propose(t, y)
@@ -429,15 +450,14 @@ class TimedPredictor:
             self._slope_rows = basis_and_slope(self.library.basis, np.minimum(phase, 1.0))[1]
         return self._slope_rows
 
-    def _timed(self, prediction: Prediction, t: float, duration: float, std: float, speed: float) -> TimedPrediction:
+    def _timed(self, prediction: Prediction, t: float, rate: float, std: float, speed: float) -> TimedPrediction:
         phase = prediction.observed_phase
-        rate = 1.0 / duration
         times = _times_of(prediction.phase, t, phase, rate)
         fields = {name: getattr(prediction, name) for name in _PREDICTION_FIELDS}
         if std > 0:
             fields["variance"] = prediction.variance + timing_variance(
                 self._horizon_slope(prediction.phase), prediction.weight_mean, t, rate, std, times)
-        total = max(t, t + (1.0 - phase) * duration)
+        total = max(t, t + (1.0 - phase) / rate)
         return TimedPrediction(**fields, time=times, duration=total, duration_std=std, observed_time=t,
                                phase_rate=rate, speed=speed, source=prediction)
 

@@ -133,20 +133,20 @@ def _inverse_cholesky_factors(matrices):
     return inverses
 
 
-def align_in_time(model, settings, state, phases, psi, target_values, contributions, phase, blend_psi,
+def align_in_time(model, settings, state, phases, psi, target_values, contributions, blend_phase, blend_psi,
                   blend_values, aligned_means):
-    """Write the blend's phase z (1,) into ``phase``, Psi(z) (M,) into ``blend_psi``, the target values at the
+    """Write the blend's phase z (1,) into ``blend_phase``, Psi(z) (M,) into ``blend_psi``, the target values at the
     blend's centers (D, M) into ``blend_values`` and mu'_n (N, D, M) into ``aligned_means``."""
     if (phases == phases[0]).all():
-        phase[0] = phases[0]
+        blend_phase[0] = phases[0]
         blend_psi[:] = psi[0]
         blend_values[:] = target_values[0]
         aligned_means[:] = model.means
         return
-    phase[0] = contributions @ phases
-    blend_psi[:] = normalized_gaussians(phase[0], model.centers, settings.basis_variance)[0]
+    blend_phase[0] = contributions @ phases
+    blend_psi[:] = normalized_gaussians(blend_phase[0], model.centers, settings.basis_variance)[0]
     # rho_n = z_n / z (1 where z <= 0: no time scaling is defined)
-    ratio = phases / phase[0] if phase[0] > 0 else np.ones_like(phases)
+    ratio = phases / blend_phase[0] if blend_phase[0] > 0 else np.ones_like(phases)
     # Psi(rho_n c_m): row m of primitive n, (N, M, M)
     rows = normalized_gaussians((ratio[:, None] * model.centers).reshape(-1), model.centers,
                                 settings.basis_variance).reshape(len(phases), len(model.centers), -1)
@@ -157,16 +157,16 @@ def align_in_time(model, settings, state, phases, psi, target_values, contributi
 
 
 @compiled_twin
-def align_in_time_compiled(model, settings, state, phases, psi, target_values, contributions, phase, blend_psi,
+def align_in_time_compiled(model, settings, state, phases, psi, target_values, contributions, blend_phase, blend_psi,
                            blend_values, aligned_means):
-    """Write the blend's phase z (1,) into ``phase``, Psi(z) (M,) into ``blend_psi``, the target values at the
+    """Write the blend's phase z (1,) into ``blend_phase``, Psi(z) (M,) into ``blend_psi``, the target values at the
     blend's centers (D, M) into ``blend_values`` and mu'_n (N, D, M) into ``aligned_means``."""
     n_prims, n_dofs, n_basis = model.means.shape
     uniform = True
     for n in range(1, n_prims):
         uniform = uniform and phases[n] == phases[0]
     if uniform:
-        phase[0] = phases[0]
+        blend_phase[0] = phases[0]
         blend_psi[:] = psi[0]
         blend_values[:, :] = target_values[0]
         aligned_means[:, :, :] = model.means
@@ -174,7 +174,7 @@ def align_in_time_compiled(model, settings, state, phases, psi, target_values, c
     blend = 0.0
     for n in range(n_prims):
         blend += contributions[n] * phases[n]
-    phase[0] = blend
+    blend_phase[0] = blend
     normalized_row(model.centers, settings.basis_variance, blend, blend_psi)
     blend_values[:, :] = 0.0
     rows = np.empty((n_basis, n_basis))

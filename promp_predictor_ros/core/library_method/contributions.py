@@ -16,11 +16,18 @@ nearest center c_j summed over: e^{-r (|t_k - c_m| - |t_k - c_j|)} = e^{-r |c_m 
 
 Each primitive is weighed at its own time scaling: its target values are those
 of its own w-hat_n (on its own time axis), and its centers reached and approach
-coefficients are those of its own phase z_n. The posterior at center m compares
-the primitives at the same fraction c_m of each one's own movement.
+coefficients are those of its own phase z_n. The posterior of Eq. 10 compares
+the primitives at the same recency: each one's j-th most recently reached
+center (j = 0 the nearest), normalized over the primitives that have reached
+j + 1 centers, so that a primitive further along its own phase does not win
+the centers the others have not reached yet. With every z_n the same (the
+known-phase mode) the j-th most recent centers are one center and this is
+Eq. 10 as printed.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -42,20 +49,25 @@ def primitive_contributions(model, settings, state, phases, scale, shift, target
     # Eq. 10: log p(X'_n) = -((u_n - 1) / scale_prior_std)^2 / 2 - (v_n / (shift_prior_std range))^2 / 2
     log_prior = -0.5 * (((scale - 1.0) / settings.scale_prior_std) ** 2
                         + (shift / (settings.shift_prior_std * model.data_scale)) ** 2).sum(axis=1)
+    # Column j of each primitive: its j-th most recently reached center (every center, in order, before the
+    # first; the centers are sorted)
+    n_basis = len(model.centers)
+    n_past = np.count_nonzero(model.centers[None, :] <= phases[:, None], axis=1)
+    lag = np.arange(n_basis)
+    center = np.where((n_past > 0)[:, None], n_past[:, None] - 1 - lag, lag)       # (N, M)
+    summed = center >= 0
+    center = np.maximum(center, 0)
     # Eq. 10: p(X'_n | w-hat_m) = p(w-hat_m | X'_n) p(X'_n) / sum_j p(w-hat_m | X'_j) p(X'_j)
-    log_posterior = log_likelihood + log_prior[:, None]
-    log_posterior -= log_posterior.max(axis=0, keepdims=True)
-    posterior = np.exp(log_posterior)
-    posterior /= posterior.sum(axis=0, keepdims=True)              # (N, M)
-    # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n (every center before the first;
-    # the centers are sorted)
-    past = model.centers[None, :] <= phases[:, None]                 # (N, M)
-    n_past = np.count_nonzero(past, axis=1)
+    log_posterior = np.take_along_axis(log_likelihood + log_prior[:, None], center, axis=1)
+    log_posterior[~summed] = -np.inf
+    top = log_posterior.max(axis=0, keepdims=True)
+    posterior = np.exp(log_posterior - np.where(np.isfinite(top), top, 0.0))
+    posterior /= np.maximum(posterior.sum(axis=0, keepdims=True), np.finfo(float).tiny)   # (N, M)
+    # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n
     # b_m e^{r |t_k - c_j|} sum_i sum_k Psi_i(t_k) = sum_k Psi_m(t_k) e^{-r |c_m - c_j|}, c_j the nearest center
     # summed over
     evidence = state.confidence_sum * model.center_approach[np.maximum(n_past - 1, 0)]
-    evidence = np.where((n_past > 0)[:, None], evidence * past, evidence)
-    contributions[:] = (posterior * evidence).sum(axis=1)
+    contributions[:] = (posterior * np.take_along_axis(evidence, center, axis=1)).sum(axis=1)
     contributions /= contributions.sum()
 
 
@@ -80,24 +92,43 @@ def primitive_contributions_compiled(model, settings, state, phases, scale, shif
                 misfit = target_values[n, d, m] - (scale[n, d] * model.center_means[n, d, m] + shift[n, d])
                 log_posterior[n, m] += misfit * misfit / variance + np.log(variance)
         log_posterior[n] = -0.5 * log_posterior[n] - 0.5 * log_prior
-    # Eq. 10: p(X'_n | w-hat_m) = p(w-hat_m | X'_n) p(X'_n) / sum_j p(w-hat_m | X'_j) p(X'_j)
-    for m in range(n_basis):
-        column = log_posterior[:, m]
-        column = np.exp(column - column.max())
-        log_posterior[:, m] = column / column.sum()                 # now the posterior, (N, M)
-    # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n (every center before the first;
-    # the centers are sorted)
+    # Column j of each primitive: its j-th most recently reached center (every center, in order, before the
+    # first; the centers are sorted)
+    n_summed = np.empty(n_prims, dtype=np.int64)
+    n_past = np.empty(n_prims, dtype=np.int64)
     for n in range(n_prims):
-        n_past = reached_centers(model.centers, phases[n])
-        n_summed = n_past if n_past > 0 else n_basis
-        nearest = max(n_past - 1, 0)
+        n_past[n] = reached_centers(model.centers, phases[n])
+        n_summed[n] = n_past[n] if n_past[n] > 0 else n_basis
+    contributions[:] = 0.0
+    column = np.empty(n_prims)
+    for j in range(n_basis):
+        # Eq. 10: p(X'_n | w-hat_m) = p(w-hat_m | X'_n) p(X'_n) / sum_j p(w-hat_m | X'_j) p(X'_j), over the
+        # primitives with a j-th center
+        top = -np.inf
+        for n in range(n_prims):
+            if j < n_summed[n]:
+                top = max(top, log_posterior[n, lagged_center(n_past[n], j)])
+        if top == -np.inf:
+            continue
+        norm = 0.0
+        for n in range(n_prims):
+            column[n] = math.exp(log_posterior[n, lagged_center(n_past[n], j)] - top) if j < n_summed[n] else 0.0
+            norm += column[n]
+        # Eq. 12: d_n = sum_{c_m <= t_k} b_m p(X'_n | w-hat_m), normalized over n
         # b_m e^{r |t_k - c_j|} sum_i sum_k Psi_i(t_k) = sum_k Psi_m(t_k) e^{-r |c_m - c_j|}, c_j the nearest
         # center summed over
-        total = 0.0
-        for m in range(n_summed):
-            total += log_posterior[n, m] * state.confidence_sum[n, m] * model.center_approach[nearest, m]
-        contributions[n] = total
+        for n in range(n_prims):
+            if j < n_summed[n]:
+                m = lagged_center(n_past[n], j)
+                contributions[n] += (column[n] / norm * state.confidence_sum[n, m]
+                                     * model.center_approach[max(n_past[n] - 1, 0), m])
     contributions /= contributions.sum()
+
+
+@compiled_twin
+def lagged_center(n_past, lag):
+    """The center of a primitive that has reached ``n_past`` centers at ``lag`` (0: the nearest reached)."""
+    return n_past - 1 - lag if n_past > 0 else lag
 
 
 @compiled_twin
