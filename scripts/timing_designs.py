@@ -7,6 +7,11 @@ Used by ``scripts/live_timing_benchmark.py --design``; the kept design lives in
 
 * ``one_phase``: the SpeedBank, every primitive fed the phase of the estimate's
   mean duration (the layer before the kernel took a phase per primitive).
+* ``own_durations``: each primitive fed its own duration estimate T_n, not
+  shrunk towards the overall estimate by the primitive's posterior weight.
+* ``one_phase_prior``: every primitive fed the overall duration estimate, with
+  the time prior in Eq. 10.
+* ``no_time_prior``: no log prior of the primitives' time scalings in Eq. 10.
 * ``shared_scale``: the SpeedBank with one scale a for all DoFs of a candidate
   (a shift b per DoF), instead of one per DoF.
 * ``integrated``: the SpeedBank, but the phase fed to the library method is
@@ -92,6 +97,27 @@ class OnePhasePredictor(TimedPredictor):
     """The TimedPredictor feeding every primitive the phase of the estimate's mean duration."""
 
     per_primitive = False
+
+
+class OwnDurationPredictor(TimedPredictor):
+    """The TimedPredictor feeding each primitive its own duration estimate T_n, however unlikely the primitive."""
+
+    def _primitive_durations(self, step, duration):
+        return self.estimator.primitive_durations(step)
+
+
+class OnePhasePriorPredictor(TimedPredictor):
+    """The TimedPredictor feeding every primitive the overall duration, with the time prior of Eq. 10."""
+
+    def _primitive_durations(self, step, duration):
+        return np.full(len(self.library), duration)
+
+
+class NoTimePriorPredictor(TimedPredictor):
+    """The TimedPredictor without the time scaling's prior in Eq. 10 (0 for every primitive)."""
+
+    def _time_prior(self, step):
+        return None
 
 
 class PhaseFilter:
@@ -191,6 +217,7 @@ class PhaseFilter:
 
 
 #: design name: (estimator class or None for the kept SpeedBank, predictor class or None for TimedPredictor)
-DESIGNS = {"bank": (None, None), "one_phase": (None, OnePhasePredictor),
+DESIGNS = {"bank": (None, None), "one_phase": (None, OnePhasePredictor), "own_durations": (None, OwnDurationPredictor),
+           "no_time_prior": (None, NoTimePriorPredictor), "one_phase_prior": (None, OnePhasePriorPredictor),
            "shared_scale": (SharedScaleBank, OnePhasePredictor), "integrated": (None, IntegratedPhasePredictor),
            "raw": (RawValueBank, OnePhasePredictor), "filter": (PhaseFilter, OnePhasePredictor)}

@@ -335,13 +335,14 @@ def test_update_from_fields_changes_the_state_only_when_every_output_is_finite(k
     state = arrays.new_state()
     arguments = (tuple(model), tuple(arrays.settings(params)), tuple(state), tuple(arrays.new_output(20)))
     each = np.ones(len(LIBRARY))                            # every primitive at the same phase
-    assert library_kernel.update_from_fields(*arguments, 0.4 * each, 0.01 * each, np.array([0.2, -0.1]))
+    assert library_kernel.update_from_fields(*arguments, 0.4 * each, 0.01 * each, 0 * each, np.array([0.2, -0.1]))
     assert state.target_weights.any()                       # a successful update changed the state
     state.fit_information[0, 0, 0, 0] = np.nan              # a state that can only give NaN
     before = LibraryState(*(array.copy() for array in state))
     with np.errstate(all="ignore"):
         try:                                                 # numpy: NaN all the way, compiled: Cholesky refuses it
-            finite = library_kernel.update_from_fields(*arguments, 0.5 * each, 0.01 * each, np.array([0.2, -0.1]))
+            finite = library_kernel.update_from_fields(*arguments, 0.5 * each, 0.01 * each, 0 * each,
+                                                       np.array([0.2, -0.1]))
         except np.linalg.LinAlgError:
             finite = kernel == "numpy"
     assert not finite

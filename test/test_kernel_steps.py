@@ -46,6 +46,7 @@ def random_arguments(rng, n_dofs, n_primitives, n_basis, horizon, params):
                            fit_vector=rng.normal(size=(n_primitives, n_dofs, 2))),
         phases=phases,
         steps=rng.uniform(0.0, 0.05, n_primitives),
+        time_prior=rng.normal(0.0, 3.0, n_primitives),
         phase=rng.uniform(0.0, 1.2),
         blend_phase=np.full(1, np.nan),
         y=rng.normal(size=n_dofs),

@@ -249,7 +249,8 @@ class LibraryPredictor(_OnlinePredictor):
         super().__init__(library, **params)
         if self.kernel == Kernel.COMPILED:                        # compile, or load from numba's cache, now
             try:
-                self._run_update(np.zeros(len(library)), np.zeros(len(library)), np.zeros(self.n_dofs))
+                self._run_update(np.zeros(len(library)), np.zeros(len(library)), np.zeros(len(library)),
+                                 np.zeros(self.n_dofs))
             except (ArithmeticError, np.linalg.LinAlgError):
                 pass         # compiled all the same: the library's numbers fail an update, and each will say so
             self.reset()
@@ -296,11 +297,14 @@ class LibraryPredictor(_OnlinePredictor):
             phase, y = self._check_sample(phase, y)
         finally:
             self.last_phase = last_phase
-        return self._update(np.full(len(self.library), phase), y)
+        return self._update(np.full(len(self.library), phase), np.zeros(len(self.library)), y)
 
-    def update_phases(self, phases, y) -> Prediction:
+    def update_phases(self, phases, y, time_prior=None) -> Prediction:
         """Feed ``y`` (D,) at each primitive's own phase ``phases`` (N,): each is fitted and weighed at its
         own time scaling, and the blend is in time (its ``observed_phase`` is sum_n d_n z_n).
+
+        ``time_prior`` (N,): the log prior density of each primitive's time scaling, added to p(X'_n) of
+        Eq. 10 (default 0 for all).
 
         ``update(phase, y)`` is this with every phase the same. Each phase is checked as :meth:`update`
         checks it, against that primitive's last phase; whatever it raises, nothing changes.
@@ -315,22 +319,25 @@ class LibraryPredictor(_OnlinePredictor):
             n = int(np.flatnonzero(phases < self._last_phases)[0])
             raise ValueError(f"phase of primitive {self.library.names[n]!r} went backwards: {phases[n]:.6g} after "
                              f"{self._last_phases[n]:.6g} (call reset() to start a new movement)")
-        return self._update(phases, y)
+        time_prior = np.zeros(len(phases)) if time_prior is None else np.array(time_prior, dtype=float).reshape(-1)
+        if time_prior.shape != phases.shape or not np.isfinite(time_prior).all():
+            raise ValueError(f"time_prior must be {len(phases)} finite values, got {time_prior.tolist()}")
+        return self._update(phases, time_prior, y)
 
-    def _update(self, phases, y) -> Prediction:
+    def _update(self, phases, time_prior, y) -> Prediction:
         steps = np.zeros_like(phases) if self._last_phases is None else phases - self._last_phases
-        output = self._run_update(phases, steps, y)
+        output = self._run_update(phases, steps, time_prior, y)
         self.last_phase = float(output.phase[0])
         self._last_phases = phases
         self.n_observations += 1
         return self._prediction(output.horizon_mean, output.horizon_variance, output.weight_mean,
                                 output.weight_covariance, output.contributions, output.scale, output.shift, None)
 
-    def _run_update(self, phases, steps, y) -> LibraryOutput:
+    def _run_update(self, phases, steps, time_prior, y) -> LibraryOutput:
         """The kernel's update, which changes the state only if it succeeds."""
         output = self._arrays.new_output(len(self.horizon_phase))
         if not self._kernel.update_from_fields(self._model_fields, self._settings_fields, self._state_fields,
-                                               tuple(output), phases, steps, y):
+                                               tuple(output), phases, steps, time_prior, y):
             raise FloatingPointError(f"the update at phase {phases.max():.6g} gave non-finite values and was not "
                                      "applied")
         return output

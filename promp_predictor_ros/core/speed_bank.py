@@ -70,14 +70,20 @@ def logsumexp(values: np.ndarray, axis: int) -> np.ndarray:
     return np.squeeze(np.log(np.sum(np.exp(values - top), axis=axis, keepdims=True)) + top, axis=axis)
 
 
+def speed_spread(library: ProMPLibrary, prior_std: float) -> np.ndarray:
+    """The prior's std of each primitive's log speed (N,): its relative duration spread and ``prior_std`` in
+    quadrature."""
+    durations, stds = library.durations()
+    return np.sqrt((stds / durations) ** 2 + prior_std ** 2)
+
+
 def log_speed_prior(library: ProMPLibrary, log_speeds: np.ndarray, prior_std: float) -> np.ndarray:
     """log p(n, s) on a grid of log speeds (L,): primitives equally likely, log s ~ N(0, spread_n^2), (N, L).
 
     ``spread_n^2 = (std_n / D_n)^2 + prior_std^2``: the primitive's relative duration spread in the
     library and ``speed_prior_std`` in quadrature.
     """
-    durations, stds = library.durations()
-    spread = np.sqrt((stds / durations) ** 2 + prior_std ** 2)[:, None]
+    spread = speed_spread(library, prior_std)[:, None]
     log_prior = -0.5 * (log_speeds[None, :] / spread) ** 2
     log_prior -= logsumexp(log_prior, axis=1)[:, None]
     return log_prior - math.log(len(library))
@@ -387,6 +393,7 @@ class SpeedBank:
             mean_durations=self._mean_durations, spacing=step / SUBSTEPS,
             scale_penalty=(noise / AFFINE_SCALE_PRIOR_STD) ** 2, shift_penalty=(noise / AFFINE_SHIFT_PRIOR_STD) ** 2,
             noise_floor=NOISE_PRIOR_WEIGHT * noise ** 2, prior_weight=NOISE_PRIOR_WEIGHT)
+        self._spread = speed_spread(self.library, params["speed_prior_std"])
         self._interval = params["timing_interval"] * self.library.duration
         self._unit = self.library.duration / params["timing_evidence"]     # seconds per unit of evidence
         if changed and hasattr(self, "_state"):
@@ -455,6 +462,13 @@ class SpeedBank:
         """(duration, its std, speed relative to the demonstrations) now, or after ``step``."""
         summary = self._summary if step is None else step.summary
         return float(summary[0]), float(summary[1]), float(summary[2])
+
+    def time_prior(self, step: BankStep | None = None) -> np.ndarray:
+        """log p(n | samples) (N,): each primitive's log posterior, its time scaling marginalized, now or after
+        ``step``."""
+        log_posterior = self.log_posterior if step is None else step.log_posterior
+        primitive = logsumexp(log_posterior, axis=1)
+        return primitive - logsumexp(primitive, axis=0)
 
     @property
     def primitive_weights(self) -> np.ndarray:

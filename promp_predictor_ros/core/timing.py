@@ -383,13 +383,14 @@ class TimedPredictor:
             duration, std, speed = fixed, 0.0, float(self.library.duration / fixed)
         else:
             duration, std, speed = self.estimator.estimate(step)
-        if fixed == 0 and own and self.per_primitive:
-            durations = self.estimator.primitive_durations(step)
+        per_primitive = fixed == 0 and own and self.per_primitive
+        if per_primitive:
+            durations = self._primitive_durations(step, duration)
         else:
             durations = np.full(len(self.library), duration)
         phases = t / durations if self._phase is None else np.maximum(self._phase, t / durations)
-        if own:
-            prediction = self.predictor.update_phases(phases, y)   # a sample it refuses raises: nothing changed
+        if own:                                         # a sample it refuses raises: nothing changed
+            prediction = self.predictor.update_phases(phases, y, self._time_prior(step) if per_primitive else None)
         else:
             prediction = self.predictor.update(phases[0], y)
         self.estimator.commit(step)
@@ -398,6 +399,16 @@ class TimedPredictor:
         uniform = (durations == durations[0]).all()
         rate = 1.0 / durations[0] if uniform else float(prediction.contributions @ (1.0 / durations))
         return prediction, duration, std, speed, rate
+
+    def _primitive_durations(self, step, duration) -> np.ndarray:
+        """The duration each primitive is fed at (N,): its own estimate T_n as far as the estimate believes in
+        it, the overall one T otherwise, exp(w_n log T_n + (1 - w_n) log T), w_n its posterior weight."""
+        weights = self.estimator.primitive_weights if step is None else step.summary[3:3 + len(self.library)]
+        return np.exp(weights * np.log(self.estimator.primitive_durations(step)) + (1.0 - weights) * math.log(duration))
+
+    def _time_prior(self, step) -> np.ndarray:
+        """The log prior of each primitive's time scaling for Eq. 10 (N,): its log posterior in the estimate."""
+        return self.estimator.time_prior(step)
 
     def _observe_baseline(self, t, y, fixed):
         step = self.estimator.propose(t, y)

@@ -14,7 +14,9 @@ nearest center c_j summed over: e^{-r (|t_k - c_m| - |t_k - c_j|)} = e^{-r |c_m 
 (all the centers summed over lie on one side of t_k). Far past the last center
 (r |t_k - c_m| > 745) b_m itself underflows to 0 at every center.
 
-Each primitive is weighed at its own time scaling: its target values are those
+Each primitive is weighed at its own time scaling: p(X'_n) of Eq. 10 gains the
+log prior density of that time scaling, ``time_prior`` (N,) (0 in the
+known-phase mode, where the phase is given); its target values are those
 of its own w-hat_n (on its own time axis), and its centers reached and approach
 coefficients are those of its own phase z_n. The posterior of Eq. 10 compares
 the primitives at the same recency: each one's j-th most recently reached
@@ -34,7 +36,7 @@ import numpy as np
 from .twins import compiled_twin
 
 
-def primitive_contributions(model, settings, state, phases, scale, shift, target_values, contributions):
+def primitive_contributions(model, settings, state, phases, time_prior, scale, shift, target_values, contributions):
     """Write Psi(c_m) w-hat_n (N, D, M) into ``target_values`` and d_n (N,) into ``contributions``."""
     target_values[:] = state.target_weights @ model.center_basis.T
     # Eq. 9 at the centers: u_n Psi(c_m) mu_n + v_n; Eq. 11: u_n^2 Psi(c_m) Sigma_n Psi(c_m)^T + sigma_w-hat^2
@@ -48,7 +50,7 @@ def primitive_contributions(model, settings, state, phases, scale, shift, target
     log_likelihood = -0.5 * misfit.sum(axis=1)
     # Eq. 10: log p(X'_n) = -((u_n - 1) / scale_prior_std)^2 / 2 - (v_n / (shift_prior_std range))^2 / 2
     log_prior = -0.5 * (((scale - 1.0) / settings.scale_prior_std) ** 2
-                        + (shift / (settings.shift_prior_std * model.data_scale)) ** 2).sum(axis=1)
+                        + (shift / (settings.shift_prior_std * model.data_scale)) ** 2).sum(axis=1) + time_prior
     # Column j of each primitive: its j-th most recently reached center (every center, in order, before the
     # first; the centers are sorted)
     n_basis = len(model.centers)
@@ -72,7 +74,8 @@ def primitive_contributions(model, settings, state, phases, scale, shift, target
 
 
 @compiled_twin
-def primitive_contributions_compiled(model, settings, state, phases, scale, shift, target_values, contributions):
+def primitive_contributions_compiled(model, settings, state, phases, time_prior, scale, shift, target_values,
+                                     contributions):
     """Write Psi(c_m) w-hat_n (N, D, M) into ``target_values`` and d_n (N,) into ``contributions``."""
     n_prims, n_dofs = scale.shape
     n_basis = model.centers.size
@@ -91,7 +94,7 @@ def primitive_contributions_compiled(model, settings, state, phases, scale, shif
                 variance = scale[n, d] ** 2 * model.center_variances[n, d, m] + model.target_variance[d]
                 misfit = target_values[n, d, m] - (scale[n, d] * model.center_means[n, d, m] + shift[n, d])
                 log_posterior[n, m] += misfit * misfit / variance + np.log(variance)
-        log_posterior[n] = -0.5 * log_posterior[n] - 0.5 * log_prior
+        log_posterior[n] = -0.5 * log_posterior[n] - 0.5 * log_prior + time_prior[n]
     # Column j of each primitive: its j-th most recently reached center (every center, in order, before the
     # first; the centers are sorted)
     n_summed = np.empty(n_prims, dtype=np.int64)

@@ -25,9 +25,10 @@ STEP_NAMES = ("basis_row", "rls_update", "approach_coefficients", "fit_scale_shi
               "align_in_time", "blend_and_condition", "horizon")
 
 
-def library_update(model, settings, state, output, phases, steps, y):
+def library_update(model, settings, state, output, phases, steps, time_prior, y):
     """Update ``state`` with the sample ``y`` (D,) at each primitive's phase ``phases`` (N,), ``steps`` (N,)
-    after its last; write ``output``."""
+    after its last, with the log prior density of each primitive's time scaling ``time_prior`` (N,); write
+    ``output``."""
     n_prims, n_dofs, n_basis = state.target_weights.shape
     psi = np.empty((n_prims, n_basis))
     approach = np.empty((n_prims, n_basis))
@@ -39,8 +40,8 @@ def library_update(model, settings, state, output, phases, steps, y):
     rls_update(model, settings, state, psi, steps, y)                                      # Eq. 5
     approach_coefficients(model, settings, state, psi, phases, approach)                   # Eqs. 6-7
     fit_scale_shift(model, settings, state, psi, approach, steps, y, output.scale, output.shift)     # Eq. 8
-    primitive_contributions(model, settings, state, phases, output.scale, output.shift, target_values,  # Eqs. 9-12
-                            output.contributions)
+    primitive_contributions(model, settings, state, phases, time_prior, output.scale, output.shift,      # Eqs. 9-12
+                            target_values, output.contributions)
     align_in_time(model, settings, state, phases, psi, target_values, output.contributions, output.phase,
                   blend_psi, blend_values, aligned_means)
     blend_and_condition(model, settings, output.phase[0], blend_psi, y, blend_values,             # Eqs. 13-15
@@ -49,7 +50,7 @@ def library_update(model, settings, state, output, phases, steps, y):
     horizon(model, output.weight_mean, output.weight_covariance, output.horizon_mean, output.horizon_variance)
 
 
-def update_from_fields(model, settings, state, output, phases, steps, y):
+def update_from_fields(model, settings, state, output, phases, steps, time_prior, y):
     """:func:`library_update` on the records given as plain tuples; ``state`` changes only if it succeeds.
 
     The update runs on a copy of the state, written back only when every output
@@ -61,7 +62,7 @@ def update_from_fields(model, settings, state, output, phases, steps, y):
     state, output = LibraryState(*state), LibraryOutput(*output)
     working = LibraryState(state.rls_covariance.copy(), state.target_weights.copy(), state.confidence_sum.copy(),
                            state.fit_information.copy(), state.fit_vector.copy())
-    library_update(LibraryModel(*model), LibrarySettings(*settings), working, output, phases, steps, y)
+    library_update(LibraryModel(*model), LibrarySettings(*settings), working, output, phases, steps, time_prior, y)
     # Every other output and every state array feeds the horizon, and NaN and Inf propagate through its sums
     # (as they do through these two: the predictions are far below the 1e308 at which a finite sum overflows).
     if not np.isfinite(output.horizon_mean.sum() + output.horizon_variance.sum()):
