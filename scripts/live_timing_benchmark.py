@@ -137,8 +137,9 @@ def run(params: dict, data: str = "lasa", timings=TIMINGS, methods=METHODS, n_sa
 def layer_cost(n_dofs: int = 7, n_primitives: int = 5, n_basis: int = 25, horizon: int = 100, rate: float = 1000.0,
                seconds: float = 2.0, repeats: int = 5) -> dict:
     """Per-sample wall time (us, median and p99) of the compiled library update alone and fed through
-    ``observe`` (default ``timing_interval``, and every sample scored), interleaved in one process,
-    over ``repeats`` movements of ``seconds`` at ``rate`` Hz of a synthetic library (the bench's)."""
+    ``observe`` (default ``timing_interval``, and every sample scored), and of the compiled update at the worst
+    phase with one phase and with a phase per primitive, interleaved in one process, over ``repeats``
+    movements of ``seconds`` at ``rate`` Hz of a synthetic library (the bench's)."""
     import time
 
     from promp_predictor_ros.bench.core_timing import synthetic_library
@@ -154,6 +155,15 @@ def layer_cost(n_dofs: int = 7, n_primitives: int = 5, n_basis: int = 25, horizo
                                                              timing_interval=0.0),
     }
     elapsed = {name: [] for name in variants}
+    # the worst phase: past the last center (every center a via-point of Eq. 15), each primitive at its own
+    # phase (the alignment of the blend in time runs) or all at one
+    worst = 1.0 + times / times[-1] * 0.01
+    own = np.linspace(1.0, 1.1, n_primitives)
+    kernel = {"compiled update, worst phase, one phase": np.ones(n_primitives),
+              "compiled update_phases, worst phase, a phase per primitive": own}
+    kernel_predictor = make_predictor("library", library, kernel="compiled", horizon=horizon)
+    elapsed.update({name: [] for name in kernel})
+    time_prior = np.linspace(-3.0, 0.0, n_primitives)
     for _ in range(repeats):
         for name, predictor in variants.items():
             predictor.reset()
@@ -162,6 +172,13 @@ def layer_cost(n_dofs: int = 7, n_primitives: int = 5, n_basis: int = 25, horizo
             for k in range(len(times)):
                 start = time.perf_counter_ns()
                 feed(argument[k], values[k])
+                elapsed[name].append(time.perf_counter_ns() - start)
+        for name, factors in kernel.items():
+            kernel_predictor.reset()
+            for k in range(len(times)):
+                phases = worst[k] * factors
+                start = time.perf_counter_ns()
+                kernel_predictor.update_phases(phases, values[k], time_prior)
                 elapsed[name].append(time.perf_counter_ns() - start)
     return {name: {"median_us": float(np.median(ns)) / 1e3, "p99_us": float(np.percentile(ns, 99)) / 1e3}
             for name, ns in elapsed.items()}

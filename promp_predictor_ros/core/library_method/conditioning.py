@@ -9,7 +9,9 @@ interpolation at the centers, mu'_n = Psi_c^-1 Psi(rho_n c) mu_n, and the
 target values at the blend's centers are sum_n d_n Psi(rho_n c) w-hat_n (each
 primitive's estimate of the observed trajectory at those times). The
 covariances stay as they are on their own axes (their time alignment would
-cost M^3 per primitive and DoF each sample). When every z_n is the same (the
+cost M^3 per primitive and DoF each sample). A primitive whose d_n is below
+NEGLIGIBLE_CONTRIBUTION stays unmoved and out of the target values (it weighs
+nothing in the blend). When every z_n is the same (the
 known-phase mode) nothing moves: z is that phase, mu'_n = mu_n, and the target
 values are those of the (then identical) w-hat_n.
 
@@ -47,6 +49,8 @@ from .twins import compiled_twin
 
 #: A via-point's variance is at least this fraction of the prior's variance at it (see the module's docstring).
 MIN_NOISE_RATIO = 1e-10
+#: A primitive's contribution d_n below which :func:`align_in_time` leaves it unmoved and out of the target values.
+NEGLIGIBLE_CONTRIBUTION = 1e-12
 
 
 def blend(contributions, scale, shift, means, blocks):
@@ -151,9 +155,12 @@ def align_in_time(model, settings, state, phases, psi, target_values, contributi
     rows = normalized_gaussians((ratio[:, None] * model.centers).reshape(-1), model.centers,
                                 settings.basis_variance).reshape(len(phases), len(model.centers), -1)
     aligned_means[:] = np.einsum("jk,nkm,ndm->ndj", model.center_inverse, rows, model.means)
-    aligned_means[ratio == 1.0] = model.means[ratio == 1.0]
+    # unmoved: rho_n = 1, or a contribution too small to count (its target values are left out)
+    unmoved = (ratio == 1.0) | (contributions < NEGLIGIBLE_CONTRIBUTION)
+    aligned_means[unmoved] = model.means[unmoved]
     rows[ratio == 1.0] = model.center_basis
-    blend_values[:] = np.einsum("n,nkm,ndm->dk", contributions, rows, state.target_weights)
+    counted = np.where(contributions < NEGLIGIBLE_CONTRIBUTION, 0.0, contributions)
+    blend_values[:] = np.einsum("n,nkm,ndm->dk", counted, rows, state.target_weights)
 
 
 @compiled_twin
@@ -182,21 +189,33 @@ def align_in_time_compiled(model, settings, state, phases, psi, target_values, c
     for n in range(n_prims):
         # rho_n = z_n / z (1 where z <= 0: no time scaling is defined)
         ratio = phases[n] / blend if blend > 0 else 1.0
-        if ratio == 1.0:
-            rows[:, :] = model.center_basis
+        if ratio == 1.0 or contributions[n] < NEGLIGIBLE_CONTRIBUTION:
             aligned_means[n, :, :] = model.means[n]
+            if contributions[n] < NEGLIGIBLE_CONTRIBUTION:
+                continue
+            rows[:, :] = model.center_basis
         else:
             for m in range(n_basis):                               # Psi(rho_n c_m)
                 normalized_row(model.centers, settings.basis_variance, ratio * model.centers[m], rows[m])
             for d in range(n_dofs):
                 # mu'_n = Psi_c^-1 Psi(rho_n c) mu_n
-                values[:] = rows @ model.means[n, d]
-                aligned_means[n, d] = model.center_inverse @ values
+                for m in range(n_basis):
+                    total = 0.0
+                    for k in range(n_basis):
+                        total += rows[m, k] * model.means[n, d, k]
+                    values[m] = total
+                for m in range(n_basis):
+                    total = 0.0
+                    for k in range(n_basis):
+                        total += model.center_inverse[m, k] * values[k]
+                    aligned_means[n, d, m] = total
         for d in range(n_dofs):
             # sum_n d_n Psi(rho_n c) w-hat_n
-            values[:] = rows @ state.target_weights[n, d]
             for m in range(n_basis):
-                blend_values[d, m] += contributions[n] * values[m]
+                total = 0.0
+                for k in range(n_basis):
+                    total += rows[m, k] * state.target_weights[n, d, k]
+                blend_values[d, m] += contributions[n] * total
 
 
 def blend_and_condition(model, settings, phase, blend_psi, y, blend_values, contributions, scale, shift,
