@@ -128,6 +128,7 @@ def test_bank_recovers_the_speed_of_a_replayed_primitive(library, kernel, speed,
             assert estimate == pytest.approx(duration, rel=checks[k])
             assert estimated_speed == pytest.approx(speed, rel=checks[k])
             assert library.names[int(np.argmax(bank.primitive_weights))] == name
+            assert bank.primitive_durations()[library.names.index(name)] == pytest.approx(duration, rel=checks[k])
             assert 0 < std < 0.2 * duration
 
 
@@ -190,8 +191,11 @@ def test_properties_over_random_movements(seed, n_dofs, speed, gain, offset, rat
         prediction = predictor.observe(t, y)
         estimate, std, _ = predictor.estimator.estimate()
         assert low * (1 - 1e-9) <= estimate <= high * (1 + 1e-9)
+        own = predictor.estimator.primitive_durations()          # each within its own primitive's range
+        assert np.all(durations / speed_max * (1 - 1e-9) <= own) and np.all(own <= durations / speed_min * (1 + 1e-9))
         assert math.isfinite(std) and std >= 0
-        assert prediction.duration >= t and np.all(np.isfinite(prediction.mean))
+        assert t <= prediction.duration <= max(t, high * (1 + 1e-9)) and np.all(np.isfinite(prediction.mean))
+        assert np.all(np.isfinite(prediction.contributions)) and prediction.contributions.sum() == pytest.approx(1)
         assert np.all(np.isfinite(prediction.variance)) and np.all(prediction.variance > 0)
         assert np.all(np.diff(prediction.time) > 0)
     mean, variance = prediction.evaluate_time(np.linspace(0, 2 * duration, 50))
@@ -212,10 +216,53 @@ def test_cost_per_update_is_bounded_whatever_the_samples_seen(library):
         scored += step is not None
         predictor.observe(t, y)
         if k in (10, 9_999):
-            sizes.append((bank.n_hypotheses, bank.state_size, len(vars(predictor))))
+            kernel_state = sum(array.size for array in predictor.predictor.state)
+            sizes.append((bank.n_hypotheses, bank.state_size, len(vars(predictor)), kernel_state,
+                          predictor._phase.size))
     assert sizes[0] == sizes[1]
     assert bank.n_hypotheses == len(library) * 15 * 5
     assert scored <= times[-1] / (0.005 * library.duration) + 1
+
+
+# ------------------------------------------------------------ a phase per primitive
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+def test_one_phase_for_every_primitive_is_the_known_phase_update(library, kernel):
+    times, values, duration = replay(library, "wave", 1.3)
+    by_phase, by_primitive = (make_predictor("library", library, kernel=kernel) for _ in range(2))
+    for t, y in zip(times[::3], values[::3]):
+        a = by_phase.update(t / duration, y)
+        b = by_primitive.update_phases(np.full(len(library), t / duration), y)
+        for field in ("mean", "variance", "weight_mean", "weight_covariance", "contributions", "scale", "shift"):
+            np.testing.assert_array_equal(getattr(b, field), getattr(a, field), err_msg=field)
+        assert b.observed_phase == a.observed_phase == t / duration
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**16), n_dofs=st.integers(1, 3), kernel=st.sampled_from(KERNEL_NAMES),
+       spread=st.floats(0.0, 0.5))
+def test_a_phase_per_primitive_over_random_inputs(seed, n_dofs, kernel, spread):
+    """update_phases: finite, the blend's phase within the primitives' phases, the state's size fixed; a phase
+    that goes back or a bad prior is refused and changes nothing."""
+    library = make_library(n_dofs=n_dofs, n_demos=3, seed=seed % 5, n_basis=10)
+    rng = np.random.default_rng(seed)
+    predictor = make_predictor("library", library, kernel=kernel)
+    factors = np.exp(rng.uniform(-spread, spread, len(library)))
+    size = sum(array.size for array in predictor.state)
+    phases = np.zeros(len(library))
+    for k in range(60):
+        phases = np.maximum(phases, k / 50.0 * factors) + rng.uniform(0, 0.01, len(library)) * (rng.uniform() < 0.5)
+        y = shape("lift", [min(k / 50.0, 1.0)], n_dofs)[0] + rng.normal(0, 0.05, n_dofs)
+        prediction = predictor.update_phases(phases, y, rng.normal(0, 5, len(library)))
+        assert np.all(np.isfinite(prediction.mean)) and np.all(prediction.variance > 0)
+        assert phases.min() - 1e-12 <= prediction.observed_phase <= phases.max() + 1e-12
+        assert sum(array.size for array in predictor.state) == size
+    before = predictor.state
+    for bad_phases, prior, match in ((phases - 0.1, None, "went backwards"), (phases[:-1], None, "primitives"),
+                                     (phases + 0.1, [np.nan] * len(library), "time_prior")):
+        with pytest.raises(ValueError, match=match):
+            predictor.update_phases(bad_phases, y, prior)
+    for a, b in zip(before, predictor.state):
+        np.testing.assert_array_equal(a, b)
 
 
 # ------------------------------------------------------------ the layer
