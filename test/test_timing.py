@@ -115,12 +115,15 @@ def test_version_2_needs_the_stds_and_they_must_not_be_negative(library, tmp_pat
 @pytest.mark.parametrize("kernel", KERNEL_NAMES)
 @pytest.mark.parametrize("speed", [0.6, 1.5])
 @pytest.mark.parametrize("name", ["reach", "wave", "lift"])
-def test_bank_recovers_the_speed_of_a_replayed_primitive(library, kernel, speed, name):
-    """Within 7 % by half the movement, 3 % by three quarters (the reach, a smooth step, is the hardest:
-    early on a faster step looks like a slower one of larger amplitude)."""
-    bank = SpeedBank(library, validate_timing_parameters({}), kernel=kernel)
+@pytest.mark.parametrize("memory", [0.0, None])
+def test_bank_recovers_the_speed_of_a_replayed_primitive(library, kernel, speed, name, memory):
+    """Within 7 % by half the movement, 3 % by three quarters, 5 % with the default ``timing_memory`` (the
+    reach, a smooth step, is the hardest: early on a faster step looks like a slower one of larger amplitude,
+    and its flat end, which the memory weighs most, says little of the speed)."""
+    params = validate_timing_parameters({} if memory is None else {"timing_memory": memory})
+    bank = SpeedBank(library, params, kernel=kernel)
     times, values, duration = replay(library, name, speed)
-    checks = {len(times) // 2: 0.07, 3 * len(times) // 4: 0.03}
+    checks = {len(times) // 2: 0.07, 3 * len(times) // 4: 0.03 if memory == 0 else 0.05}
     for k in range(max(checks) + 1):
         bank.observe(times[k], values[k])
         if k in checks:

@@ -395,6 +395,7 @@ class SpeedBank:
             noise_floor=NOISE_PRIOR_WEIGHT * noise ** 2, prior_weight=NOISE_PRIOR_WEIGHT)
         self._spread = speed_spread(self.library, params["speed_prior_std"])
         self._interval = params["timing_interval"] * self.library.duration
+        self._memory = params["timing_memory"] * self.library.duration
         self._unit = self.library.duration / params["timing_evidence"]     # seconds per unit of evidence
         if changed and hasattr(self, "_state"):
             self.reset()
@@ -443,7 +444,10 @@ class SpeedBank:
         weight = max(covered, 1e-9 * self._unit) / self._unit
         step = BankStep(new_state(self.model), float(t), np.empty_like(self.log_posterior),
                         np.empty_like(self._summary))
-        self._step(self.model, self._state, step.state, float(t), np.asarray(y, dtype=float), weight,
+        state = self._state
+        if self._memory > 0:                               # the old samples' sums fade with e^(-dt / memory)
+            state = BankState(*(array * math.exp(-covered / self._memory) for array in state))
+        self._step(self.model, state, step.state, float(t), np.asarray(y, dtype=float), weight,
                    step.log_posterior, step.summary)
         return step
 

@@ -68,6 +68,9 @@ TIMING_PARAMETERS = (
     ParameterSpec("timing_evidence", 20.0, 0.1, 1e5,
                   "independent samples a movement of the library's mean duration counts as in the library "
                   "method's duration estimate (samples along a smooth curve are not independent)"),
+    ParameterSpec("timing_memory", 0.3, 0.0, 1e3,
+                  "time constant over which the library method's duration estimate forgets old samples, as a "
+                  "multiple of the library's mean duration (0: it never forgets)"),
     ParameterSpec("timing_interval", 0.005, 0.0, 0.1,
                   "least time between samples the library method's duration estimate scores, as a "
                   "fraction of the library's mean duration (0: every sample)"),
