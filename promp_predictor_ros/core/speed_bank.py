@@ -18,7 +18,10 @@ all): a sample costs the same however many came before it, and no sample is
 ever fed again. Samples are scored at most every ``timing_interval`` of the
 library's mean duration, each weighted by the time it covers in units of
 ``duration / timing_evidence``, so that the cost and the evidence per second do
-not depend on the sample rate.
+not depend on the sample rate. Old samples fade: before a scored sample every
+sum is multiplied by ``exp(-dt / memory)`` (``timing_memory`` times the
+library's mean duration; 0 keeps every sample), so that the estimate follows
+the movement's current speed (a movement that slows down at its end).
 
 The evidence of a candidate is, per DoF, the Student-t marginal likelihood of
 its affine fit with unknown noise, ``-(nu0 + W)/2 log(nu0 s0^2 + SSE) - 1/2
@@ -28,7 +31,10 @@ term is the Occam factor of a). The prior is Gaussian in the log speed, with
 the primitive's relative duration spread in the library and
 ``speed_prior_std`` in quadrature; primitives are a priori equally likely. The
 estimate: primitive n's duration ``D_n exp(-E[log s | n])``, their mean over the
-primitives' posterior weights, with the spread of both as its std.
+primitives' posterior weights, with the spread of both as its std. Each
+primitive's own duration (:meth:`SpeedBank.primitive_durations`) and log
+posterior (:meth:`SpeedBank.time_prior`) feed the library method a phase per
+primitive and the prior of its time scaling (:mod:`.timing`).
 
 :func:`bank_step` is the numpy code of one scored sample and
 :func:`bank_step_compiled` its numba twin (same signature; :data:`BANK_STEPS`).
