@@ -19,12 +19,18 @@ The duration estimators:
   recomputed from scratch at each sample, as the baseline is.
 
 Phase from time: the library method is fed, per primitive n, ``z_nk =
-max(z_n(k-1), t_k / T_nk)`` once per sample, T_nk that primitive's own duration
-estimate (the phase may stall while the estimate grows, it never goes back):
-each primitive is fitted and weighed at its own time scaling, and the blend is
-in time (:func:`~.library_method.conditioning.align_in_time`); the prediction's
-time map is the blend's, phase ``sum_n d_n z_n`` at ``sum_n d_n / T_n`` per
-second. The baseline conditions on every observation anyway, so when its
+max(z_n(k-1), t_k / T_nk)`` once per sample (the phase may stall while the
+estimate grows, it never goes back), with ``T_n = exp(w_n log T_n,own + (1 -
+w_n) log T)``: the primitive's own duration estimate as far as the estimate's
+posterior weight w_n believes in the primitive, the overall estimate T
+otherwise (a primitive the data rule out is not given the time scaling that
+makes it fit best). Eq. 10's prior p(X'_n) gains the primitive's log posterior
+in the estimate (its time scaling marginalized). Each primitive is fitted and
+weighed at its own time scaling, and the blend is in time
+(:func:`~.library_method.conditioning.align_in_time`); the prediction's time
+map is the blend's, phase ``sum_n d_n z_n`` at ``sum_n d_n / T_n`` per second.
+
+The baseline conditions on every observation anyway, so when its
 maximum-likelihood duration changes it is conditioned on the whole history
 again, in one call, at the phases ``min(t_i / T, 1)`` of the new duration.
 """
