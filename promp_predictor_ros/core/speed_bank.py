@@ -438,6 +438,7 @@ class SpeedBank:
         self._last_scored = None
         self.log_posterior = self.model.log_prior.copy()
         self._summary = _prior_summary(self.model)
+        self._time_prior = primitive_log_posterior(self.log_posterior)
 
     def propose(self, t: float, y: np.ndarray) -> BankStep | None:
         """The estimate with the sample ``y`` (D,) at ``t`` s scored, not yet taken (:meth:`commit`).
@@ -461,6 +462,7 @@ class SpeedBank:
         """Take a proposed step (None: nothing to take)."""
         if step is not None:
             self._state, self._last_scored, self.log_posterior, self._summary = step
+            self._time_prior = primitive_log_posterior(self.log_posterior)
 
     def observe(self, t: float, y: np.ndarray) -> bool:
         """Score the sample now if ``timing_interval`` has passed; True if it was scored."""
@@ -476,9 +478,9 @@ class SpeedBank:
     def time_prior(self, step: BankStep | None = None) -> np.ndarray:
         """log p(n | samples) (N,): each primitive's log posterior, its time scaling marginalized, now or after
         ``step``."""
-        log_posterior = self.log_posterior if step is None else step.log_posterior
-        primitive = logsumexp(log_posterior, axis=1)
-        return primitive - logsumexp(primitive, axis=0)
+        if step is None:
+            return self._time_prior
+        return primitive_log_posterior(step.log_posterior)
 
     @property
     def primitive_weights(self) -> np.ndarray:
@@ -489,6 +491,12 @@ class SpeedBank:
         """Each primitive's own duration estimate D_n exp(-E[log s | n]), s, (N,), now or after ``step``."""
         summary = self._summary if step is None else step.summary
         return summary[3 + len(self.library):].copy()
+
+
+def primitive_log_posterior(log_posterior: np.ndarray) -> np.ndarray:
+    """log p(n | samples) (N,) of the log-posterior (N, K J): each primitive's, normalized over the primitives."""
+    primitive = logsumexp(log_posterior, axis=1)
+    return primitive - logsumexp(primitive, axis=0)
 
 
 def _prior_summary(model: BankModel) -> np.ndarray:
