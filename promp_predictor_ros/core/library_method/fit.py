@@ -80,14 +80,14 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, steps, y, sc
     """
     n_prims, n_dofs = scale.shape
     h1 = settings.continuity_weight ** 2
-    for n in range(n_prims):
-        squared_approach = approach[n] * approach[n]
-        # mu = fit_forgetting_factor^(dz / phase_unit); the rows weigh dz / phase_unit
-        fit_forgetting = settings.fit_forgetting_factor ** (steps[n] / settings.phase_unit)
-        weight = steps[n] / settings.phase_unit
-        approach_total = squared_approach.sum()
-        for d in range(n_dofs):
-            h2 = (settings.scale_penalty * model.data_scale[d]) ** 2
+    for d in range(n_dofs):
+        h2 = (settings.scale_penalty * model.data_scale[d]) ** 2
+        for n in range(n_prims):
+            squared_approach = approach[n] * approach[n]
+            # mu = fit_forgetting_factor^(dz / phase_unit); the rows weigh dz / phase_unit
+            fit_forgetting = settings.fit_forgetting_factor ** (steps[n] / settings.phase_unit)
+            weight = steps[n] / settings.phase_unit
+            approach_total = squared_approach.sum()
             weighted_targets = squared_approach * state.target_weights[n, d]
             target_sum = weighted_targets.sum()
             mean = model.means[n, d]
