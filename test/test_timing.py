@@ -116,12 +116,15 @@ def test_version_2_needs_the_stds_and_they_must_not_be_negative(library, tmp_pat
 @pytest.mark.parametrize("kernel", KERNEL_NAMES)
 @pytest.mark.parametrize("speed", [0.6, 1.5])
 @pytest.mark.parametrize("name", ["reach", "wave", "lift"])
-def test_bank_recovers_the_speed_of_a_replayed_primitive(library, kernel, speed, name):
-    """Within 7 % by half the movement, 3 % by three quarters (the reach, a smooth step, is the hardest:
-    early on a faster step looks like a slower one of larger amplitude)."""
-    bank = SpeedBank(library, validate_timing_parameters({}), kernel=kernel)
+@pytest.mark.parametrize("memory", [0.0, None])
+def test_bank_recovers_the_speed_of_a_replayed_primitive(library, kernel, speed, name, memory):
+    """Within 7 % by half the movement, 3 % by three quarters, 5 % with the default ``timing_memory`` (the
+    reach, a smooth step, is the hardest: early on a faster step looks like a slower one of larger amplitude,
+    and its flat end, which the memory weighs most, says little of the speed)."""
+    params = validate_timing_parameters({} if memory is None else {"timing_memory": memory})
+    bank = SpeedBank(library, params, kernel=kernel)
     times, values, duration = replay(library, name, speed)
-    checks = {len(times) // 2: 0.07, 3 * len(times) // 4: 0.03}
+    checks = {len(times) // 2: 0.07, 3 * len(times) // 4: 0.03 if memory == 0 else 0.05}
     for k in range(max(checks) + 1):
         bank.observe(times[k], values[k])
         if k in checks:
@@ -129,6 +132,7 @@ def test_bank_recovers_the_speed_of_a_replayed_primitive(library, kernel, speed,
             assert estimate == pytest.approx(duration, rel=checks[k])
             assert estimated_speed == pytest.approx(speed, rel=checks[k])
             assert library.names[int(np.argmax(bank.primitive_weights))] == name
+            assert bank.primitive_durations()[library.names.index(name)] == pytest.approx(duration, rel=checks[k])
             assert 0 < std < 0.2 * duration
 
 
@@ -159,7 +163,7 @@ def test_the_two_kernels_take_the_same_bank_steps(library):
         outputs = {}
         for kernel, step in BANK_STEPS.items():
             next_state = new_state(bank.model)
-            log_posterior, summary = np.empty_like(bank.log_posterior), np.empty(3 + len(library))
+            log_posterior, summary = np.empty_like(bank.log_posterior), np.empty(3 + 2 * len(library))
             step(bank.model, state, next_state, t, y, weight, log_posterior, summary)
             outputs[kernel] = (next_state, log_posterior, summary)
         (a_state, a_post, a_sum), (b_state, b_post, b_sum) = outputs.values()
@@ -191,8 +195,11 @@ def test_properties_over_random_movements(seed, n_dofs, speed, gain, offset, rat
         prediction = predictor.observe(t, y)
         estimate, std, _ = predictor.estimator.estimate()
         assert low * (1 - 1e-9) <= estimate <= high * (1 + 1e-9)
+        own = predictor.estimator.primitive_durations()          # each within its own primitive's range
+        assert np.all(durations / speed_max * (1 - 1e-9) <= own) and np.all(own <= durations / speed_min * (1 + 1e-9))
         assert math.isfinite(std) and std >= 0
-        assert prediction.duration >= t and np.all(np.isfinite(prediction.mean))
+        assert t <= prediction.duration <= max(t, high * (1 + 1e-9)) and np.all(np.isfinite(prediction.mean))
+        assert np.all(np.isfinite(prediction.contributions)) and prediction.contributions.sum() == pytest.approx(1)
         assert np.all(np.isfinite(prediction.variance)) and np.all(prediction.variance > 0)
         assert np.all(np.diff(prediction.time) > 0)
     mean, variance = prediction.evaluate_time(np.linspace(0, 2 * duration, 50))
@@ -213,10 +220,53 @@ def test_cost_per_update_is_bounded_whatever_the_samples_seen(library):
         scored += step is not None
         predictor.observe(t, y)
         if k in (10, 9_999):
-            sizes.append((bank.n_hypotheses, bank.state_size, len(vars(predictor))))
+            kernel_state = sum(array.size for array in predictor.predictor.state)
+            sizes.append((bank.n_hypotheses, bank.state_size, len(vars(predictor)), kernel_state,
+                          predictor._phase.size))
     assert sizes[0] == sizes[1]
     assert bank.n_hypotheses == len(library) * 15 * 5
     assert scored <= times[-1] / (0.005 * library.duration) + 1
+
+
+# ------------------------------------------------------------ a phase per primitive
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+def test_one_phase_for_every_primitive_is_the_known_phase_update(library, kernel):
+    times, values, duration = replay(library, "wave", 1.3)
+    by_phase, by_primitive = (make_predictor("library", library, kernel=kernel) for _ in range(2))
+    for t, y in zip(times[::3], values[::3]):
+        a = by_phase.update(t / duration, y)
+        b = by_primitive.update_phases(np.full(len(library), t / duration), y)
+        for field in ("mean", "variance", "weight_mean", "weight_covariance", "contributions", "scale", "shift"):
+            np.testing.assert_array_equal(getattr(b, field), getattr(a, field), err_msg=field)
+        assert b.observed_phase == a.observed_phase == t / duration
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**16), n_dofs=st.integers(1, 3), kernel=st.sampled_from(KERNEL_NAMES),
+       spread=st.floats(0.0, 0.5))
+def test_a_phase_per_primitive_over_random_inputs(seed, n_dofs, kernel, spread):
+    """update_phases: finite, the blend's phase within the primitives' phases, the state's size fixed; a phase
+    that goes back or a bad prior is refused and changes nothing."""
+    library = make_library(n_dofs=n_dofs, n_demos=3, seed=seed % 5, n_basis=10)
+    rng = np.random.default_rng(seed)
+    predictor = make_predictor("library", library, kernel=kernel)
+    factors = np.exp(rng.uniform(-spread, spread, len(library)))
+    size = sum(array.size for array in predictor.state)
+    phases = np.zeros(len(library))
+    for k in range(60):
+        phases = np.maximum(phases, k / 50.0 * factors) + rng.uniform(0, 0.01, len(library)) * (rng.uniform() < 0.5)
+        y = shape("lift", [min(k / 50.0, 1.0)], n_dofs)[0] + rng.normal(0, 0.05, n_dofs)
+        prediction = predictor.update_phases(phases, y, rng.normal(0, 5, len(library)))
+        assert np.all(np.isfinite(prediction.mean)) and np.all(prediction.variance > 0)
+        assert phases.min() - 1e-12 <= prediction.observed_phase <= phases.max() + 1e-12
+        assert sum(array.size for array in predictor.state) == size
+    before = predictor.state
+    for bad_phases, prior, match in ((phases - 0.1, None, "went backwards"), (phases[:-1], None, "primitives"),
+                                     (phases + 0.1, [np.nan] * len(library), "time_prior")):
+        with pytest.raises(ValueError, match=match):
+            predictor.update_phases(bad_phases, y, prior)
+    for a, b in zip(before, predictor.state):
+        np.testing.assert_array_equal(a, b)
 
 
 # ------------------------------------------------------------ the layer
@@ -312,6 +362,50 @@ def test_baseline_grid_finds_primitive_and_speed_of_a_replay(library, speed):
     assert abs(math.log(prediction.duration / duration)) <= step
     # the baseline's history was fed at the phases of the chosen duration
     assert prediction.observed_phase == pytest.approx(min(times[len(times) // 2 - 1] / prediction.duration, 1.0))
+
+
+def test_baseline_conditions_on_a_whole_history_as_sample_by_sample(library):
+    """condition_history is reset() and update() on each sample, in one call; what it refuses changes nothing."""
+    rng = np.random.default_rng(5)
+    times, values, duration = replay(library, "wave", 1.2, rate=40.0)
+    values = values + rng.normal(0, 0.01, values.shape)
+    phases = np.minimum(times / (0.9 * duration), 1.0)                # reaching phase 1 before the end
+    by_sample, batch = make_predictor("baseline", library), make_predictor("baseline", library)
+    batch.update(0.3, values[5])                                        # a movement under way is replaced
+    for k in (1, 7, len(times)):
+        by_sample.reset()
+        for phase, y in zip(phases[:k], values[:k]):
+            expected = by_sample.update(phase, y)
+        got = batch.condition_history(phases[:k], values[:k])
+        for field in ("mean", "variance", "weight_mean", "weight_covariance", "contributions"):
+            np.testing.assert_allclose(getattr(got, field), getattr(expected, field), rtol=1e-9, atol=1e-12)
+        assert (got.chosen, got.observed_phase, got.n_observations) == (expected.chosen, expected.observed_phase, k)
+    a, b = by_sample.update(1.0, values[-1]), batch.update(1.0, values[-1])   # the history goes on alike
+    np.testing.assert_allclose(b.mean, a.mean, rtol=1e-9, atol=1e-12)
+    bad = values[:10].copy()
+    bad[4, 0] = np.nan
+    for args, match in (((phases[:10], bad), "NaN"), ((phases[9::-1], values[:10]), "backwards"),
+                        ((phases[:10], values[:10, :1]), "shape"), ((phases[:0], values[:0]), "k >= 1"),
+                        ((phases[:10], values[:10] + 1e5), "max_deviation")):
+        with pytest.raises(ValueError, match=match):
+            batch.condition_history(*args)
+    np.testing.assert_array_equal(batch.update(1.0, values[-1]).mean, by_sample.update(1.0, values[-1]).mean)
+
+
+def test_the_timed_baseline_refeeds_its_history_at_each_new_duration(library):
+    """Fed live, the baseline's prediction is the one conditioned on every sample at the current duration."""
+    times, values, _ = replay(library, "reach", 0.7, rate=20.0)
+    timed = make_timed_predictor("baseline", library)
+    durations = set()
+    for k, (t, y) in enumerate(zip(times, values)):
+        prediction = timed.observe(t, y)
+        durations.add(prediction.source.observed_phase and t / prediction.source.observed_phase)
+        if k % 9 == 0:
+            phase_duration = timed.estimator.estimate()[0]
+            direct = make_predictor("baseline", library).condition_history(
+                np.minimum(times[:k + 1] / phase_duration, 1.0), values[:k + 1])
+            np.testing.assert_allclose(prediction.source.mean, direct.mean, rtol=1e-9, atol=1e-12)
+    assert len(durations) > 2                                          # the estimate changed on the way
 
 
 def test_speed_grid_scores_from_scratch(library):

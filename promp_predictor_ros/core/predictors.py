@@ -161,6 +161,14 @@ class _OnlinePredictor:
             raise ValueError(f"phase must be finite, got {phase}")
         if abs(phase) > PHASE_LIMIT:
             raise ValueError(f"phase must be within +-{PHASE_LIMIT:g}, got {phase:g}")
+        y = self._check_values(y)
+        if self.last_phase is not None and phase < self.last_phase:
+            raise ValueError(f"phase went backwards: {phase:.6g} after {self.last_phase:.6g} "
+                             "(call reset() to start a new movement)")
+        return phase, y
+
+    def _check_values(self, y) -> np.ndarray:
+        """The observation ``y`` as a (D,) array, checked as :meth:`_check_sample` checks it."""
         y = np.asarray(y, dtype=float).reshape(-1)
         if y.shape != (self.n_dofs,):
             raise ValueError(f"observation has {y.size} values, the library has {self.n_dofs} DoFs "
@@ -169,10 +177,7 @@ class _OnlinePredictor:
             if not np.isfinite(y).all():
                 raise ValueError(f"observation contains NaN or Inf: {y.tolist()}")
             raise self._out_of_range(y)
-        if self.last_phase is not None and phase < self.last_phase:
-            raise ValueError(f"phase went backwards: {phase:.6g} after {self.last_phase:.6g} "
-                             "(call reset() to start a new movement)")
-        return phase, y
+        return y
 
     def _out_of_range(self, y) -> OutOfRangeError:
         d = int(np.flatnonzero((y < self._lowest_sample) | (y > self._highest_sample))[0])
@@ -244,7 +249,8 @@ class LibraryPredictor(_OnlinePredictor):
         super().__init__(library, **params)
         if self.kernel == Kernel.COMPILED:                        # compile, or load from numba's cache, now
             try:
-                self._run_update(0.0, 0.0, np.zeros(self.n_dofs))
+                self._run_update(np.zeros(len(library)), np.zeros(len(library)), np.zeros(len(library)),
+                                 np.zeros(self.n_dofs))
             except (ArithmeticError, np.linalg.LinAlgError):
                 pass         # compiled all the same: the library's numbers fail an update, and each will say so
             self.reset()
@@ -258,6 +264,7 @@ class LibraryPredictor(_OnlinePredictor):
     def reset(self) -> None:
         """Forget the movement so far: the next update starts a new one."""
         self.last_phase = None
+        self._last_phases = None
         self.n_observations = 0
         self._state = self._arrays.new_state()
         self._state_fields = tuple(self._state)
@@ -269,8 +276,12 @@ class LibraryPredictor(_OnlinePredictor):
 
     @property
     def target_weights(self) -> np.ndarray:
-        """The online estimate w-hat of the observed trajectory's weights (Eq. 5), shape (D, M)."""
-        return self._state.target_weights.copy()
+        """The online estimate w-hat of the observed trajectory's weights (Eq. 5), shape (D, M).
+
+        That of the first primitive's time axis: in the known-phase mode (:meth:`update`) every primitive's
+        is the same; :attr:`state` holds each primitive's (N, D, M).
+        """
+        return self._state.target_weights[0].copy()
 
     def update(self, phase, y) -> Prediction:
         """Feed one observation ``y`` (D,) at ``phase`` and return the new prediction.
@@ -279,20 +290,56 @@ class LibraryPredictor(_OnlinePredictor):
         FloatingPointError if the update gives non-finite values, and LinAlgError (a ValueError) if the
         library's covariances are not positive semi-definite; whatever it raises, nothing changes.
         """
-        phase, y = self._check_sample(phase, y)
-        step = 0.0 if self.last_phase is None else phase - self.last_phase
-        output = self._run_update(phase, step, y)
-        self.last_phase = phase
+        last_phase = self.last_phase
+        if self._last_phases is not None:             # after update_phases: not before any primitive's
+            self.last_phase = float(self._last_phases.max())
+        try:
+            phase, y = self._check_sample(phase, y)
+        finally:
+            self.last_phase = last_phase
+        return self._update(np.full(len(self.library), phase), np.zeros(len(self.library)), y)
+
+    def update_phases(self, phases, y, time_prior=None) -> Prediction:
+        """Feed ``y`` (D,) at each primitive's own phase ``phases`` (N,): each is fitted and weighed at its
+        own time scaling, and the blend is in time (its ``observed_phase`` is sum_n d_n z_n).
+
+        ``time_prior`` (N,): the log prior density of each primitive's time scaling, added to p(X'_n) of
+        Eq. 10 (default 0 for all).
+
+        ``update(phase, y)`` is this with every phase the same. Each phase is checked as :meth:`update`
+        checks it, against that primitive's last phase; whatever it raises, nothing changes.
+        """
+        y = self._check_values(y)
+        phases = np.array(phases, dtype=float).reshape(-1)
+        if phases.shape != (len(self.library),):
+            raise ValueError(f"phases has {phases.size} values, the library has {len(self.library)} primitives")
+        if not (np.isfinite(phases).all() and np.abs(phases).max() <= PHASE_LIMIT):
+            raise ValueError(f"phases must be finite and within +-{PHASE_LIMIT:g}, got {phases.tolist()}")
+        if self._last_phases is not None and (phases < self._last_phases).any():
+            n = int(np.flatnonzero(phases < self._last_phases)[0])
+            raise ValueError(f"phase of primitive {self.library.names[n]!r} went backwards: {phases[n]:.6g} after "
+                             f"{self._last_phases[n]:.6g} (call reset() to start a new movement)")
+        time_prior = np.zeros(len(phases)) if time_prior is None else np.array(time_prior, dtype=float).reshape(-1)
+        if time_prior.shape != phases.shape or not np.isfinite(time_prior).all():
+            raise ValueError(f"time_prior must be {len(phases)} finite values, got {time_prior.tolist()}")
+        return self._update(phases, time_prior, y)
+
+    def _update(self, phases, time_prior, y) -> Prediction:
+        steps = np.zeros_like(phases) if self._last_phases is None else phases - self._last_phases
+        output = self._run_update(phases, steps, time_prior, y)
+        self.last_phase = float(output.phase[0])
+        self._last_phases = phases
         self.n_observations += 1
         return self._prediction(output.horizon_mean, output.horizon_variance, output.weight_mean,
                                 output.weight_covariance, output.contributions, output.scale, output.shift, None)
 
-    def _run_update(self, phase, step, y) -> LibraryOutput:
+    def _run_update(self, phases, steps, time_prior, y) -> LibraryOutput:
         """The kernel's update, which changes the state only if it succeeds."""
         output = self._arrays.new_output(len(self.horizon_phase))
         if not self._kernel.update_from_fields(self._model_fields, self._settings_fields, self._state_fields,
-                                               tuple(output), phase, step, y):
-            raise FloatingPointError(f"the update at phase {phase:.6g} gave non-finite values and was not applied")
+                                               tuple(output), phases, steps, time_prior, y):
+            raise FloatingPointError(f"the update at phase {phases.max():.6g} gave non-finite values and was not "
+                                     "applied")
         return output
 
 
@@ -348,7 +395,54 @@ class BaselinePredictor(_OnlinePredictor):
             self._values = np.concatenate([self._values, np.empty((k, self.n_dofs))])
         # Written past the movement's observations, which count it only once the update has succeeded
         self._phases[k], self._values[k] = phase, y
-        phases, values = self._phases[:k + 1], self._values[:k + 1]
+        result = self._condition(self._phases[:k + 1], self._values[:k + 1])
+        self.last_phase, self.n_observations = phase, k + 1
+        return self._prediction(*result)
+
+    def condition_history(self, phases, values) -> Prediction:
+        """Start a new movement with the observations ``values`` (k, D) at ``phases`` (k,), in one call.
+
+        The same prediction and state as :meth:`reset` followed by :meth:`update` on each sample in turn,
+        at the cost of one update (O(k)) instead of k of them (O(k^2)). Every sample is checked first, as
+        :meth:`update` checks it; whatever it raises, nothing changes.
+        """
+        phases, values = self._check_history(phases, values)
+        capacity = max(64, len(phases))
+        stored_phases, stored_values = np.empty(capacity), np.empty((capacity, self.n_dofs))
+        stored_phases[:len(phases)], stored_values[:len(phases)] = phases, values
+        result = self._condition(phases, values)
+        self._phases, self._values = stored_phases, stored_values
+        self.last_phase, self.n_observations = float(phases[-1]), len(phases)
+        return self._prediction(*result)
+
+    def _check_history(self, phases, values) -> tuple[np.ndarray, np.ndarray]:
+        """``phases`` (k,) and ``values`` (k, D), k >= 1, each sample checked as :meth:`update` checks it."""
+        phases = np.asarray(phases, dtype=float).reshape(-1)
+        values = np.asarray(values, dtype=float)
+        if len(phases) == 0 or values.shape != (len(phases), self.n_dofs):
+            raise ValueError(f"a history needs k >= 1 phases and values of shape (k, {self.n_dofs}), got "
+                             f"{len(phases)} phases and values of shape {values.shape}")
+        if not np.isfinite(phases).all():
+            raise ValueError(f"phase must be finite, got {phases[~np.isfinite(phases)][0]}")
+        if np.abs(phases).max() > PHASE_LIMIT:
+            raise ValueError(f"phase must be within +-{PHASE_LIMIT:g}, got {phases[np.abs(phases) > PHASE_LIMIT][0]:g}")
+        backwards = np.flatnonzero(np.diff(phases) < 0)
+        if backwards.size:
+            i = int(backwards[0]) + 1
+            raise ValueError(f"phase went backwards: {phases[i]:.6g} after {phases[i - 1]:.6g} (sample {i})")
+        inside = ((values >= self._lowest_sample) & (values <= self._highest_sample)).all(axis=1)
+        if not inside.all():                                                # also False for NaN
+            y = values[int(np.flatnonzero(~inside)[0])]
+            if not np.isfinite(y).all():
+                raise ValueError(f"observation contains NaN or Inf: {y.tolist()}")
+            raise self._out_of_range(y)
+        return phases, values
+
+    def _condition(self, phases, values) -> tuple:
+        """The arguments of :meth:`_prediction` from all observations ``values`` (k, D) at ``phases`` (k,).
+
+        Changes nothing; raises FloatingPointError if the result is not finite.
+        """
         psi = self.basis(phases)                                     # (k, M)
 
         # Recognition: log-likelihood of every observation under every primitive.
@@ -373,14 +467,13 @@ class BaselinePredictor(_OnlinePredictor):
         horizon_mean, horizon_variance = self._horizon(weight_mean, blocks)
         if not (np.isfinite(horizon_mean).all() and np.isfinite(horizon_variance).all()
                 and np.isfinite(blocks).all()):
-            raise FloatingPointError(f"the update at phase {phase:.6g} gave non-finite values and was not applied")
-        self.last_phase = phase
-        self.n_observations = k + 1
+            raise FloatingPointError(f"the update at phase {phases[-1]:.6g} gave non-finite values and was not "
+                                     "applied")
         n_prims = len(self.library)
         contributions = np.zeros(n_prims)
         contributions[chosen] = 1.0
-        return self._prediction(horizon_mean, horizon_variance, weight_mean, blocks, contributions,
-                                np.ones((n_prims, n_dofs)), np.zeros((n_prims, n_dofs)), chosen)
+        return (horizon_mean, horizon_variance, weight_mean, blocks, contributions,
+                np.ones((n_prims, n_dofs)), np.zeros((n_prims, n_dofs)), chosen)
 
 
 def _bounded_precisions(library: ProMPLibrary, ratio: float) -> np.ndarray:

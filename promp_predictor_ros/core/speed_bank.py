@@ -18,7 +18,10 @@ all): a sample costs the same however many came before it, and no sample is
 ever fed again. Samples are scored at most every ``timing_interval`` of the
 library's mean duration, each weighted by the time it covers in units of
 ``duration / timing_evidence``, so that the cost and the evidence per second do
-not depend on the sample rate.
+not depend on the sample rate. Old samples fade: before a scored sample every
+sum is multiplied by ``exp(-dt / memory)`` (``timing_memory`` times the
+library's mean duration; 0 keeps every sample), so that the estimate follows
+the movement's current speed (a movement that slows down at its end).
 
 The evidence of a candidate is, per DoF, the Student-t marginal likelihood of
 its affine fit with unknown noise, ``-(nu0 + W)/2 log(nu0 s0^2 + SSE) - 1/2
@@ -28,7 +31,10 @@ term is the Occam factor of a). The prior is Gaussian in the log speed, with
 the primitive's relative duration spread in the library and
 ``speed_prior_std`` in quadrature; primitives are a priori equally likely. The
 estimate: primitive n's duration ``D_n exp(-E[log s | n])``, their mean over the
-primitives' posterior weights, with the spread of both as its std.
+primitives' posterior weights, with the spread of both as its std. Each
+primitive's own duration (:meth:`SpeedBank.primitive_durations`) and log
+posterior (:meth:`SpeedBank.time_prior`) feed the library method a phase per
+primitive and the prior of its time scaling (:mod:`.timing`).
 
 :func:`bank_step` is the numpy code of one scored sample and
 :func:`bank_step_compiled` its numba twin (same signature; :data:`BANK_STEPS`).
@@ -70,14 +76,20 @@ def logsumexp(values: np.ndarray, axis: int) -> np.ndarray:
     return np.squeeze(np.log(np.sum(np.exp(values - top), axis=axis, keepdims=True)) + top, axis=axis)
 
 
+def speed_spread(library: ProMPLibrary, prior_std: float) -> np.ndarray:
+    """The prior's std of each primitive's log speed (N,): its relative duration spread and ``prior_std`` in
+    quadrature."""
+    durations, stds = library.durations()
+    return np.sqrt((stds / durations) ** 2 + prior_std ** 2)
+
+
 def log_speed_prior(library: ProMPLibrary, log_speeds: np.ndarray, prior_std: float) -> np.ndarray:
     """log p(n, s) on a grid of log speeds (L,): primitives equally likely, log s ~ N(0, spread_n^2), (N, L).
 
     ``spread_n^2 = (std_n / D_n)^2 + prior_std^2``: the primitive's relative duration spread in the
     library and ``speed_prior_std`` in quadrature.
     """
-    durations, stds = library.durations()
-    spread = np.sqrt((stds / durations) ** 2 + prior_std ** 2)[:, None]
+    spread = speed_spread(library, prior_std)[:, None]
     log_prior = -0.5 * (log_speeds[None, :] / spread) ** 2
     log_prior -= logsumexp(log_prior, axis=1)[:, None]
     return log_prior - math.log(len(library))
@@ -120,8 +132,8 @@ def new_state(model: BankModel) -> BankState:
 def bank_step(model, state, next_state, t, y, weight, log_posterior, summary):
     """Score the sample ``y`` (D,) at ``t`` with ``weight``: ``state``'s sums plus this sample into ``next_state``.
 
-    Writes the log-posterior (N, K J) and ``summary`` (3 + N,): duration, its std, the speed relative
-    to the demonstrations, each primitive's posterior weight.
+    Writes the log-posterior (N, K J) and ``summary`` (3 + 2 N,): duration, its std, the speed relative
+    to the demonstrations, each primitive's posterior weight, each primitive's duration.
     """
     accumulate(model, state, next_state, t, y, weight)
     log_posterior[:] = model.log_prior + shape_log_likelihood(model, next_state)
@@ -172,7 +184,8 @@ def shape_log_likelihood(model, state) -> np.ndarray:
 
 
 def summarize(model, log_posterior, summary) -> None:
-    """Write ``summary`` (3 + N,) of the log-posterior (N, K J): duration, its std, speed, the primitives' weights."""
+    """Write ``summary`` (3 + 2 N,) of the log-posterior (N, K J): duration, its std, speed, the primitives'
+    weights and their durations D_n exp(-E[log s | n])."""
     top = log_posterior.max(axis=1)
     within = np.exp(log_posterior - top[:, None])
     mass = within.sum(axis=1)
@@ -188,7 +201,8 @@ def summarize(model, log_posterior, summary) -> None:
     summary[0] = duration
     summary[1] = math.sqrt(max(variance, 0.0))
     summary[2] = weights @ np.exp(mean_log)
-    summary[3:] = weights
+    summary[3:3 + len(weights)] = weights
+    summary[3 + len(weights):] = durations
 
 
 # ------------------------------------------------------------------ one step, compiled
@@ -316,7 +330,8 @@ def bank_step_compiled(model, state, next_state, t, y, weight, log_posterior, su
     summary[0] = duration
     summary[1] = math.sqrt(max(variance, 0.0))
     summary[2] = speed
-    summary[3:] = weights
+    summary[3:3 + n_prims] = weights
+    summary[3 + n_prims:] = durations
 
 
 #: One scored sample per kernel of the library method.
@@ -384,7 +399,9 @@ class SpeedBank:
             mean_durations=self._mean_durations, spacing=step / SUBSTEPS,
             scale_penalty=(noise / AFFINE_SCALE_PRIOR_STD) ** 2, shift_penalty=(noise / AFFINE_SHIFT_PRIOR_STD) ** 2,
             noise_floor=NOISE_PRIOR_WEIGHT * noise ** 2, prior_weight=NOISE_PRIOR_WEIGHT)
+        self._spread = speed_spread(self.library, params["speed_prior_std"])
         self._interval = params["timing_interval"] * self.library.duration
+        self._memory = params["timing_memory"] * self.library.duration
         self._unit = self.library.duration / params["timing_evidence"]     # seconds per unit of evidence
         if changed and hasattr(self, "_state"):
             self.reset()
@@ -421,6 +438,7 @@ class SpeedBank:
         self._last_scored = None
         self.log_posterior = self.model.log_prior.copy()
         self._summary = _prior_summary(self.model)
+        self._time_prior = primitive_log_posterior(self.log_posterior)
 
     def propose(self, t: float, y: np.ndarray) -> BankStep | None:
         """The estimate with the sample ``y`` (D,) at ``t`` s scored, not yet taken (:meth:`commit`).
@@ -433,7 +451,10 @@ class SpeedBank:
         weight = max(covered, 1e-9 * self._unit) / self._unit
         step = BankStep(new_state(self.model), float(t), np.empty_like(self.log_posterior),
                         np.empty_like(self._summary))
-        self._step(self.model, self._state, step.state, float(t), np.asarray(y, dtype=float), weight,
+        state = self._state
+        if self._memory > 0:                               # the old samples' sums fade with e^(-dt / memory)
+            state = BankState(*(array * math.exp(-covered / self._memory) for array in state))
+        self._step(self.model, state, step.state, float(t), np.asarray(y, dtype=float), weight,
                    step.log_posterior, step.summary)
         return step
 
@@ -441,6 +462,7 @@ class SpeedBank:
         """Take a proposed step (None: nothing to take)."""
         if step is not None:
             self._state, self._last_scored, self.log_posterior, self._summary = step
+            self._time_prior = primitive_log_posterior(self.log_posterior)
 
     def observe(self, t: float, y: np.ndarray) -> bool:
         """Score the sample now if ``timing_interval`` has passed; True if it was scored."""
@@ -453,14 +475,32 @@ class SpeedBank:
         summary = self._summary if step is None else step.summary
         return float(summary[0]), float(summary[1]), float(summary[2])
 
+    def time_prior(self, step: BankStep | None = None) -> np.ndarray:
+        """log p(n | samples) (N,): each primitive's log posterior, its time scaling marginalized, now or after
+        ``step``."""
+        if step is None:
+            return self._time_prior
+        return primitive_log_posterior(step.log_posterior)
+
     @property
     def primitive_weights(self) -> np.ndarray:
         """Posterior probability of each primitive, (N,)."""
-        return self._summary[3:].copy()
+        return self._summary[3:3 + len(self.library)].copy()
+
+    def primitive_durations(self, step: BankStep | None = None) -> np.ndarray:
+        """Each primitive's own duration estimate D_n exp(-E[log s | n]), s, (N,), now or after ``step``."""
+        summary = self._summary if step is None else step.summary
+        return summary[3 + len(self.library):].copy()
+
+
+def primitive_log_posterior(log_posterior: np.ndarray) -> np.ndarray:
+    """log p(n | samples) (N,) of the log-posterior (N, K J): each primitive's, normalized over the primitives."""
+    primitive = logsumexp(log_posterior, axis=1)
+    return primitive - logsumexp(primitive, axis=0)
 
 
 def _prior_summary(model: BankModel) -> np.ndarray:
     """The summary of the prior alone (no sample scored)."""
-    summary = np.empty(3 + model.log_prior.shape[0])
+    summary = np.empty(3 + 2 * model.log_prior.shape[0])
     summarize(model, model.log_prior, summary)
     return summary

@@ -18,11 +18,21 @@ The duration estimators:
   (raw values, samples independent, as the baseline's recognition),
   recomputed from scratch at each sample, as the baseline is.
 
-Phase from time: the library method is fed ``z_k = max(z_{k-1}, t_k / T_k)``
-once per sample (the phase may stall while the estimate grows, it never goes
-back). The baseline conditions on every observation anyway, so when its
-maximum-likelihood duration changes it is reset and fed the history again at
-the phases ``min(t_i / T, 1)`` of the new duration.
+Phase from time: the library method is fed, per primitive n, ``z_nk =
+max(z_n(k-1), t_k / T_nk)`` once per sample (the phase may stall while the
+estimate grows, it never goes back), with ``T_n = exp(w_n log T_n,own + (1 -
+w_n) log T)``: the primitive's own duration estimate as far as the estimate's
+posterior weight w_n believes in the primitive, the overall estimate T
+otherwise (a primitive the data rule out is not given the time scaling that
+makes it fit best). Eq. 10's prior p(X'_n) gains the primitive's log posterior
+in the estimate (its time scaling marginalized). Each primitive is fitted and
+weighed at its own time scaling, and the blend is in time
+(:func:`~.library_method.conditioning.align_in_time`); the prediction's time
+map is the blend's, phase ``sum_n d_n z_n`` at ``sum_n d_n / T_n`` per second.
+
+The baseline conditions on every observation anyway, so when its
+maximum-likelihood duration changes it is conditioned on the whole history
+again, in one call, at the phases ``min(t_i / T, 1)`` of the new duration.
 """
 
 from __future__ import annotations
@@ -36,7 +46,7 @@ import numpy as np
 
 from .library import ProMPLibrary
 from .parameters import Method, ParameterSpec
-from .predictors import Prediction, make_predictor
+from .predictors import BaselinePredictor, LibraryPredictor, Prediction, make_predictor
 from .speed_bank import SpeedBank, speed_candidates
 
 __all__ = ["TIMING_PARAMETERS", "TIMING_NAMES", "TimedPrediction", "SpeedGrid", "TimedPredictor",
@@ -64,6 +74,9 @@ TIMING_PARAMETERS = (
     ParameterSpec("timing_evidence", 20.0, 0.1, 1e5,
                   "independent samples a movement of the library's mean duration counts as in the library "
                   "method's duration estimate (samples along a smooth curve are not independent)"),
+    ParameterSpec("timing_memory", 0.3, 0.0, 1e3,
+                  "time constant over which the library method's duration estimate forgets old samples, as a "
+                  "multiple of the library's mean duration (0: it never forgets)"),
     ParameterSpec("timing_interval", 0.005, 0.0, 0.1,
                   "least time between samples the library method's duration estimate scores, as a "
                   "fraction of the library's mean duration (0: every sample)"),
@@ -114,7 +127,8 @@ class TimedPrediction(Prediction):
     observed_time : float
         Time of the last observation, s.
     phase_rate : float
-        Phase per second ahead of the last observation (1 / the current duration estimate).
+        Phase per second ahead of the last observation (1 / the current duration estimate; the library
+        method with a duration per primitive: sum_n d_n / T_n, the rate of its blend's phase).
     speed : float
         Estimated speed relative to the demonstrations (1 = as the library's primitives).
     source : Prediction
@@ -297,6 +311,10 @@ class TimedPredictor:
     Everything else the wrapped predictor has is reachable on this object too.
     """
 
+    #: The library method: each primitive at its own estimated duration (``update_phases``); False: every
+    #: primitive at the estimate's mean duration (one phase).
+    per_primitive = True
+
     def __init__(self, predictor, **timing):
         self.predictor = predictor
         self.timing = validate_timing_parameters(timing)
@@ -360,23 +378,46 @@ class TimedPredictor:
         self._enter("observe")
         fixed = self.timing["duration"]
         if self.predictor.method == Method.LIBRARY:
-            prediction, duration, std, speed = self._observe_library(t, y, fixed)
+            prediction, duration, std, speed, rate = self._observe_library(t, y, fixed)
         else:
             prediction, duration, std, speed = self._observe_baseline(t, y, fixed)
+            rate = 1.0 / duration
         self.last_time = t
-        return self._timed(prediction, t, duration, std, speed)
+        return self._timed(prediction, t, rate, std, speed)
 
     def _observe_library(self, t, y, fixed):
         step = None if fixed > 0 else self.estimator.propose(t, y)
+        own = isinstance(self.predictor, LibraryPredictor)     # a wrapper (the calibration layer): one phase
         if fixed > 0:
             duration, std, speed = fixed, 0.0, float(self.library.duration / fixed)
         else:
             duration, std, speed = self.estimator.estimate(step)
-        phase = t / duration if self._phase is None else max(self._phase, t / duration)
-        prediction = self.predictor.update(phase, y)        # a sample it refuses raises here: nothing changed
+        per_primitive = fixed == 0 and own and self.per_primitive
+        if per_primitive:
+            durations = self._primitive_durations(step, duration)
+        else:
+            durations = np.full(len(self.library), duration)
+        phases = t / durations if self._phase is None else np.maximum(self._phase, t / durations)
+        if own:                                         # a sample it refuses raises: nothing changed
+            prediction = self.predictor.update_phases(phases, y, self._time_prior(step) if per_primitive else None)
+        else:
+            prediction = self.predictor.update(phases[0], y)
         self.estimator.commit(step)
-        self._phase = phase
-        return prediction, duration, std, speed
+        self._phase = phases
+        # the blend's phase sum_n d_n z_n runs at sum_n d_n / T_n
+        uniform = (durations == durations[0]).all()
+        rate = 1.0 / durations[0] if uniform else float(prediction.contributions @ (1.0 / durations))
+        return prediction, duration, std, speed, rate
+
+    def _primitive_durations(self, step, duration) -> np.ndarray:
+        """The duration each primitive is fed at (N,): its own estimate T_n as far as the estimate believes in
+        it, the overall one T otherwise, exp(w_n log T_n + (1 - w_n) log T), w_n its posterior weight."""
+        weights = self.estimator.primitive_weights if step is None else step.summary[3:3 + len(self.library)]
+        return np.exp(weights * np.log(self.estimator.primitive_durations(step)) + (1.0 - weights) * math.log(duration))
+
+    def _time_prior(self, step) -> np.ndarray:
+        """The log prior of each primitive's time scaling for Eq. 10 (N,): its log posterior in the estimate."""
+        return self.estimator.time_prior(step)
 
     def _observe_baseline(self, t, y, fixed):
         step = self.estimator.propose(t, y)
@@ -384,28 +425,43 @@ class TimedPredictor:
             duration, std, speed = fixed, 0.0, float(self.library.duration / fixed)
         else:
             duration, std, speed = self.estimator.estimate(step)
-        previous = self._fed_duration
-        if duration != previous:                            # the history again, at the new phases
-            self._feed_history(duration)
         phase = min(t / duration, 1.0)
-        try:
-            prediction = self.predictor.update(phase, y)
-        except Exception:
-            if duration != previous:                        # back to the history as it was
-                self._feed_history(previous)
-            raise
+        if duration == self._fed_duration:
+            prediction = self.predictor.update(phase, y)    # a sample it refuses raises here: nothing changed
+        else:                                               # the history again, at the new phases
+            prediction = self._feed_history(duration, t, y)
         self.estimator.commit(step)
         self._phase = phase
         return prediction, duration, std, speed
 
-    def _feed_history(self, duration) -> None:
-        self.predictor.reset()
-        self._fed_duration = duration
-        if duration is None:
-            return
+    def _feed_history(self, duration, t, y) -> Prediction:
+        """The baseline conditioned on the history and ``y`` at ``t`` at the phases of ``duration``.
+
+        In one call (:meth:`BaselinePredictor.condition_history`) when the wrapped predictor is the baseline
+        itself; a wrapper (the calibration layer) is reset and fed sample by sample, and if that fails, fed
+        its history again at the phases it had.
+        """
         times, values = self.estimator.history
-        for time, value in zip(times, values):
-            self.predictor.update(min(time / duration, 1.0), value)
+        times, values = np.append(times, t), np.vstack([values, y[None, :]])
+        if isinstance(self.predictor, BaselinePredictor):
+            prediction = self.predictor.condition_history(np.minimum(times / duration, 1.0), values)
+        else:
+            try:
+                prediction = self._feed_samples(times, values, duration)
+            except Exception:
+                self._feed_samples(times[:-1], values[:-1], self._fed_duration)
+                raise
+        self._fed_duration = duration
+        return prediction
+
+    def _feed_samples(self, times, values, duration):
+        """Reset the wrapped predictor and feed it ``values`` at ``times`` / ``duration``; the last prediction."""
+        self.predictor.reset()
+        prediction = None
+        if duration is not None:
+            for time, value in zip(times, values):
+                prediction = self.predictor.update(min(time / duration, 1.0), value)
+        return prediction
 
     def _horizon_slope(self, phase) -> np.ndarray:
         """The basis slope rows on the horizon grid ``phase``, kept while the grid stays the same."""
@@ -414,15 +470,14 @@ class TimedPredictor:
             self._slope_rows = basis_and_slope(self.library.basis, np.minimum(phase, 1.0))[1]
         return self._slope_rows
 
-    def _timed(self, prediction: Prediction, t: float, duration: float, std: float, speed: float) -> TimedPrediction:
+    def _timed(self, prediction: Prediction, t: float, rate: float, std: float, speed: float) -> TimedPrediction:
         phase = prediction.observed_phase
-        rate = 1.0 / duration
         times = _times_of(prediction.phase, t, phase, rate)
         fields = {name: getattr(prediction, name) for name in _PREDICTION_FIELDS}
         if std > 0:
             fields["variance"] = prediction.variance + timing_variance(
                 self._horizon_slope(prediction.phase), prediction.weight_mean, t, rate, std, times)
-        total = max(t, t + (1.0 - phase) * duration)
+        total = max(t, t + (1.0 - phase) / rate)
         return TimedPrediction(**fields, time=times, duration=total, duration_std=std, observed_time=t,
                                phase_rate=rate, speed=speed, source=prediction)
 
