@@ -1,4 +1,5 @@
-# The library method as the paper prints it (scale penalty toward 0, uniform prior p(X'_n) in Eq. 10),
+# The library method as the paper prints it (scale penalty toward 0, no prior on the Eq. 8 fit, uniform
+# prior p(X'_n) in Eq. 10),
 # with the best values of its free constants found by the same search that chose the package
 # defaults, rounded:
 #   .venv/bin/python scripts/tune_defaults.py search --draws 200 --seed 11 --as-printed
@@ -11,6 +12,7 @@ approach_decay: 34.0
 continuity_weight: 0.17
 scale_penalty: 0.0004
 scale_penalty_target: 0.0
+fit_prior_weight: 0.0
 noise_base: 0.22
 noise_growth: 3.0
 target_noise: 0.018

@@ -155,6 +155,23 @@ def test_eq8_with_singular_information_falls_back_to_the_prior_in_both_twins(n_d
         np.testing.assert_allclose(written["shift"], 0.0, atol=1e-12)
 
 
+@settings(max_examples=60, deadline=None)
+@given(n_dofs=st.integers(1, 4), n_primitives=st.integers(1, 4), n_basis=st.integers(2, 16),
+       seed=st.integers(0, 2**16), fit_forgetting_factor=st.floats(0.5, 1.0),
+       fit_prior_weight=st.one_of(st.just(0.0), st.floats(1e-4, 1e3)), fit_scale_prior_std=st.floats(1e-3, 1e3),
+       fit_shift_prior_std=st.floats(1e-3, 1e3), scale_penalty=st.floats(1e-6, 10.0),
+       magnitude=st.sampled_from([0.0, 1e-3, 1.0, 1e3]))
+def test_eq8_prior_not_forgotten_agrees_in_both_twins(n_dofs, n_primitives, n_basis, seed, magnitude, **params):
+    """The log-normal prior on u and the Gaussian prior on v added at the solve (Gauss-Newton), on data rows
+    R, q from nothing (a movement's first sample) to large, and with the prior off."""
+    rng = np.random.default_rng(seed)
+    arguments = random_arguments(rng, n_dofs, n_primitives, n_basis, 5, validate_parameters(Method.LIBRARY, params))
+    arguments["state"].fit_information[:] *= magnitude
+    arguments["state"].fit_vector[:] *= magnitude
+    written = assert_twins_agree("fit_scale_shift", arguments)
+    assert np.isfinite(written["scale"]).all() and np.isfinite(written["shift"]).all()
+
+
 @settings(max_examples=40, deadline=None)
 @given(n_dofs=st.integers(1, 4), n_primitives=st.integers(1, 4), n_basis=st.integers(2, 16),
        seed=st.integers(0, 2**16), scale=st.sampled_from([1e6, 1e9, 1e12]))

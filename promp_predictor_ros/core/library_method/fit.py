@@ -1,20 +1,31 @@
 """Eq. 8: every primitive fitted to the observed trajectory by a scale u_n and a shift v_n per DoF.
 
 The fit is a recursive least squares in information form, R theta = q with
-theta = (u, v), over the rows b_m (u mu_m + v - w-hat_m) at the centers,
+theta = (u, v), over the data rows b_m (u mu_m + v - w-hat_m) at the centers,
 h1 (u E[X_n(t_k)] + v - o) for continuity with the last observation o, and
-h2 (u - scale_penalty_target), the soft constraint on u. Each sample adds its
-rows weighted by the phase it covers, after forgetting the old ones per
-``phase_unit`` of phase. h2 is multiplied by the DoF's range, so that a unit
-of scale costs as much as a range of value.
+h2 (u - scale_penalty_target), the soft constraint on u as printed. Each sample
+adds its rows weighted by the phase it covers, after forgetting the old ones
+per ``phase_unit`` of phase. h2 is multiplied by the DoF's range, so that a
+unit of scale costs as much as a range of value.
 
-Where R has become numerically singular, det R <= SINGULAR_FIT R_uu R_vv
-(forgetting has worn away every row that informs v, as with ``continuity_weight``
-0 far past the last center, or the rows are collinear, as for a constant
-primitive with a negligible ``scale_penalty``), (u, v) is solved with the
-fit's prior added back at FIT_PRIOR_FLOOR of the information it is added to:
-theta_0 = (1, 0) with information lambda diag(range^2, 1),
-lambda = FIT_PRIOR_FLOOR (1 + R_uu / range^2 + R_vv). The state keeps R as it is.
+The prior on (u, v) is a pair of pseudo-observations that are not forgotten:
+they are added to R and q when (u, v) is solved and never enter the state,
+so their weight relative to the data falls as the movement is seen. They are
+log u ~ N(0, sigma_u^2) (0.5x and 2x equally plausible) and v ~ N(0, (sigma_v
+range)^2), with the information ``model.fit_prior`` (N, D, 2): P_u on log u and
+P_v on v (:mod:`.model`). The log-normal term is solved by Gauss-Newton: at a
+point u-bar, log u ~ log u-bar + (u - u-bar) / u-bar is the row
+sqrt(P_u) / u-bar (u - u-bar (1 - log u-bar)); FIT_PRIOR_ITERATIONS solves,
+the first linearized at u-bar = 1, each next one at the last solution (kept
+within FIT_PRIOR_SCALE_BOUNDS, the log-normal density being 0 at u <= 0).
+
+Where R + prior has become numerically singular, det <= SINGULAR_FIT a d
+(forgetting has worn away every row that informs v and the prior is off or
+negligible, or the rows are collinear, as for a constant primitive with a
+negligible ``scale_penalty``), (u, v) is solved with a floor prior added back
+at FIT_PRIOR_FLOOR of the information it is added to: theta_0 = (1, 0) with
+information lambda diag(range^2, 1), lambda = FIT_PRIOR_FLOOR (1 + a / range^2 + d).
+The state keeps R as it is.
 """
 
 from __future__ import annotations
@@ -28,6 +39,11 @@ from .twins import compiled_twin
 SINGULAR_FIT = 1e-12
 #: Weight of the prior added back to a singular R, relative to R's own (see the module's docstring).
 FIT_PRIOR_FLOOR = 1e-9
+#: Gauss-Newton solves of the log-normal prior on u per sample. They converge linearly: on the test of
+#: test_core_equations.py the 4th leaves u 1e-5 off the minimum, the 8th 1e-8.
+FIT_PRIOR_ITERATIONS = 8
+#: The range of u-bar at which the log-normal prior is linearized.
+FIT_PRIOR_SCALE_BOUNDS = (0.05, 20.0)
 
 
 def fit_scale_shift(model, settings, state, psi, approach, step, y, scale, shift):
@@ -52,10 +68,25 @@ def fit_scale_shift(model, settings, state, psi, approach, step, y, scale, shift
     weight = step / settings.phase_unit
     state.fit_information[:] = fit_forgetting * state.fit_information + weight * gram
     state.fit_vector[:] = fit_forgetting * state.fit_vector + weight * rhs
-    # (u, v) = R^-1 q, by Cramer's rule
     information, vector = state.fit_information, state.fit_vector
-    a, b, c, d = information[..., 0, 0], information[..., 0, 1], information[..., 1, 0], information[..., 1, 1]
-    scale_vector, shift_vector = vector[..., 0], vector[..., 1]
+    # The prior, not forgotten: v ~ N(0, 1 / P_v) adds P_v to R_vv (and 0 to q_v)
+    scale_prior, shift_prior = model.fit_prior[..., 0], model.fit_prior[..., 1]
+    b, c = information[..., 0, 1], information[..., 1, 0]
+    d = information[..., 1, 1] + shift_prior
+    shift_vector = vector[..., 1]
+    low, high = FIT_PRIOR_SCALE_BOUNDS
+    linearized_at = np.ones_like(scale)
+    for _ in range(FIT_PRIOR_ITERATIONS):
+        # log u ~ N(0, 1 / P_u) linearized at u-bar: R_uu += P_u / u-bar^2, q_u += P_u / u-bar^2 u-bar (1 - log u-bar)
+        prior_information = scale_prior / linearized_at ** 2
+        a = information[..., 0, 0] + prior_information
+        scale_vector = vector[..., 0] + prior_information * linearized_at * (1.0 - np.log(linearized_at))
+        scale[:], shift[:] = solve_scale_shift(model, a, b, c, d, scale_vector, shift_vector)
+        linearized_at = np.clip(scale, low, high)
+
+
+def solve_scale_shift(model, a, b, c, d, scale_vector, shift_vector):
+    """(u, v) = [a b; c d]^-1 (scale_vector, shift_vector) by Cramer's rule, with the floor prior where singular."""
     determinant = a * d - b * c
     regular = determinant > SINGULAR_FIT * a * d
     if not regular.all():
@@ -65,8 +96,7 @@ def fit_scale_shift(model, settings, state, psi, approach, step, y, scale, shift
         a, d = a + floor * squared_range, d + floor
         scale_vector = scale_vector + floor * squared_range
         determinant = a * d - b * c
-    scale[:] = (d * scale_vector - b * shift_vector) / determinant
-    shift[:] = (a * shift_vector - c * scale_vector) / determinant
+    return (d * scale_vector - b * shift_vector) / determinant, (a * shift_vector - c * scale_vector) / determinant
 
 
 @compiled_twin
@@ -79,8 +109,10 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, step, y, sca
     fit_forgetting = settings.fit_forgetting_factor ** (step / settings.phase_unit)
     weight = step / settings.phase_unit
     approach_total = squared_approach.sum()
+    low, high = FIT_PRIOR_SCALE_BOUNDS
     for d in range(n_dofs):
         h2 = (settings.scale_penalty * model.data_scale[d]) ** 2
+        squared_range = model.data_scale[d] ** 2
         weighted_targets = squared_approach * state.target_weights[d]
         target_sum = weighted_targets.sum()
         for n in range(n_prims):
@@ -103,16 +135,27 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, step, y, sca
             vector[0] = fit_forgetting * vector[0] + weight * (
                 products + continuity * y[d] + h2 * settings.scale_penalty_target)
             vector[1] = fit_forgetting * vector[1] + weight * (target_sum + h1 * y[d])
-            # (u, v) = R^-1 q, by Cramer's rule
-            a, b, c, e = information[0, 0], information[0, 1], information[1, 0], information[1, 1]
-            scale_vector, shift_vector = vector[0], vector[1]
-            determinant = a * e - b * c
-            if not determinant > SINGULAR_FIT * a * e:
-                # The prior theta_0 = (1, 0) with information lambda diag(range^2, 1) where R is singular
-                squared_range = model.data_scale[d] ** 2
-                floor = FIT_PRIOR_FLOOR * (1.0 + a / squared_range + e)
-                a, e = a + floor * squared_range, e + floor
-                scale_vector += floor * squared_range
+            # The prior, not forgotten: v ~ N(0, 1 / P_v) adds P_v to R_vv (and 0 to q_v)
+            scale_prior, shift_prior = model.fit_prior[n, d, 0], model.fit_prior[n, d, 1]
+            b, c = information[0, 1], information[1, 0]
+            e = information[1, 1] + shift_prior
+            shift_vector = vector[1]
+            linearized_at = 1.0
+            for _ in range(FIT_PRIOR_ITERATIONS):
+                # log u ~ N(0, 1 / P_u) linearized at u-bar: R_uu += P_u / u-bar^2,
+                # q_u += P_u / u-bar^2 u-bar (1 - log u-bar)
+                prior_information = scale_prior / (linearized_at * linearized_at)
+                a = information[0, 0] + prior_information
+                scale_vector = vector[0] + prior_information * linearized_at * (1.0 - np.log(linearized_at))
+                # (u, v) = R^-1 q, by Cramer's rule
                 determinant = a * e - b * c
-            scale[n, d] = (e * scale_vector - b * shift_vector) / determinant
-            shift[n, d] = (a * shift_vector - c * scale_vector) / determinant
+                floored_e = e
+                if not determinant > SINGULAR_FIT * a * e:
+                    # The prior theta_0 = (1, 0) with information lambda diag(range^2, 1) where R is singular
+                    floor = FIT_PRIOR_FLOOR * (1.0 + a / squared_range + e)
+                    a, floored_e = a + floor * squared_range, e + floor
+                    scale_vector += floor * squared_range
+                    determinant = a * floored_e - b * c
+                scale[n, d] = (floored_e * scale_vector - b * shift_vector) / determinant
+                shift[n, d] = (a * shift_vector - c * scale_vector) / determinant
+                linearized_at = min(max(scale[n, d], low), high)

@@ -47,6 +47,7 @@ LibraryModel = namedtuple("LibraryModel", (
     "noise_base_variance",   # r1 of Eq. 15, (D,)
     "target_variance",       # sigma_w-hat^2 of Eq. 11, (D,)
     "observation_variance",  # Sigma_y of Eq. 15 and of the horizon, (D,)
+    "fit_prior",             # information of Eq. 8's prior, not forgotten: P_u on log u_n, P_v on v_n, (N, D, 2)
 ))
 
 #: The library method's parameters: the first fields of :class:`LibrarySettings`.
@@ -84,6 +85,7 @@ class LibraryArrays:
         blocks = library.stacked_block_covariances()               # (N, D, M, M)
         center_basis = basis(basis.centers)
         cross = np.ascontiguousarray(center_basis @ blocks)
+        self.scale_spread = demonstration_scale_spread(means, blocks)
         self.fields = dict(
             centers=basis.centers,
             center_basis=center_basis,
@@ -110,7 +112,26 @@ class LibraryArrays:
             noise_base_variance=(params["noise_base"] * scale) ** 2,
             target_variance=(params["target_noise"] * scale) ** 2,
             observation_variance=observation_variance,
+            fit_prior=self.fit_prior(params),
         )
+
+    def fit_prior(self, params) -> np.ndarray:
+        """The information of Eq. 8's prior on (log u_n, v_n), (N, D, 2).
+
+        log u_n ~ N(0, sigma_u^2) and v_n ~ N(0, (sigma_v range)^2), each worth
+        ``fit_prior_weight`` pseudo-observations: P_u = weight range^2 / sigma_u^2,
+        P_v = weight / sigma_v^2, so that one standard deviation of either costs
+        as much as ``fit_prior_weight`` units of phase of data rows a range off.
+        sigma_u^2 = ``fit_scale_prior_std``^2 + the spread of the primitive's own
+        demonstrations in scale (:func:`demonstration_scale_spread`) squared.
+        """
+        weight = params["fit_prior_weight"]
+        n_prims, n_dofs = self.fields["means"].shape[:2]
+        prior = np.empty((n_prims, n_dofs, 2))
+        scale_variance = params["fit_scale_prior_std"] ** 2 + self.scale_spread ** 2
+        prior[..., 0] = weight * self.data_scale ** 2 / scale_variance
+        prior[..., 1] = weight / params["fit_shift_prior_std"] ** 2
+        return prior
 
     def settings(self, params) -> LibrarySettings:
         """The scalar settings for the validated library-method ``params``."""
@@ -119,18 +140,15 @@ class LibraryArrays:
                                rls_max_trace=RLS_MAX_TRACE, max_noise_exponent=MAX_NOISE_EXPONENT)
 
     def new_state(self) -> LibraryState:
-        """The state before a movement's first sample: P_0 = I, w_0 = 0 and the fit's prior."""
+        """The state before a movement's first sample: P_0 = I, w_0 = 0 and no fit rows.
+
+        The fit's prior is not part of the state: it is added when (u, v) is solved
+        (``LibraryModel.fit_prior``), so that forgetting never wears it away.
+        """
         n_prims, n_dofs, n_basis = self.fields["means"].shape
-        # The (u, v) prior theta_0 = (1, 0) with information diag(range^2, 1), so that the prior weighs
-        # a unit of scale like a range of shift.
-        fit_information = np.zeros((n_prims, n_dofs, 2, 2))
-        fit_information[..., 0, 0] = self.data_scale ** 2
-        fit_information[..., 1, 1] = 1.0
-        fit_vector = np.zeros((n_prims, n_dofs, 2))
-        fit_vector[..., 0] = self.data_scale ** 2
         return LibraryState(rls_covariance=np.eye(n_basis), target_weights=np.zeros((n_dofs, n_basis)),
-                            confidence_sum=np.zeros(n_basis), fit_information=fit_information,
-                            fit_vector=fit_vector)
+                            confidence_sum=np.zeros(n_basis), fit_information=np.zeros((n_prims, n_dofs, 2, 2)),
+                            fit_vector=np.zeros((n_prims, n_dofs, 2)))
 
     def new_output(self, horizon: int) -> LibraryOutput:
         """Uninitialized output arrays for one update."""
@@ -140,6 +158,21 @@ class LibraryArrays:
                              weight_covariance=np.empty((n_dofs, n_basis, n_basis)),
                              horizon_mean=np.empty((horizon, n_dofs)), horizon_variance=np.empty((horizon, n_dofs)))
 
+
+
+def demonstration_scale_spread(means, blocks):
+    """Standard deviation of the demonstrations' scale about each primitive's mean, per DoF, (N, D).
+
+    A demonstration's weights w ~ N(mu, Sigma) (per DoF) have the least-squares scale
+    u = c^T (w - mean(w)) / c^T c on the centered mean c = mu - mean(mu), of variance
+    c^T Sigma c / (c^T c)^2 (0 for a constant mean, whose scale nothing tells, and where Sigma is not
+    positive semi-definite along c).
+    """
+    centered = means - means.mean(axis=-1, keepdims=True)
+    norm = np.einsum("ndm,ndm->nd", centered, centered)
+    variance = np.maximum(np.einsum("ndm,ndmk,ndk->nd", centered, blocks, centered), 0.0)
+    informative = norm > 1e-12 * (1.0 + np.einsum("ndm,ndm->nd", means, means))
+    return np.sqrt(np.where(informative, variance / np.where(informative, norm, 1.0) ** 2, 0.0))
 
 
 def basis_pair_products(horizon_basis):
