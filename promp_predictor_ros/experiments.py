@@ -589,6 +589,40 @@ def reliability_figure(path, groups: Mapping, title: str) -> None:
     figure.savefig(path, dpi=100)
 
 
+def fit_convergence_figure(path, convergences: Mapping) -> None:
+    """The fitted u_n and v_n after every sample against the truth (dashed), one row per library.
+
+    Parameters
+    ----------
+    path : path
+        PNG to write.
+    convergences : mapping of str to dict
+        Per library, :func:`.synthetic.fit_convergence` (u and v averaged over the DoFs).
+    """
+    import matplotlib
+
+    figure, axes = _figure(len(convergences), 2, width_per_col=4.5, height_per_row=2.8)
+    colors = matplotlib.colormaps["tab10"].colors
+    for row, (name, convergence) in zip(axes, convergences.items()):
+        phase = convergence["phase"]
+        for case, color in zip(convergence["cases"], colors):
+            label = f"{case['scale']:g} x + {case['shift_of_range']:g} range"
+            for ax, key, truth in ((row[0], "u", case["scale"]), (row[1], "v_of_range", case["shift_of_range"])):
+                ax.plot(phase, np.mean(case[key], axis=1), color=color, linewidth=1.3, label=label)
+                ax.axhline(truth, color=color, linestyle="--", linewidth=0.8)
+        row[0].set_ylabel(f"{name}\nfitted u_n")
+        row[1].set_ylabel("fitted v_n / range")
+        for ax in row:
+            ax.axvline(0.5, color="0.6", linewidth=0.8)
+            ax.grid(True, alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("observed phase")
+    axes[0, 0].legend(fontsize=7, loc="best")
+    figure.suptitle("Eq. 8 fit of the generating primitive on its mean scaled and shifted (dashed: the truth)",
+                    fontsize=10)
+    figure.savefig(path, dpi=100)
+
+
 # --------------------------------------------------------------------------- CLI
 def cmd_experiments(args) -> int:
     """``promp-predictor experiments``: see :func:`run_experiments`."""

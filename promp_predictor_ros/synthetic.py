@@ -33,7 +33,7 @@ from .core import METHODS, Method, ProMPLibrary, make_predictor
 from .core.evaluation import observed_index
 from .core.metrics import mahalanobis_error, mean_distance
 from .core.parameters import method_parameters
-from .experiments import BAND_SIGMAS, N_BASIS, N_SAMPLES, paper_setup, run_trajectory
+from .experiments import BAND_SIGMAS, N_BASIS, N_SAMPLES, fit_convergence_figure, paper_setup, run_trajectory
 
 FRACTIONS = (0.25, 0.5, 0.75)
 #: A case whose library/baseline mean-distance ratio exceeds this is counted in the summary.
@@ -273,6 +273,38 @@ def true_scale_shift(case: Case, library: ProMPLibrary) -> tuple[np.ndarray, np.
     return scale, shift
 
 
+# ---------------------------------------------------------- fit convergence
+#: The constructed movements of :func:`fit_convergence`: a primitive's mean scaled by s and shifted by
+#: b ranges, as (s, b).
+CONVERGENCE_TRANSFORMS = ((0.5, 0.0), (2.0, 0.0), (1.0, -1.0), (1.0, 1.0), (1.5, 0.5), (0.75, -1.0))
+
+
+def fit_convergence(library: ProMPLibrary, primitive: int = 0, params: Mapping | None = None,
+                    transforms: Sequence[tuple] = CONVERGENCE_TRANSFORMS) -> dict:
+    """The library method's u_n, v_n of ``primitive`` after every sample of its mean, scaled and shifted.
+
+    The movement of (s, b) is s E[X_n(z)] + b range, N_SAMPLES samples at their true phase, so the
+    truth is u* = s and v* = b range exactly, for every DoF.
+
+    Returns
+    -------
+    dict
+        ``phase`` (N_SAMPLES,) and ``cases``: per (s, b), ``scale`` and ``shift_of_range`` (the truth),
+        ``u`` and ``v_of_range`` after every sample, each (N_SAMPLES, D).
+    """
+    phase = np.linspace(0.0, 1.0, N_SAMPLES)
+    mean, _ = library.primitives[primitive].trajectory(library.basis, phase)
+    value_range = library.data_scale()
+    predictor = make_predictor(Method.LIBRARY, library, **method_parameters(params or {})[Method.LIBRARY])
+    cases = []
+    for scale, shift in transforms:
+        run = run_trajectory(predictor, scale * mean + shift * value_range)
+        cases.append({"scale": scale, "shift_of_range": shift,
+                      "u": np.array([p.scale[primitive] for p in run.predictions]),
+                      "v_of_range": np.array([p.shift[primitive] for p in run.predictions]) / value_range})
+    return {"phase": phase, "cases": cases}
+
+
 # -------------------------------------------------------------------- scoring
 def band_coverage(prediction, phase, truth) -> float:
     """Share of the unobserved remainder's values (every DoF) inside the mean +- BAND_SIGMAS sd."""
@@ -508,11 +540,18 @@ def cmd_synthetic(args) -> int:
     if args.json and not Path(args.json).absolute().parent.is_dir():
         raise UsageError(f"--json: folder {Path(args.json).absolute().parent} does not exist")
     params = load_params_file(args.params, predictor_only=True) if args.params else {}
+    if args.fit_figure and not Path(args.fit_figure).absolute().parent.is_dir():
+        raise UsageError(f"--fit-figure: folder {Path(args.fit_figure).absolute().parent} does not exist")
     report = run_benchmark(args.split, n_cases=args.cases, libraries=libraries, params=params)
     print(report_text(report))
     if args.json:
         write_json_atomically(args.json, report)
         print(f"wrote {args.json}")
+    if args.fit_figure:
+        built = split_libraries(args.split, libraries)
+        fit_convergence_figure(args.fit_figure, {name: fit_convergence(library, params=params)
+                                                 for name, library in built.items()})
+        print(f"wrote {args.fit_figure}")
     return 0
 
 
@@ -535,4 +574,7 @@ def register(benchmark_kinds) -> None:
                         help=f"comma-separated libraries (default {','.join(LIBRARIES)})")
     parser.add_argument("--params", help="YAML mapping of predictor parameters (each method takes the ones it has)")
     parser.add_argument("--json", help="also write the report here")
+    parser.add_argument("--fit-figure",
+                        help="also write a PNG of the fitted u_n, v_n after every sample against the truth, "
+                             "on each library's first primitive scaled and shifted (synthetic.fit_convergence)")
     parser.set_defaults(func=cmd_synthetic)

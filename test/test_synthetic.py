@@ -9,6 +9,7 @@ from promp_predictor_ros import cli, synthetic
 from promp_predictor_ros.core import METHODS, make_predictor
 from promp_predictor_ros.core.evaluation import evaluate_trajectory, observed_index
 from promp_predictor_ros.synthetic import (
+    CONVERGENCE_TRANSFORMS,
     FRACTIONS,
     LIBRARIES,
     N_SAMPLES,
@@ -238,6 +239,34 @@ def test_a_shifted_movement_is_harder_for_the_baseline_than_an_in_library_one(sm
         assert shifted > 5 * in_library
 
 
+# ------------------------------------------------------------------ fit convergence
+def test_eq8_fit_of_scaled_and_shifted_copies_is_within_10_percent_by_half_observed(tune_libraries):
+    """Issue 13's target with the defaults: the paper library's first primitive's mean scaled by 0.5 ... 2 and
+    shifted by -1 ... +1 ranges; u_n within 10 % of s and v_n within 10 % of a range of b at 50 % observed,
+    while at the first sample the prior (1, 0) still decides."""
+    library = tune_libraries["paper_1d"]
+    convergence = synthetic.fit_convergence(library)
+    half = observed_index(N_SAMPLES, 0.5)
+    assert [(c["scale"], c["shift_of_range"]) for c in convergence["cases"]] == list(CONVERGENCE_TRANSFORMS)
+    for case in convergence["cases"]:
+        scale, shift = case["scale"], case["shift_of_range"]
+        assert case["u"].shape == case["v_of_range"].shape == (N_SAMPLES, 1)
+        assert abs(case["u"][half, 0] - scale) <= 0.1 * scale, (scale, shift, case["u"][half, 0])
+        assert abs(case["v_of_range"][half, 0] - shift) <= 0.1, (scale, shift, case["v_of_range"][half, 0])
+        assert abs(case["u"][0, 0] - 1.0) < abs(scale - 1.0) / 2 or scale == 1.0
+
+
+def test_fit_convergence_feeds_the_movement_its_name_says(tune_libraries):
+    """The constructed movement is s E[X_n] + b range: its clean fit (no prior, all of it seen) is (s, b range)."""
+    library = tune_libraries["bumps_3d"]
+    convergence = synthetic.fit_convergence(library, primitive=1, transforms=((1.5, -0.5),),
+                                            params=dict(fit_prior_weight=0.0, scale_penalty=1e-6,
+                                                        continuity_weight=10.0))
+    case = convergence["cases"][0]
+    np.testing.assert_allclose(case["u"][-1], 1.5, rtol=0.05)
+    np.testing.assert_allclose(case["v_of_range"][-1], -0.5, atol=0.05)
+
+
 # ------------------------------------------------------------------------- command
 @pytest.fixture
 def synthetic_cli():
@@ -247,12 +276,13 @@ def synthetic_cli():
 def test_command_writes_the_report_as_json(synthetic_cli, tmp_path, capsys):
     params = tmp_path / "params.yaml"
     params.write_text("observation_noise: 0.05\n")
-    target = tmp_path / "synthetic.json"
+    target, figure = tmp_path / "synthetic.json", tmp_path / "fit.png"
     assert synthetic_cli(["benchmark", "synthetic", "--split", "tune", "--cases", "1", "--libraries", "paper_1d",
-                          "--params", str(params), "--json", str(target)]) == 0
+                          "--params", str(params), "--json", str(target), "--fit-figure", str(figure)]) == 0
     out = capsys.readouterr().out
     assert "benchmark synthetic, split tune" in out and "paper_1d   scale_2" in out and f"wrote {target}" in out
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["params.yaml", "synthetic.json"]   # no temporary left
+    assert f"wrote {figure}" in out and figure.read_bytes().startswith(b"\x89PNG")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.png", "params.yaml", "synthetic.json"]   # no temporary
 
     report = json.loads(target.read_text())
     assert report["split"] == "tune" and report["cases_per_group"] == 1 and report["fractions"] == list(FRACTIONS)
@@ -290,6 +320,7 @@ def test_command_writes_the_report_as_json(synthetic_cli, tmp_path, capsys):
     (["--libraries", ","], "--libraries: give at least one library"),
     (["--split", "test"], "argument --split: invalid choice: 'test'"),
     (["--json", "/no/such/folder/report.json"], "--json: folder /no/such/folder does not exist"),
+    (["--fit-figure", "/no/such/folder/fit.png"], "--fit-figure: folder /no/such/folder does not exist"),
     (["--params", "/no/such/params.yaml"], "--params: cannot read /no/such/params.yaml"),
 ])
 def test_bad_arguments_exit_2_with_one_line(synthetic_cli, capsys, argv, message):
