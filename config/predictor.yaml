@@ -36,33 +36,33 @@
     # a sample stamped more than this many seconds after the previous one is dropped (stamp_jump); range (0, 1e+09]
     max_stamp_jump: 10.0
     # RLS forgetting factor lambda of the target weights (Eq. 5), per 1 % of phase; range [0.5, 1]
-    forgetting_factor: 0.82
+    forgetting_factor: 0.95
     # RLS forgetting factor of the scale/shift fit (Eqs. 4, 8), per 1 % of phase; range [0.5, 1]
-    fit_forgetting_factor: 0.965
+    fit_forgetting_factor: 0.99
     # decay rate r of the approach coefficients away from the current phase (Eq. 7); range [0, 1000]
-    approach_decay: 95.0
+    approach_decay: 80.0
     # weight h1 of the continuity row of the fit (Eq. 8); range [0, 1e+06]
-    continuity_weight: 1.0
+    continuity_weight: 0.5
     # weight h2 of the soft constraint on the scale u_n (Eq. 8); range (0, 1e+06]
-    scale_penalty: 0.001
+    scale_penalty: 1.0
     # value the soft constraint h2 pulls the scale u_n toward (Eq. 8 as printed: 0); range [0, 10]
     scale_penalty_target: 1.0
     # weight of the prior of the scale/shift fit (Eq. 8), pseudo-observations that are not forgotten, in units of 1 % of phase of data (0: no prior, as printed); range [0, 1e+06]
-    fit_prior_weight: 0.009
+    fit_prior_weight: 0.5
     # standard deviation of log u_n in the prior of the fit (Eq. 8; log-normal: 0.5x and 2x equally plausible); range [0.001, 1000]
     fit_scale_prior_std: 0.7
     # standard deviation of v_n in the prior of the fit (Eq. 8), as a fraction of each DoF's range; range [0.001, 1000]
     fit_shift_prior_std: 0.56
     # standard deviation of the most recent via-point, as a fraction of each DoF's range (sqrt of r1 in Eq. 15); range [0.0001, 10]
-    noise_base: 0.053
+    noise_base: 0.08
     # growth rate r2 of the via-point variance with age in phase (Eq. 15); range [0, 1000]
-    noise_growth: 2.6
+    noise_growth: 1.4
     # standard deviation of the prior p(X'_n) on the scale u_n around 1 (Eq. 10; the paper's uniform prior is the upper end); range [0.001, 1000]
-    scale_prior_std: 0.21
+    scale_prior_std: 0.15
     # standard deviation of the prior p(X'_n) on the shift v_n around 0, as a fraction of each DoF's range (Eq. 10; the paper's uniform prior is the upper end); range [0.001, 1000]
-    shift_prior_std: 0.066
+    shift_prior_std: 0.05
     # standard deviation of the target-weight estimate, as a fraction of each DoF's range (sigma_w-hat of Eq. 11); range [0.0001, 10]
-    target_noise: 0.0045
+    target_noise: 0.01
     # standard deviation of the sensor noise, as a fraction of each DoF's range in the library (Sigma_y of Eq. 2, Sigma_o of Eq. 16); range [0.0001, 10]
     observation_noise: 0.01
     # number of phases in [0, 1] at which the prediction is returned; range [2, 100000]

@@ -1,8 +1,11 @@
 """The core's equations against independent computations."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from promp_predictor_ros.cli_support import load_params_file
 from promp_predictor_ros.core import ProMPLibrary, RBFBasis, blend, condition, fit_weights, make_predictor, train_promp
 from promp_predictor_ros.core.library_method.conditioning import MIN_NOISE_RATIO
 from promp_predictor_ros.core.metrics import mahalanobis_error, mean_distance, novelty
@@ -11,6 +14,8 @@ from promp_predictor_ros.core.metrics import mahalanobis_error, mean_distance, n
 pytestmark = pytest.mark.usefixtures("each_kernel")
 
 PHASE = np.linspace(0.0, 1.0, 100)
+#: The parameters re-tuned for an Eq. 8 fit that follows the movement (issue 13).
+ADAPTIVE = load_params_file(Path(__file__).resolve().parent.parent / "config" / "adaptive.yaml")
 
 
 def bump(center, width, height):
@@ -231,11 +236,11 @@ def test_eq8_solution_minimizes_the_data_rows_plus_the_log_normal_prior(fit_forg
 
 def test_eq8_prior_loses_its_weight_as_the_movement_is_seen():
     """The prior is not forgotten but the data accumulate: a scaled and shifted copy of a primitive pulls
-    (u, v) from the prior (1, 0) at the first sample to the truth later, with the defaults."""
+    (u, v) from the prior (1, 0) at the first sample to the truth later, with config/adaptive.yaml."""
     rng = np.random.default_rng(5)
     library = ProMPLibrary.train({"bump": [bump(0.4 + rng.normal(0, .01), 0.2, 1) for _ in range(8)]}, n_basis=20)
     truth = 1.8 * library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0] - 0.7
-    predictor = make_predictor("library", library)
+    predictor = make_predictor("library", library, **ADAPTIVE)
     errors = []
     for k in range(70):
         prediction = predictor.update(PHASE[k], [truth[k]])
@@ -265,30 +270,34 @@ def test_baseline_conditions_the_most_likely_primitive_on_all_observations():
         np.testing.assert_allclose(prediction.weight_covariance[d], expected_cov[block, block], atol=1e-8)
 
 
-def half_observed_errors(library, truth):
+def half_observed_errors(library, truth, **params):
     errors = {}
     for method in ("library", "baseline"):
-        predictor = make_predictor(method, library)
+        predictor = make_predictor(method, library, **params)
         for k in range(50):
             prediction = predictor.update(PHASE[k], [truth[k]])
         errors[method] = mean_distance(prediction, PHASE, truth)
     return errors
 
 
-def test_library_method_matches_the_baseline_in_library():
+def test_library_method_beats_baseline_on_shifted_primitive_and_matches_in_library():
     library = two_primitive_library()
-    errors = half_observed_errors(library, library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0])
-    assert errors["library"] < 1.5 * errors["baseline"] + 0.02
-    assert errors["baseline"] < 0.1
+    in_library = library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0]
+    errors = {name: half_observed_errors(library, truth)
+              for name, truth in {"in_library": in_library, "shifted": in_library + 1.5}.items()}
+    assert errors["shifted"]["library"] < 0.5 * errors["shifted"]["baseline"]
+    assert errors["in_library"]["library"] < 1.5 * errors["in_library"]["baseline"] + 0.02
+    assert errors["in_library"]["baseline"] < 0.1
 
 
-@pytest.mark.xfail(strict=True, reason="issue 13: with the Eq. 8 fit free to follow the movement, the ramp fits "
-                   "the bump + 1.5 ranges as u 1.57, v 1.2 against the bump's u 1.02, v 1.49, and Eq. 10's fixed "
-                   "shift prior (shift_prior_std 0.066 of a range) favours the smaller shift by ~40 nats from "
-                   "20 % observed on: the contributions flip to the ramp (contributions.py)")
-def test_library_method_beats_the_baseline_on_a_shifted_primitive():
+@pytest.mark.xfail(strict=True, reason="issue 13: with config/adaptive.yaml the Eq. 8 fit follows the movement, "
+                   "the ramp fits the bump + 1.5 ranges as u 1.57, v 1.2 against the bump's u 1.02, v 1.49, and "
+                   "Eq. 10's fixed shift prior (0.066 of a range) favours the smaller shift by ~40 nats from 20 % "
+                   "observed on: the contributions flip to the ramp (contributions.py)")
+def test_with_the_adaptive_parameters_the_library_method_beats_the_baseline_on_a_shifted_primitive():
     library = two_primitive_library()
-    errors = half_observed_errors(library, library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0] + 1.5)
+    truth = library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0] + 1.5
+    errors = half_observed_errors(library, truth, **ADAPTIVE)
     assert errors["library"] < 0.5 * errors["baseline"]
 
 

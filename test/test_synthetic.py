@@ -1,11 +1,13 @@
 """The generated benchmark ``benchmark synthetic``: its libraries, transforms, split, scores and command."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from promp_predictor_ros import cli, synthetic
+from promp_predictor_ros.cli_support import load_params_file
 from promp_predictor_ros.core import METHODS, make_predictor
 from promp_predictor_ros.core.evaluation import evaluate_trajectory, observed_index
 from promp_predictor_ros.synthetic import (
@@ -27,6 +29,7 @@ from promp_predictor_ros.synthetic import (
 )
 
 PHASE = np.linspace(0.0, 1.0, N_SAMPLES)
+ROOT = Path(__file__).resolve().parent.parent
 TRANSFORM = {t.name: t for t in TRANSFORMS}
 
 
@@ -241,11 +244,11 @@ def test_a_shifted_movement_is_harder_for_the_baseline_than_an_in_library_one(sm
 
 # ------------------------------------------------------------------ fit convergence
 def test_eq8_fit_of_scaled_and_shifted_copies_is_within_10_percent_by_half_observed(tune_libraries):
-    """Issue 13's target with the defaults: the paper library's first primitive's mean scaled by 0.5 ... 2 and
+    """Issue 13's target with config/adaptive.yaml: the paper library's first primitive's mean scaled by 0.5 ... 2 and
     shifted by -1 ... +1 ranges; u_n within 10 % of s and v_n within 10 % of a range of b at 50 % observed,
     while at the first sample the prior (1, 0) still decides."""
     library = tune_libraries["paper_1d"]
-    convergence = synthetic.fit_convergence(library)
+    convergence = synthetic.fit_convergence(library, params=load_params_file(ROOT / "config" / "adaptive.yaml"))
     half = observed_index(N_SAMPLES, 0.5)
     assert [(c["scale"], c["shift_of_range"]) for c in convergence["cases"]] == list(CONVERGENCE_TRANSFORMS)
     for case in convergence["cases"]:
