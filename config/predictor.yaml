@@ -49,6 +49,8 @@
     timing_noise: 0.02
     # independent samples a movement of the library's mean duration counts as in the library method's duration estimate (samples along a smooth curve are not independent); range [0.1, 100000]
     timing_evidence: 20.0
+    # time constant over which the library method's duration estimate forgets old samples, as a multiple of the library's mean duration (0: it never forgets); range [0, 1000]
+    timing_memory: 0.3
     # least time between samples the library method's duration estimate scores, as a fraction of the library's mean duration (0: every sample); range [0, 0.1]
     timing_interval: 0.005
     # RLS forgetting factor lambda of the target weights (Eq. 5), per 1 % of phase; range [0.5, 1]
@@ -63,6 +65,12 @@
     scale_penalty: 1.0
     # value the soft constraint h2 pulls the scale u_n toward (Eq. 8 as printed: 0); range [0, 10]
     scale_penalty_target: 1.0
+    # weight of the prior of the scale/shift fit (Eq. 8), pseudo-observations that are not forgotten, in units of 1 % of phase of data (0: no prior, as printed); range [0, 1e+06]
+    fit_prior_weight: 0.5
+    # standard deviation of log u_n in the prior of the fit (Eq. 8; log-normal: 0.5x and 2x equally plausible); range [0.001, 1000]
+    fit_scale_prior_std: 0.7
+    # standard deviation of v_n in the prior of the fit (Eq. 8), as a fraction of each DoF's range; range [0.001, 1000]
+    fit_shift_prior_std: 0.56
     # standard deviation of the most recent via-point, as a fraction of each DoF's range (sqrt of r1 in Eq. 15); range [0.0001, 10]
     noise_base: 0.08
     # growth rate r2 of the via-point variance with age in phase (Eq. 15); range [0, 1000]

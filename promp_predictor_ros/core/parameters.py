@@ -92,6 +92,14 @@ _LIBRARY = (
                   "weight h2 of the soft constraint on the scale u_n (Eq. 8)", low_open=True),
     ParameterSpec("scale_penalty_target", 1.0, 0.0, 10.0,
                   "value the soft constraint h2 pulls the scale u_n toward (Eq. 8 as printed: 0)"),
+    ParameterSpec("fit_prior_weight", 0.5, 0.0, 1e6,
+                  "weight of the prior of the scale/shift fit (Eq. 8), pseudo-observations that are not forgotten, "
+                  "in units of 1 % of phase of data (0: no prior, as printed)"),
+    ParameterSpec("fit_scale_prior_std", 0.7, 1e-3, 1e3,
+                  "standard deviation of log u_n in the prior of the fit (Eq. 8; log-normal: 0.5x and 2x "
+                  "equally plausible)"),
+    ParameterSpec("fit_shift_prior_std", 0.56, 1e-3, 1e3,
+                  "standard deviation of v_n in the prior of the fit (Eq. 8), as a fraction of each DoF's range"),
     ParameterSpec("noise_base", 0.08, 1e-4, 10.0,
                   "standard deviation of the most recent via-point, as a fraction of each DoF's range "
                   "(sqrt of r1 in Eq. 15)"),
