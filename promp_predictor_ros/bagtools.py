@@ -847,7 +847,7 @@ def _session_for(library: ProMPLibrary, bag, topic: str, msgtype: str, parameter
     """
     parameters = dict(parameters)
     parameters.pop("library_path", None)            # the library is given explicitly
-    for name in LIVE_ONLY_PARAMETERS:                # how the live node takes its samples
+    for name in LIVE_ONLY_PARAMETERS:
         parameters.pop(name, None)
     frame_id = parameters.pop("frame_id", "world")
     if not isinstance(frame_id, str):

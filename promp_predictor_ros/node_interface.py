@@ -89,9 +89,10 @@ LEARNING_SERVICES = {
 LEARNING_TOPIC_NAME = "learning"
 LEARNING_TOPIC = Topic("std_msgs/msg/String", "the learning's decision at each end of a movement, as JSON")
 
-#: Parameters that decide how the live node takes its samples, not what it predicts: an offline
-#: replay of a params file leaves them out.
-LIVE_ONLY_PARAMETERS = ("input_thread",)
+#: Parameters only the live node uses, not what it predicts: how it takes its samples, where its
+#: ~/save_library service writes (offline: ``replay --save-library``). An offline replay of a params
+#: file leaves them out.
+LIVE_ONLY_PARAMETERS = ("input_thread", "save_path")
 
 
 def prediction_topics(input_type: InputType | str) -> dict[str, Topic]:
