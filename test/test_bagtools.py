@@ -41,6 +41,7 @@ from promp_predictor_ros.core import ProMPLibrary
 from promp_predictor_ros.core.timing import make_timed_predictor
 from promp_predictor_ros.live_replay import replay_live
 from promp_predictor_ros.session import stamp_seconds
+from promp_predictor_ros.session_learning import LEARNING_PARAMETER_NAMES
 
 ROOT = Path(__file__).resolve().parent.parent
 RATE = 50.0
@@ -618,13 +619,16 @@ def test_train_from_a_bag_and_offline_replay_work_without_rclpy(tmp_path, demos,
                                  "--marker-topic", "/movement_markers", "--params", tmp_path / "params.yaml",
                                  "--out", tmp_path / "replayed")
     assert replayed.returncode == 0, replayed.stderr
+    # The learning parameters go to the learning, not to the session (suggest: decisions printed, nothing changes).
+    session_parameters = {name: value for name, value in parameters.items()
+                          if name != "learning" and name not in LEARNING_PARAMETER_NAMES}
     expected = replay_offline(bag, bundled, tmp_path / "expected", marker_topic="/movement_markers",
-                              parameters=parameters)
+                              parameters=session_parameters)
     # The bag's twelve movements; the session's thirteenth is the rest before the first marker.
     assert expected.counts["movements"] == 13 and expected.movements_before_markers == 1
-    assert replayed.stdout.splitlines()[-1] == (f"movements 12 (and 1 before the first marker), processed "
-                                                f"{expected.counts['processed']}, idle {expected.counts['idle']}, "
-                                                "dropped: none")
+    assert (f"movements 12 (and 1 before the first marker), processed {expected.counts['processed']}, idle "
+            f"{expected.counts['idle']}, dropped: none") in replayed.stdout.splitlines()
+    assert replayed.stdout.splitlines()[-1].startswith("learning (suggest): added ")
     # Every prediction message the node's topics carry, byte for byte as the in-process replay writes them.
     assert topic_types(tmp_path / "replayed") == topic_types(tmp_path / "expected")
     assert bag_contents(tmp_path / "replayed") == bag_contents(tmp_path / "expected")

@@ -358,13 +358,13 @@ def test_a_predictor_failure_drops_the_sample_and_the_node_goes_on(harness_facto
     harness = harness_factory({"start_mode": "first_sample"})
     harness.feed(*a_movement(10))
     predictor = harness.node.session.predictor.predictor                 # the method under the timing layer
-    real = predictor.update
+    real = predictor.update_phases                                       # what the timing layer feeds
 
-    def failing_once(phase, y):
-        predictor.update = real
+    def failing_once(phases, y, time_prior=None):
+        predictor.update_phases = real
         raise error
 
-    predictor.update = failing_once
+    predictor.update_phases = failing_once
     harness.feed(*a_movement(10, start=100.2))
     session = harness.node.session
     assert session.drops[reason] == 1 and sum(session.drops.values()) == 1
@@ -385,13 +385,13 @@ def test_movements_ending_for_different_reasons_are_logged_without_ending_the_no
         start = 100.0 + 2.0 * duration * k
         harness.feed(joint_state(start), joint_state(start + 0.01))
         predictor = harness.node.session.predictor.predictor             # the method under the timing layer
-        real = predictor.update
+        real = predictor.update_phases
 
-        def failing_once(phase, y, predictor=predictor, real=real):
-            predictor.update = real
+        def failing_once(phases, y, time_prior=None, predictor=predictor, real=real):
+            predictor.update_phases = real
             raise FloatingPointError("overflow")
 
-        predictor.update = failing_once                                  # ends with predictor_error (a warning)
+        predictor.update_phases = failing_once                                  # ends with predictor_error (a warning)
         harness.feed(joint_state(start + 0.02))
         harness.feed(joint_state(start + 0.03), joint_state(start + 1.5 * duration))    # ends by overrun (info)
     log = capfd.readouterr().err

@@ -301,7 +301,7 @@ def test_message_level_drops_are_counted(library):
     assert (missing.reason, mismatch.reason, good.status) == ("missing_joint", "length_mismatch", "published")
     assert session.counts["received"] == 3
     assert session.drops == {**dict.fromkeys(DROP_REASONS, 0), "missing_joint": 1, "length_mismatch": 1}
-    expected = make_predictor("library", library).update(0.0, [0.2, 0.1])          # elbow, shoulder
+    expected = make_timed_predictor("library", library, calibration=True).observe(0.0, [0.2, 0.1])  # elbow, shoulder
     np.testing.assert_array_equal(good.prediction.mean, expected.mean)
 
 

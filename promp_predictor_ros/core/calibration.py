@@ -183,7 +183,15 @@ class CalibratedPredictor:
     def update(self, phase, y) -> Prediction:
         """Feed one observation ``y`` (D,) at ``phase``; the prediction, with calibrated variance when enabled."""
         previous_phase = self.predictor.last_phase
-        raw = self.predictor.update(phase, y)                   # checks the sample first
+        return self._calibrated(self.predictor.update(phase, y), y, previous_phase)      # checks the sample first
+
+    def update_phases(self, phases, y, time_prior=None) -> Prediction:
+        """The library method's update with a phase per primitive (``LibraryPredictor.update_phases``), calibrated
+        as :meth:`update` is, at the blend's phase."""
+        previous_phase = self.predictor.last_phase
+        return self._calibrated(self.predictor.update_phases(phases, y, time_prior), y, previous_phase)
+
+    def _calibrated(self, raw: Prediction, y, previous_phase) -> Prediction:
         phase = raw.observed_phase
         if previous_phase is not None:
             self._learn(phase, np.asarray(y, dtype=float).reshape(-1), (phase - previous_phase) / PHASE_UNIT)

@@ -46,7 +46,7 @@ import numpy as np
 
 from .library import ProMPLibrary
 from .parameters import Method, ParameterSpec
-from .predictors import BaselinePredictor, LibraryPredictor, Prediction, make_predictor
+from .predictors import BaselinePredictor, Prediction, make_predictor
 from .speed_bank import SpeedBank, speed_candidates
 
 __all__ = ["TIMING_PARAMETERS", "TIMING_NAMES", "TimedPrediction", "SpeedGrid", "TimedPredictor",
@@ -387,7 +387,7 @@ class TimedPredictor:
 
     def _observe_library(self, t, y, fixed):
         step = None if fixed > 0 else self.estimator.propose(t, y)
-        own = isinstance(self.predictor, LibraryPredictor)     # a wrapper (the calibration layer): one phase
+        own = hasattr(self.predictor, "update_phases")         # the library method, calibrated or not
         if fixed > 0:
             duration, std, speed = fixed, 0.0, float(self.library.duration / fixed)
         else:
