@@ -685,10 +685,11 @@ def test_finite_extreme_samples_never_raise_and_leave_the_session_predicting(lib
 def test_a_predictor_that_fails_on_the_library_start_is_refused(library, monkeypatch):
     from promp_predictor_ros.core import predictors
 
-    def failing(self, phase, y):
+    def failing(self, phase, y, time_prior=None):
         raise FloatingPointError("overflow")
 
     monkeypatch.setattr(predictors.LibraryPredictor, "update", failing)
+    monkeypatch.setattr(predictors.LibraryPredictor, "update_phases", failing)     # what the timing layer feeds
     with pytest.raises(ValueError, match="fails on the library's start: FloatingPointError: overflow"):
         PredictionSession(library)
 
