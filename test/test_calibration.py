@@ -9,8 +9,14 @@ from hypothesis import strategies as st
 from scipy import integrate, stats
 
 from promp_predictor_ros.core import ProMPLibrary, make_predictor, parameter_defaults
-from promp_predictor_ros.core.calibration import CalibratedPrediction, CalibratedPredictor
+from promp_predictor_ros.core.calibration import (
+    CALIBRATION_KERNELS,
+    GROWTH_RATES,
+    CalibratedPrediction,
+    CalibratedPredictor,
+)
 from promp_predictor_ros.core.evaluation import evaluate_trajectory, summarize_scores
+from promp_predictor_ros.core.library_method import Kernel
 from promp_predictor_ros.core.metrics import (
     COVERAGE_SIGMAS,
     RELIABILITY_LEVELS,
@@ -256,3 +262,43 @@ def test_calibrated_variances_stay_positive_and_finite_for_any_finite_input(meth
 
 
 LIBRARY_FOR_PROPERTIES = library_and_draws(0, n_dofs=3)[0]
+
+
+# ------------------------------------------------------------------ the kernels
+@pytest.mark.skipif(Kernel.COMPILED not in CALIBRATION_KERNELS, reason="numba does not import")
+@pytest.mark.parametrize("phase, weight, empty", [(0.65, 0.3, False), (0.999, 1.0, False), (0.65, 0.3, True),
+                                                  (0.65, 0.0, False), (1.2, 0.3, False)])
+def test_the_compiled_calibration_steps_equal_the_numpy_steps(phase, weight, empty):
+    """The same statistics from the same kept predictions, also where nothing is learned (an empty ring, no
+    phase step, past the grid); at 0.999 some predictions are older than MAX_LEAD."""
+    rng = np.random.default_rng(3)
+    grid, n_dofs, n_rates = np.linspace(0.0, 1.0, 50), 3, len(GROWTH_RATES)
+    snapshot_phase = rng.uniform(0.1, 0.65, 26)
+    snapshot_phase[[2, 9, 17] if not empty else slice(None)] = np.nan                    # empty slots
+    kept = (snapshot_phase, rng.normal(size=(26, 50, n_dofs)), rng.uniform(0.1, 2.0, (26, 50, n_dofs)))
+    y = rng.normal(size=n_dofs)
+    initial = (rng.uniform(0.0, 5.0, (n_rates, n_dofs)), np.array([4.0]), rng.normal(-5.0, 2.0, n_rates),
+               rng.uniform(0.5, 2.0, (n_rates, n_dofs)))
+    results = {}
+    for kernel, steps in CALIBRATION_KERNELS.items():
+        state = tuple(array.copy() for array in initial)
+        rate = steps.learn_errors(grid, *kept, phase, y, weight, np.array(GROWTH_RATES), 0.98, 30.0, *state)
+        results[kernel] = rate, state
+    (numpy_rate, numpy_state), (compiled_rate, compiled_state) = results[Kernel.NUMPY], results[Kernel.COMPILED]
+    assert compiled_rate == numpy_rate
+    for numpy_array, compiled_array in zip(numpy_state, compiled_state):
+        np.testing.assert_allclose(compiled_array, numpy_array, rtol=1e-12, atol=1e-12)
+    learned = not empty and phase <= 1.0 and weight > 0
+    assert learned == any(not np.array_equal(a, b) for a, b in zip(numpy_state, initial))
+
+
+@pytest.mark.skipif(Kernel.COMPILED not in CALIBRATION_KERNELS, reason="numba does not import")
+def test_the_compiled_calibrated_variance_equals_the_numpy_one():
+    rng = np.random.default_rng(4)
+    grid, variance, level = np.linspace(0.0, 1.0, 50), rng.uniform(0.1, 2.0, (50, 3)), np.array([0.5, 2.0, 3.0])
+    out = {kernel: np.empty((50, 3)) for kernel in CALIBRATION_KERNELS}
+    for kernel, steps in CALIBRATION_KERNELS.items():
+        steps.calibrate(variance, grid, 0.4, level, 3.0, out[kernel])
+    expected = variance * level * (1.0 + 3.0 * np.maximum(grid - 0.4, 0.0))[:, None]
+    for kernel in out:
+        np.testing.assert_allclose(out[kernel], expected, rtol=1e-14)

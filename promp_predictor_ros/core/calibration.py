@@ -38,10 +38,13 @@ starts the statistics over.
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .library_method import Kernel
+from .library_method.twins import NUMBA_IMPORT_ERROR, compiled_twin
 from .parameters import PHASE_UNIT, validate_parameters
 from .predictors import Prediction
 
@@ -63,6 +66,127 @@ _N_SNAPSHOTS = int(round(MAX_LEAD / SNAPSHOT_SPACING)) + 1
 def calibrated_variance(variance, level, growth: float, lead) -> np.ndarray:
     """a (1 + g l) v for variances v (T, D), levels a (D,) and leads l (T,) (negative leads count as 0)."""
     return variance * (level * (1.0 + growth * np.maximum(np.asarray(lead, dtype=float), 0.0))[:, None])
+
+
+# --------------------------------------------------------------------------- the kernels
+# Each step twice with one signature: numpy, and explicit loops compiled by numba (``*_compiled``).
+def learn_errors(grid, snapshot_phase, snapshot_mean, snapshot_variance, phase, y, weight, rates, decay,
+                 prior_weight, error_sums, totals, scores, levels) -> int:
+    """Test the kept predictions against the sample ``y`` (D,) at ``phase``; the statistics in place.
+
+    ``grid`` (T,) is the horizon grid of the kept predictions (``snapshot_mean`` and ``snapshot_variance``,
+    each (K, T, D), made at ``snapshot_phase`` (K,), NaN for an empty slot); ``weight`` the sample's phase step
+    in units of PHASE_UNIT, ``decay`` the forgetting over it. Updated in place: ``error_sums`` N (J, D),
+    ``totals`` [W], ``scores`` (J,) and ``levels`` a (J, D). Returns the index of the rate in use.
+    """
+    lead = phase - snapshot_phase
+    tested = lead <= MAX_LEAD                                                      # False for empty (NaN) slots
+    count = int(np.count_nonzero(tested))
+    if weight <= 0.0 or phase > grid[-1] or count == 0:
+        return int(np.argmax(scores))
+    # Every kept prediction shares the horizon grid: one interpolation index for all of them (empty slots
+    # hold a mean 0 and a variance 1 and are left out below).
+    index = min(int(np.searchsorted(grid, phase, side="right")) - 1, len(grid) - 2)
+    upper = (phase - grid[index]) / (grid[index + 1] - grid[index])
+    mean = snapshot_mean[:, index] * (1.0 - upper) + snapshot_mean[:, index + 1] * upper
+    variance = snapshot_variance[:, index] * (1.0 - upper) + snapshot_variance[:, index + 1] * upper
+    standardized = (y - mean) ** 2 / variance                                      # e^2 / v, (K, D)
+    shape = 1.0 + rates[:, None] * np.where(tested, lead, 0.0)                     # (J, K)
+    shaped = (tested / shape) @ standardized                                       # sum_k e^2 / (v shape)
+    log_shape = np.log(shape) @ tested                                             # sum_k log shape
+    # Score each rate's current levels on these innovations before learning from them:
+    # the Gaussian log-likelihood -1/2 sum_k,d [log(a_jd shape_jk) + e^2 / (v a_jd shape_jk)].
+    log_likelihood = -0.5 * (len(y) * log_shape + count * np.log(levels).sum(axis=1) + (shaped / levels).sum(axis=1))
+    scores *= decay
+    scores += weight * log_likelihood
+    error_sums *= decay
+    error_sums += weight * shaped
+    totals[0] = decay * totals[0] + weight * count
+    evidence = totals[0] + prior_weight
+    if evidence > 0.0:
+        np.clip((error_sums + prior_weight) / evidence, LEVEL_BOUNDS[0], LEVEL_BOUNDS[1], out=levels)
+    return int(np.argmax(scores))
+
+
+def learn_errors_compiled(grid, snapshot_phase, snapshot_mean, snapshot_variance, phase, y, weight, rates, decay,
+                          prior_weight, error_sums, totals, scores, levels) -> int:
+    """:func:`learn_errors` in loops."""
+    n_snapshots, n_grid, n_dofs = snapshot_mean.shape
+    n_rates = rates.shape[0]
+    best = 0
+    for j in range(1, n_rates):
+        if scores[j] > scores[best]:
+            best = j
+    if weight <= 0.0 or phase > grid[n_grid - 1]:
+        return best
+    index = n_grid - 2
+    for t in range(1, n_grid - 1):
+        if grid[t] > phase:
+            index = t - 1
+            break
+    upper = (phase - grid[index]) / (grid[index + 1] - grid[index])
+    shaped = np.zeros((n_rates, n_dofs))
+    log_shape = np.zeros(n_rates)
+    inverse_shape = np.empty(n_rates)
+    count = 0
+    for k in range(n_snapshots):
+        lead = phase - snapshot_phase[k]
+        if not lead <= MAX_LEAD:                                                   # also an empty (NaN) slot
+            continue
+        count += 1
+        for j in range(n_rates):
+            shape = 1.0 + rates[j] * lead
+            log_shape[j] += np.log(shape)
+            inverse_shape[j] = 1.0 / shape
+        for d in range(n_dofs):
+            mean = snapshot_mean[k, index, d] * (1.0 - upper) + snapshot_mean[k, index + 1, d] * upper
+            variance = snapshot_variance[k, index, d] * (1.0 - upper) + snapshot_variance[k, index + 1, d] * upper
+            standardized = (y[d] - mean) ** 2 / variance
+            for j in range(n_rates):
+                shaped[j, d] += standardized * inverse_shape[j]
+    if count == 0:
+        return best
+    totals[0] = decay * totals[0] + weight * count
+    evidence = totals[0] + prior_weight
+    for j in range(n_rates):
+        log_likelihood = n_dofs * log_shape[j]
+        for d in range(n_dofs):
+            log_likelihood += count * np.log(levels[j, d]) + shaped[j, d] / levels[j, d]
+        scores[j] = decay * scores[j] - 0.5 * weight * log_likelihood
+        for d in range(n_dofs):
+            error_sums[j, d] = decay * error_sums[j, d] + weight * shaped[j, d]
+            if evidence > 0.0:
+                levels[j, d] = min(max((error_sums[j, d] + prior_weight) / evidence, LEVEL_BOUNDS[0]),
+                                   LEVEL_BOUNDS[1])
+    best = 0
+    for j in range(1, n_rates):
+        if scores[j] > scores[best]:
+            best = j
+    return best
+
+
+def calibrate(variance, grid, observed_phase, level, growth, out) -> None:
+    """``out`` (T, D) = a (1 + g l) v (:func:`calibrated_variance`) with leads l = ``grid`` - ``observed_phase``."""
+    np.multiply(variance, level * (1.0 + growth * np.maximum(grid - observed_phase, 0.0))[:, None], out=out)
+
+
+def calibrate_compiled(variance, grid, observed_phase, level, growth, out) -> None:
+    """:func:`calibrate` in loops."""
+    n_grid, n_dofs = variance.shape
+    for t in range(n_grid):
+        factor = 1.0 + growth * max(grid[t] - observed_phase, 0.0)
+        for d in range(n_dofs):
+            out[t, d] = variance[t, d] * (level[d] * factor)
+
+
+CalibrationKernel = namedtuple("CalibrationKernel", ("learn_errors", "calibrate"))
+
+#: The calibration's steps per kernel of the library method (:class:`~.library_method.Kernel`); the
+#: compiled ones when numba imports.
+CALIBRATION_KERNELS = {Kernel.NUMPY: CalibrationKernel(learn_errors, calibrate)}
+if NUMBA_IMPORT_ERROR is None:
+    CALIBRATION_KERNELS[Kernel.COMPILED] = CalibrationKernel(compiled_twin(learn_errors_compiled),
+                                                             compiled_twin(calibrate_compiled))
 
 
 @dataclass
@@ -115,6 +239,7 @@ class CalibratedPredictor:
             raise ValueError("wrap a predictor built with calibration=True (make_predictor does)")
         self.predictor = predictor
         self.enabled = True
+        self._kernel = CALIBRATION_KERNELS[predictor.kernel]    # the wrapped predictor's kernel
         self._rates = np.asarray(growth_rates, dtype=float)
         if self._rates.ndim != 1 or not self._rates.size or np.any(self._rates < 0) or not np.all(
                 np.isfinite(self._rates)):
@@ -156,7 +281,7 @@ class CalibratedPredictor:
         self.predictor.reset()
         n_dofs = self.predictor.n_dofs
         self._error_sums = np.zeros((len(self._rates), n_dofs))  # N_jd
-        self._evidence = 0.0                                     # W
+        self._evidence = np.zeros(1)                             # [W]
         self._scores = np.zeros(len(self._rates))                # prequential log-likelihood per rate
         self._levels = np.ones((len(self._rates), n_dofs))       # a_jd
         self._rate = 0
@@ -186,49 +311,20 @@ class CalibratedPredictor:
         raw = self.predictor.update(phase, y)                   # checks the sample first
         phase = raw.observed_phase
         if previous_phase is not None:
-            self._learn(phase, np.asarray(y, dtype=float).reshape(-1), (phase - previous_phase) / PHASE_UNIT)
+            weight = (phase - previous_phase) / PHASE_UNIT
+            self._rate = self._kernel.learn_errors(
+                self.predictor.horizon_phase, self._snapshot_phase, self._snapshot_mean, self._snapshot_variance,
+                phase, np.asarray(y, dtype=float).reshape(-1), weight, self._rates, self._forgetting ** weight,
+                self._prior_weight, self._error_sums, self._evidence, self._scores, self._levels)
         if phase >= FIRST_SNAPSHOT_PHASE and phase - self._last_snapshot >= SNAPSHOT_SPACING * (1.0 - 1e-9):
             self._take_snapshot(raw)
         if not self.enabled:
             return raw
         values = {name: getattr(raw, name) for name in _PREDICTION_FIELDS}
-        level, growth = self.level, self.growth
-        values["variance"] = calibrated_variance(raw.variance, level, growth, raw.phase - phase)
+        level, growth = self._levels[self._rate].copy(), float(self._rates[self._rate])
+        values["variance"] = np.empty_like(raw.variance)
+        self._kernel.calibrate(raw.variance, raw.phase, phase, level, growth, values["variance"])
         return CalibratedPrediction(**values, raw=raw, level=level, growth=growth)
-
-    def _learn(self, phase: float, y: np.ndarray, weight: float) -> None:
-        grid = self.predictor.horizon_phase
-        if weight <= 0.0 or phase > grid[-1]:
-            return
-        lead = phase - self._snapshot_phase
-        tested = lead <= MAX_LEAD                               # False for empty (NaN) slots
-        count = int(np.count_nonzero(tested))
-        if count == 0:
-            return
-        # Every kept prediction shares the horizon grid: one interpolation index for all of them (empty slots
-        # hold a mean 0 and a variance 1 and are left out below).
-        index = min(int(np.searchsorted(grid, phase, side="right")) - 1, len(grid) - 2)
-        upper = (phase - grid[index]) / (grid[index + 1] - grid[index])
-        mean = self._snapshot_mean[:, index] * (1.0 - upper) + self._snapshot_mean[:, index + 1] * upper
-        variance = self._snapshot_variance[:, index] * (1.0 - upper) + self._snapshot_variance[:, index + 1] * upper
-        standardized = (y - mean) ** 2 / variance                                      # e^2 / v, (K, D)
-        shape = 1.0 + self._rates[:, None] * np.where(tested, lead, 0.0)               # (J, K)
-        shaped = (tested / shape) @ standardized                                       # sum_k e^2 / (v shape)
-        log_shape = np.log(shape) @ tested                                             # sum_k log shape
-
-        decay = self._forgetting ** weight
-        # Score each rate's current levels on these innovations before learning from them:
-        # the Gaussian log-likelihood -1/2 sum_k,d [log(a_jd shape_jk) + e^2 / (v a_jd shape_jk)].
-        levels = self._levels
-        log_likelihood = -0.5 * (len(y) * log_shape + count * np.log(levels).sum(axis=1)
-                                 + (shaped / levels).sum(axis=1))
-        self._scores = decay * self._scores + weight * log_likelihood
-        self._error_sums = decay * self._error_sums + weight * shaped
-        self._evidence = decay * self._evidence + weight * count
-        evidence = self._evidence + self._prior_weight
-        if evidence > 0.0:
-            np.clip((self._error_sums + self._prior_weight) / evidence, *LEVEL_BOUNDS, out=self._levels)
-        self._rate = int(np.argmax(self._scores))
 
     def _take_snapshot(self, raw: Prediction) -> None:
         slot = self._next_slot
