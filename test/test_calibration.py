@@ -12,10 +12,14 @@ from promp_predictor_ros.core import ProMPLibrary, make_predictor, parameter_def
 from promp_predictor_ros.core.calibration import (
     CALIBRATION_KERNELS,
     GROWTH_RATES,
+    SPREAD_COVERAGE,
     CalibratedPrediction,
     CalibratedPredictor,
+    spread_at,
+    with_calibration_spreads,
 )
 from promp_predictor_ros.core.evaluation import evaluate_trajectory, summarize_scores
+from promp_predictor_ros.core.library import SPREAD_LEADS, LibraryFormatError
 from promp_predictor_ros.core.library_method import Kernel
 from promp_predictor_ros.core.metrics import (
     COVERAGE_SIGMAS,
@@ -302,3 +306,87 @@ def test_the_compiled_calibrated_variance_equals_the_numpy_one():
     expected = variance * level * (1.0 + 3.0 * np.maximum(grid - 0.4, 0.0))[:, None]
     for kernel in out:
         np.testing.assert_allclose(out[kernel], expected, rtol=1e-14)
+
+
+# ------------------------------------------------------------------ the leave-one-demo-out spread
+def spread_demos(n_dofs=2, n_demos=6, seed=7):
+    rng = np.random.default_rng(seed)
+    return {name: [np.stack([np.sin((2 + d + k) * np.pi * PHASE * (1 + rng.normal(0, .08))) + rng.normal(0, .2)
+                             for d in range(n_dofs)], axis=1) for _ in range(n_demos)] for k, name in enumerate("ab")}
+
+
+@pytest.fixture(scope="module")
+def spread_library():
+    demos = spread_demos()
+    library = ProMPLibrary.train(demos, n_basis=15)
+    return with_calibration_spreads(library, demos), demos
+
+
+def test_the_spread_makes_the_raw_bands_hold_the_left_out_demos(spread_library):
+    """On the demos it was learned from (each left out in turn), the spread's ±2 sd band holds about
+    SPREAD_COVERAGE of the errors at every lead; the raw band holds fewer."""
+    library, demos = spread_library
+    spread = library.calibration_spreads["library"]
+    assert spread.shape == (2, len(SPREAD_LEADS)) and np.all(spread >= 1.0) and spread[:, 3:].mean() > 2.0
+    inside, inside_raw = [], []
+    for name, group in demos.items():
+        for i in range(len(group)):
+            left_out = ProMPLibrary.train({**demos, name: group[:i] + group[i + 1:]}, n_basis=15)
+            predictor = make_predictor("library", left_out)
+            for k in range(90):
+                prediction = predictor.update(PHASE[k], group[i][k])
+                if k in (10, 30, 50, 70):
+                    mean, variance = prediction.evaluate(PHASE[k + 1:])
+                    factor = spread_at(spread, PHASE[k + 1:] - PHASE[k])
+                    z_raw = np.abs(group[i][k + 1:] - mean) / np.sqrt(variance)
+                    inside.append((z_raw / np.sqrt(factor) <= 2).ravel())
+                    inside_raw.append((z_raw <= 2).ravel())
+    assert abs(np.concatenate(inside).mean() - SPREAD_COVERAGE) < 0.05
+    assert np.concatenate(inside_raw).mean() < np.concatenate(inside).mean() - 0.1
+
+
+def test_the_layer_starts_from_the_librarys_spread_and_never_moves_the_mean(spread_library, each_kernel):
+    library, demos = spread_library
+    plain = ProMPLibrary(library.primitives, library.basis)
+    values = demos["a"][0]
+    raw = make_predictor("library", library)
+    with_spread, without = (make_predictor("library", lib, calibration=True) for lib in (library, plain))
+    for k in range(11):               # before any evidence (phase 0.1): the raw variance times the spread
+        expected = raw.update(PHASE[k], values[k])
+        prediction, unspread = with_spread.update(PHASE[k], values[k]), without.update(PHASE[k], values[k])
+        np.testing.assert_array_equal(prediction.mean, expected.mean)
+        lead = PHASE - PHASE[k]
+        np.testing.assert_allclose(prediction.variance, expected.variance * spread_at(
+            library.calibration_spreads["library"], lead), rtol=1e-12)
+        np.testing.assert_allclose(unspread.variance, expected.variance, rtol=1e-12)
+        mean, variance = prediction.evaluate(PHASE)
+        np.testing.assert_allclose(variance, prediction.variance, rtol=1e-12)
+        np.testing.assert_allclose(mean, prediction.mean, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".yaml"])
+def test_the_spread_is_stored_in_the_library_file_and_a_file_without_it_still_loads(spread_library, tmp_path, suffix):
+    library, _ = spread_library
+    loaded = ProMPLibrary.load(library.save(tmp_path / f"with{suffix}"))
+    assert set(loaded.calibration_spreads) == {"library", "baseline"}
+    for method, spread in library.calibration_spreads.items():
+        np.testing.assert_allclose(loaded.calibration_spreads[method], spread, rtol=1e-15)
+    plain = ProMPLibrary.load(ProMPLibrary(library.primitives, library.basis).save(tmp_path / f"without{suffix}"))
+    assert plain.calibration_spreads == {}
+
+
+def test_a_bad_spread_is_refused_with_its_field_named(spread_library, tmp_path):
+    library, _ = spread_library
+    path = library.save(tmp_path / "library.npz")
+    with np.load(path) as archive:
+        arrays = dict(archive)
+    arrays["calibration_spread_library"] = -arrays["calibration_spread_library"]
+    np.savez(tmp_path / "negative.npz", **arrays)
+    with pytest.raises(LibraryFormatError, match="calibration_spread_library"):
+        ProMPLibrary.load(tmp_path / "negative.npz")
+    arrays["calibration_spread_library"] = np.ones((3, len(SPREAD_LEADS)))
+    np.savez(tmp_path / "shape.npz", **arrays)
+    with pytest.raises(LibraryFormatError, match="calibration_spread_library"):
+        ProMPLibrary.load(tmp_path / "shape.npz")
+    with pytest.raises(ValueError, match="unknown method"):
+        ProMPLibrary(library.primitives, library.basis, calibration_spreads={"other": np.ones((2, 11))})

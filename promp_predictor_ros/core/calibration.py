@@ -43,10 +43,11 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .library import SPREAD_LEADS, ProMPLibrary
 from .library_method import Kernel
 from .library_method.twins import NUMBA_IMPORT_ERROR, compiled_twin
-from .parameters import PHASE_UNIT, validate_parameters
-from .predictors import Prediction
+from .parameters import METHODS, PHASE_UNIT, validate_parameters
+from .predictors import Prediction, make_predictor
 
 #: Phase between the predictions kept to test later samples against.
 SNAPSHOT_SPACING = 0.02
@@ -59,6 +60,13 @@ MAX_LEAD = 0.5
 GROWTH_RATES = (0.0, 1.0, 3.0, 10.0, 30.0)
 #: Bounds of the level a: the band's variance shrinks or widens at most this much.
 LEVEL_BOUNDS = (1e-3, 1e6)
+
+#: First and last phase observed of the leave-one-demo-out predictions.
+SPREAD_OBSERVED = (0.1, 0.9)
+#: Phase between the leave-one-demo-out predictions.
+SPREAD_STEP = 0.02
+#: The coverage the leave-one-demo-out spread gives its errors at +-2 sd.
+SPREAD_COVERAGE = 0.954
 
 _N_SNAPSHOTS = int(round(MAX_LEAD / SNAPSHOT_SPACING)) + 1
 
@@ -189,6 +197,77 @@ if NUMBA_IMPORT_ERROR is None:
                                                              compiled_twin(calibrate_compiled))
 
 
+def leave_one_out_spread(method: str, demos, timestamps=None, n_basis: int = 25, dof_names=None,
+                         **params) -> np.ndarray:
+    """The variance factor (D, L) at the leads :data:`SPREAD_LEADS` that makes the raw bands of ``method`` hold
+    demonstrations the library was not trained on.
+
+    For every demo of every primitive with at least 3 demos, the library is trained without it and the raw
+    method (``params``) predicts it from every :data:`SPREAD_STEP` of phase observed in
+    :data:`SPREAD_OBSERVED`; at each lead node the factor is the one whose ±2 sd band holds
+    :data:`SPREAD_COVERAGE` of the standardized errors within half a node's spacing (over all primitives,
+    demos and observed phases), at least 1. A node with no errors takes the previous lead's. Without a
+    primitive of 3 demos it is all ones (the raw band).
+    """
+    names = list(demos)
+    first = np.asarray(demos[names[0]][0], dtype=float)
+    n_dofs = 1 if first.ndim == 1 else first.shape[1]
+    errors = [[] for _ in SPREAD_LEADS]
+    spacing = SPREAD_LEADS[1] - SPREAD_LEADS[0]
+    for name in names:
+        group = demos[name]
+        if len(group) < 3:
+            continue
+        for i in range(len(group)):
+            kept = {**demos, name: [d for j, d in enumerate(group) if j != i]}
+            stamps = None if timestamps is None else {
+                **timestamps, name: [t for j, t in enumerate(timestamps[name]) if j != i]}
+            predictor = make_predictor(method, ProMPLibrary.train(kept, n_basis=n_basis, timestamps=stamps,
+                                                                  dof_names=dof_names), **params)
+            values = np.asarray(group[i], dtype=float).reshape(len(group[i]), -1)
+            if timestamps is None:
+                phase = np.linspace(0.0, 1.0, len(values))
+            else:
+                t = np.asarray(timestamps[name][i], dtype=float)
+                phase = (t - t[0]) / (t[-1] - t[0])
+            stops = np.searchsorted(phase, np.arange(SPREAD_OBSERVED[0], SPREAD_OBSERVED[1] + 1e-9, SPREAD_STEP))
+            for k in range(min(int(stops[-1]) + 1, len(phase) - 1)):
+                prediction = predictor.update(phase[k], values[k])
+                if k in stops:
+                    mean, variance = prediction.evaluate(phase[k + 1:])
+                    z = np.abs(values[k + 1:] - mean) / np.sqrt(variance)             # (T', D)
+                    node = np.rint((phase[k + 1:] - phase[k]) / spacing).astype(int)
+                    for column in np.unique(node[node < len(SPREAD_LEADS)]):
+                        errors[column].append(z[node == column])
+    spread = np.ones((n_dofs, len(SPREAD_LEADS)))
+    for column, cell in enumerate(errors):
+        if cell:
+            quantile = np.quantile(np.concatenate(cell), SPREAD_COVERAGE, axis=0)
+            spread[:, column] = np.maximum(1.0, (quantile / 2.0) ** 2)
+        elif column:
+            spread[:, column] = spread[:, column - 1]
+    return spread
+
+
+def with_calibration_spreads(library: ProMPLibrary, demos, timestamps=None, methods=METHODS,
+                              method_params=None) -> ProMPLibrary:
+    """``library`` with the :func:`leave_one_out_spread` of each of ``methods`` (``method_params``: each
+    method's parameters), from the ``demos`` (and ``timestamps``) it was trained on."""
+    method_params = method_params or {}
+    spreads = {method: leave_one_out_spread(method, demos, timestamps, n_basis=library.basis.n_basis,
+                                            dof_names=library.dof_names, **method_params.get(method, {}))
+               for method in methods}
+    return ProMPLibrary(library.primitives, library.basis, calibration_spreads={**library.calibration_spreads,
+                                                                                **spreads})
+
+
+def spread_at(spread, lead) -> np.ndarray:
+    """The spread (D, L) at leads (T,), shape (T, D): linear between the nodes, held at the end nodes outside
+    them (negative leads count as 0)."""
+    lead = np.clip(np.asarray(lead, dtype=float), 0.0, SPREAD_LEADS[-1])
+    return np.stack([np.interp(lead, SPREAD_LEADS, factor) for factor in spread], axis=1)
+
+
 @dataclass
 class CalibratedPrediction(Prediction):
     """A :class:`Prediction` with calibrated variance (see :func:`calibrated_variance`).
@@ -206,11 +285,14 @@ class CalibratedPrediction(Prediction):
     raw: Prediction | None = None
     level: np.ndarray | None = None
     growth: float = 0.0
+    spread: np.ndarray | None = None
 
     def evaluate(self, phase) -> tuple[np.ndarray, np.ndarray]:
         """Mean and calibrated variance (each (T, D)) at arbitrary phases."""
         mean, variance = self.raw.evaluate(phase)
         lead = np.asarray(phase, dtype=float).reshape(-1) - self.observed_phase
+        if self.spread is not None:
+            variance = variance * spread_at(self.spread, lead)
         return mean, calibrated_variance(variance, self.level, self.growth, lead)
 
 
@@ -244,6 +326,7 @@ class CalibratedPredictor:
         if self._rates.ndim != 1 or not self._rates.size or np.any(self._rates < 0) or not np.all(
                 np.isfinite(self._rates)):
             raise ValueError(f"growth_rates must be finite rates >= 0, got {growth_rates!r}")
+        self._spread = predictor.library.calibration_spreads.get(predictor.method)     # None: the raw variance
         self._apply_parameters()
         self.reset()
 
@@ -310,6 +393,7 @@ class CalibratedPredictor:
         previous_phase = self.predictor.last_phase
         raw = self.predictor.update(phase, y)                   # checks the sample first
         phase = raw.observed_phase
+        base = raw.variance if self._spread is None else raw.variance * spread_at(self._spread, raw.phase - phase)
         if previous_phase is not None:
             weight = (phase - previous_phase) / PHASE_UNIT
             self._rate = self._kernel.learn_errors(
@@ -317,19 +401,19 @@ class CalibratedPredictor:
                 phase, np.asarray(y, dtype=float).reshape(-1), weight, self._rates, self._forgetting ** weight,
                 self._prior_weight, self._error_sums, self._evidence, self._scores, self._levels)
         if phase >= FIRST_SNAPSHOT_PHASE and phase - self._last_snapshot >= SNAPSHOT_SPACING * (1.0 - 1e-9):
-            self._take_snapshot(raw)
+            self._take_snapshot(raw, base)
         if not self.enabled:
             return raw
         values = {name: getattr(raw, name) for name in _PREDICTION_FIELDS}
         level, growth = self._levels[self._rate].copy(), float(self._rates[self._rate])
         values["variance"] = np.empty_like(raw.variance)
-        self._kernel.calibrate(raw.variance, raw.phase, phase, level, growth, values["variance"])
-        return CalibratedPrediction(**values, raw=raw, level=level, growth=growth)
+        self._kernel.calibrate(base, raw.phase, phase, level, growth, values["variance"])
+        return CalibratedPrediction(**values, raw=raw, level=level, growth=growth, spread=self._spread)
 
-    def _take_snapshot(self, raw: Prediction) -> None:
+    def _take_snapshot(self, raw: Prediction, base_variance) -> None:
         slot = self._next_slot
         self._snapshot_phase[slot] = raw.observed_phase
         self._snapshot_mean[slot] = raw.mean
-        self._snapshot_variance[slot] = raw.variance
+        self._snapshot_variance[slot] = base_variance
         self._next_slot = (slot + 1) % _N_SNAPSHOTS
         self._last_snapshot = raw.observed_phase

@@ -26,6 +26,7 @@ import yaml
 from numpy.lib import format as npy_format
 
 from .basis import RBFBasis
+from .parameters import METHODS
 from .promp import DEFAULT_RIDGE, ProMP, train_promp
 
 FORMAT_NAME = "promp_predictor_ros/library"
@@ -67,6 +68,10 @@ MAX_NPZ_DIRECTORY_BYTES = 64 * 2**10
 MAX_NPZ_SMALL_MEMBER_BYTES = 2 * 2**20
 #: Room for an .npy header in front of an array's data in an .npz member.
 NPY_HEADER_BYTES = 64 * 2**10
+#: The leads (phase ahead of a prediction) of an optional calibration spread (``calibration_spreads``).
+SPREAD_LEADS = np.linspace(0.0, 1.0, 11)
+#: Bounds of a calibration spread's factors.
+MIN_SPREAD, MAX_SPREAD = 1e-6, 1e6
 
 class LibraryFormatError(ValueError):
     """A library file that cannot be read; the message names the file and the field."""
@@ -82,9 +87,13 @@ class ProMPLibrary:
         and unique names.
     basis : RBFBasis
         The basis every primitive's weights refer to.
+    calibration_spreads : mapping of method name to array (D, len(SPREAD_LEADS)), optional
+        Per method, the factor on the raw variance at each lead of :data:`SPREAD_LEADS` learned by
+        leave-one-demo-out prediction (:func:`~.calibration.leave_one_out_spread`); the calibration layer
+        starts from it. Stored in the file when present (an optional field of format version 2).
     """
 
-    def __init__(self, primitives: Sequence[ProMP], basis: RBFBasis):
+    def __init__(self, primitives: Sequence[ProMP], basis: RBFBasis, calibration_spreads: Mapping | None = None):
         primitives = list(primitives)
         if not primitives:
             raise ValueError("a library needs at least one primitive")
@@ -101,6 +110,18 @@ class ProMPLibrary:
                                  f"primitive {first.name!r} has {list(first.dof_names)}")
         self.primitives = primitives
         self.basis = basis
+        self.calibration_spreads = {}
+        for method, spread in (calibration_spreads or {}).items():
+            spread = np.array(spread, dtype=float)
+            if method not in METHODS:
+                raise ValueError(f"calibration spread for unknown method {method!r} (known: {', '.join(METHODS)})")
+            if spread.shape != (len(first.dof_names), len(SPREAD_LEADS)):
+                raise ValueError(f"calibration spread of {method!r} has shape {spread.shape}, expected "
+                                 f"{(len(first.dof_names), len(SPREAD_LEADS))}")
+            if not np.all((spread >= MIN_SPREAD) & (spread <= MAX_SPREAD)):
+                raise ValueError(f"calibration spread of {method!r} must be finite and in "
+                                 f"[{MIN_SPREAD:g}, {MAX_SPREAD:g}]")
+            self.calibration_spreads[str(method)] = spread
 
     # ------------------------------------------------------------------ queries
     @property
@@ -184,6 +205,7 @@ class ProMPLibrary:
             "n_demos": np.array([p.n_demos for p in self.primitives]),
             "means": self.stacked_means(),
             "covariances": self.stacked_covariances(),
+            **{_spread_field(method): spread for method, spread in self.calibration_spreads.items()},
         }
 
     def save(self, path) -> Path:
@@ -202,7 +224,8 @@ class ProMPLibrary:
         try:
             _assemble(_layout(FORMAT_NAME, FORMAT_VERSION, content["n_basis"], content["names"],
                               content["dof_names"]),
-                      {key: np.asarray(content[key], dtype=np.float64) for key in _ARRAY_FIELDS})
+                      {key: np.asarray(value, dtype=np.float64) for key, value in content.items()
+                       if key in _ARRAY_FIELDS or key in _SPREAD_FIELDS})
         except LibraryFormatError as error:
             raise LibraryFormatError(f"{path}: not written, outside the bounds of a library file: "
                                      f"{error}") from None
@@ -222,6 +245,9 @@ class ProMPLibrary:
                      "mean": p.mean.tolist(), "covariance": p.covariance.tolist()}
                     for p in self.primitives],
             }
+            if self.calibration_spreads:
+                document["calibration_spreads"] = {method: spread.tolist()
+                                                   for method, spread in self.calibration_spreads.items()}
             _write_atomically(path, lambda stream: yaml.safe_dump(document, stream, sort_keys=False, width=120,
                                                                   encoding="utf-8"))
         return path
@@ -252,6 +278,14 @@ class ProMPLibrary:
 
 
 _ARRAY_FIELDS = ("durations", "duration_stds", "n_demos", "means", "covariances")
+
+
+def _spread_field(method: str) -> str:
+    return f"calibration_spread_{method}"
+
+
+#: The optional calibration spread of each method, in an .npz file and in :meth:`ProMPLibrary.to_dict`.
+_SPREAD_FIELDS = {_spread_field(method): method for method in METHODS}
 #: The key of each array field in a YAML primitive.
 _YAML_KEYS = {"durations": "duration", "duration_stds": "duration_std", "n_demos": "n_demos", "means": "mean",
               "covariances": "covariance"}
@@ -442,7 +476,19 @@ def _assemble(layout: _Layout, arrays: dict) -> ProMPLibrary:
         primitives.append(ProMP(name=name, mean=arrays["means"][i], covariance=covariance,
                                 dof_names=layout.dof_names, duration=float(durations[i]),
                                 n_demos=int(n_demos[i]), duration_std=float(stds[i])))
-    return ProMPLibrary(primitives, RBFBasis(layout.n_basis))
+    spreads = {}
+    for key, method in _SPREAD_FIELDS.items():
+        if key not in arrays:
+            continue
+        spread, shape = arrays[key], (len(layout.dof_names), len(SPREAD_LEADS))
+        if spread.shape != shape:
+            raise LibraryFormatError(f"field '{key}': shape {spread.shape}, expected {shape} for "
+                                     f"{len(layout.dof_names)} DoFs and {len(SPREAD_LEADS)} leads")
+        if not np.all((spread >= MIN_SPREAD) & (spread <= MAX_SPREAD)):
+            raise LibraryFormatError(f"field '{key}': every factor must be finite and in "
+                                     f"[{MIN_SPREAD:g}, {MAX_SPREAD:g}]")
+        spreads[method] = spread
+    return ProMPLibrary(primitives, RBFBasis(layout.n_basis), calibration_spreads=spreads)
 
 
 # ------------------------------------------------------------------------ npz
@@ -454,7 +500,8 @@ _NPY_MAGIC = b"\x93NUMPY"
 
 #: The dtype kinds each .npz member may have: text, real floating, or integral (integer or real).
 _NPZ_KINDS = {"format": "U", "format_version": "iuf", "n_basis": "iuf", "names": "U", "dof_names": "U",
-              "durations": "f", "duration_stds": "f", "n_demos": "iuf", "means": "f", "covariances": "f"}
+              "durations": "f", "duration_stds": "f", "n_demos": "iuf", "means": "f", "covariances": "f",
+              **{key: "f" for key in _SPREAD_FIELDS}}
 _KIND_NAMES = {"U": "text", "f": "a real floating dtype", "iuf": "an integer or real floating dtype"}
 
 #: What a damaged zip member or .npy header raises while it is read (numpy's header parser
@@ -501,6 +548,12 @@ def _read_npz(path: Path) -> tuple[_Layout, dict]:
         layout = _layout(fmt, header["format_version"], header["n_basis"], header["names"], header["dof_names"])
         arrays = {key: _read_member(archive, key, NPY_HEADER_BYTES + 8 * math.prod(shape), shape, layout.describe())
                   .astype(np.float64) for key, shape in layout.shapes().items()}
+        spread_shape = (len(layout.dof_names), len(SPREAD_LEADS))
+        for key in _SPREAD_FIELDS:
+            if f"{key}.npy" in archive.namelist():
+                arrays[key] = _read_member(archive, key, NPY_HEADER_BYTES + 8 * math.prod(spread_shape), spread_shape,
+                                           f"{len(layout.dof_names)} DoFs and {len(SPREAD_LEADS)} leads"
+                                           ).astype(np.float64)
     return layout, arrays
 
 
@@ -713,4 +766,12 @@ def _read_yaml(path: Path) -> tuple[_Layout, dict]:
                                          f"{layout.describe()}")
             values.append(value)
         arrays[field] = np.stack(values)
+    spreads = document.get("calibration_spreads", {})
+    if not isinstance(spreads, dict):
+        raise LibraryFormatError("field 'calibration_spreads': expected a mapping of method to spread")
+    for method, value in spreads.items():
+        if method not in METHODS:
+            raise LibraryFormatError(f"field 'calibration_spreads': unknown method {_show(method)} "
+                                     f"(known: {', '.join(METHODS)})")
+        arrays[_spread_field(method)] = _numbers(value, f"calibration_spreads.{method}")
     return layout, arrays
