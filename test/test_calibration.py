@@ -297,15 +297,19 @@ def test_the_compiled_calibration_steps_equal_the_numpy_steps(phase, weight, emp
 
 
 @pytest.mark.skipif(Kernel.COMPILED not in CALIBRATION_KERNELS, reason="numba does not import")
-def test_the_compiled_calibrated_variance_equals_the_numpy_one():
+@pytest.mark.parametrize("observed_phase", [0.0, 0.37, 0.9, 1.2])
+def test_the_compiled_calibrated_variance_equals_the_numpy_one(observed_phase):
     rng = np.random.default_rng(4)
     grid, variance, level = np.linspace(0.0, 1.0, 50), rng.uniform(0.1, 2.0, (50, 3)), np.array([0.5, 2.0, 3.0])
+    spread = rng.uniform(1.0, 30.0, (3, len(SPREAD_LEADS)))
     out = {kernel: np.empty((50, 3)) for kernel in CALIBRATION_KERNELS}
     for kernel, steps in CALIBRATION_KERNELS.items():
-        steps.calibrate(variance, grid, 0.4, level, 3.0, out[kernel])
-    expected = variance * level * (1.0 + 3.0 * np.maximum(grid - 0.4, 0.0))[:, None]
+        steps.calibrate(variance, grid, observed_phase, level, 3.0, spread, out[kernel])
+    lead = grid - observed_phase
+    spread_then = np.stack([np.interp(np.maximum(lead, 0.0), SPREAD_LEADS, row) for row in spread], axis=1)
+    expected = variance * spread_then * level * (1.0 + 3.0 * np.maximum(lead, 0.0))[:, None]
     for kernel in out:
-        np.testing.assert_allclose(out[kernel], expected, rtol=1e-14)
+        np.testing.assert_allclose(out[kernel], expected, rtol=1e-12)
 
 
 # ------------------------------------------------------------------ the leave-one-demo-out spread

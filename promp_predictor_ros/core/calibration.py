@@ -173,18 +173,28 @@ def learn_errors_compiled(grid, snapshot_phase, snapshot_mean, snapshot_variance
     return best
 
 
-def calibrate(variance, grid, observed_phase, level, growth, out) -> None:
-    """``out`` (T, D) = a (1 + g l) v (:func:`calibrated_variance`) with leads l = ``grid`` - ``observed_phase``."""
-    np.multiply(variance, level * (1.0 + growth * np.maximum(grid - observed_phase, 0.0))[:, None], out=out)
+def calibrate(variance, grid, observed_phase, level, growth, spread, out) -> None:
+    """``out`` (T, D) = a (1 + g l) s(l) v: the raw variance ``variance`` times the ``spread`` (D, L) at leads
+    l = ``grid`` - ``observed_phase`` (:func:`spread_at`) and :func:`calibrated_variance`'s factor."""
+    lead = grid - observed_phase
+    factor = spread_at(spread, lead) * (level * (1.0 + growth * np.maximum(lead, 0.0))[:, None])
+    np.multiply(variance, factor, out=out)
 
 
-def calibrate_compiled(variance, grid, observed_phase, level, growth, out) -> None:
-    """:func:`calibrate` in loops."""
+def calibrate_compiled(variance, grid, observed_phase, level, growth, spread, out) -> None:
+    """:func:`calibrate` in loops (the spread's leads are :data:`SPREAD_LEADS`, evenly spaced from 0)."""
     n_grid, n_dofs = variance.shape
+    n_leads = spread.shape[1]
+    spacing = SPREAD_LEADS[-1] / (n_leads - 1)
     for t in range(n_grid):
-        factor = 1.0 + growth * max(grid[t] - observed_phase, 0.0)
+        lead = max(grid[t] - observed_phase, 0.0)
+        position = min(lead, SPREAD_LEADS[-1]) / spacing
+        node = min(int(position), n_leads - 2)
+        upper = position - node
+        factor = 1.0 + growth * lead
         for d in range(n_dofs):
-            out[t, d] = variance[t, d] * (level[d] * factor)
+            spread_factor = spread[d, node] * (1.0 - upper) + spread[d, node + 1] * upper
+            out[t, d] = variance[t, d] * (spread_factor * (level[d] * factor))
 
 
 CalibrationKernel = namedtuple("CalibrationKernel", ("learn_errors", "calibrate"))
@@ -291,8 +301,7 @@ class CalibratedPrediction(Prediction):
         """Mean and calibrated variance (each (T, D)) at arbitrary phases."""
         mean, variance = self.raw.evaluate(phase)
         lead = np.asarray(phase, dtype=float).reshape(-1) - self.observed_phase
-        if self.spread is not None:
-            variance = variance * spread_at(self.spread, lead)
+        variance = variance * spread_at(self.spread, lead)
         return mean, calibrated_variance(variance, self.level, self.growth, lead)
 
 
@@ -326,7 +335,9 @@ class CalibratedPredictor:
         if self._rates.ndim != 1 or not self._rates.size or np.any(self._rates < 0) or not np.all(
                 np.isfinite(self._rates)):
             raise ValueError(f"growth_rates must be finite rates >= 0, got {growth_rates!r}")
-        self._spread = predictor.library.calibration_spreads.get(predictor.method)     # None: the raw variance
+        # The library's leave-one-demo-out spread for this method; without one, 1 (the raw variance)
+        self._spread = predictor.library.calibration_spreads.get(
+            predictor.method, np.ones((predictor.n_dofs, len(SPREAD_LEADS))))
         self._apply_parameters()
         self.reset()
 
@@ -393,7 +404,6 @@ class CalibratedPredictor:
         previous_phase = self.predictor.last_phase
         raw = self.predictor.update(phase, y)                   # checks the sample first
         phase = raw.observed_phase
-        base = raw.variance if self._spread is None else raw.variance * spread_at(self._spread, raw.phase - phase)
         if previous_phase is not None:
             weight = (phase - previous_phase) / PHASE_UNIT
             self._rate = self._kernel.learn_errors(
@@ -401,19 +411,19 @@ class CalibratedPredictor:
                 phase, np.asarray(y, dtype=float).reshape(-1), weight, self._rates, self._forgetting ** weight,
                 self._prior_weight, self._error_sums, self._evidence, self._scores, self._levels)
         if phase >= FIRST_SNAPSHOT_PHASE and phase - self._last_snapshot >= SNAPSHOT_SPACING * (1.0 - 1e-9):
-            self._take_snapshot(raw, base)
+            self._take_snapshot(raw)
         if not self.enabled:
             return raw
         values = {name: getattr(raw, name) for name in _PREDICTION_FIELDS}
         level, growth = self._levels[self._rate].copy(), float(self._rates[self._rate])
         values["variance"] = np.empty_like(raw.variance)
-        self._kernel.calibrate(base, raw.phase, phase, level, growth, values["variance"])
+        self._kernel.calibrate(raw.variance, raw.phase, phase, level, growth, self._spread, values["variance"])
         return CalibratedPrediction(**values, raw=raw, level=level, growth=growth, spread=self._spread)
 
-    def _take_snapshot(self, raw: Prediction, base_variance) -> None:
+    def _take_snapshot(self, raw: Prediction) -> None:
         slot = self._next_slot
         self._snapshot_phase[slot] = raw.observed_phase
         self._snapshot_mean[slot] = raw.mean
-        self._snapshot_variance[slot] = base_variance
+        self._snapshot_variance[slot] = raw.variance * spread_at(self._spread, raw.phase - raw.observed_phase)
         self._next_slot = (slot + 1) % _N_SNAPSHOTS
         self._last_snapshot = raw.observed_phase
