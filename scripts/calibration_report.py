@@ -33,20 +33,21 @@ from pathlib import Path
 import numpy as np
 
 from promp_predictor_ros import lasa
-from promp_predictor_ros.bagtools import movements_from_bag
+from promp_predictor_ros.bagtools import demos_from_bag, movements_from_bag
 from promp_predictor_ros.core import METHODS, ProMPLibrary, make_predictor
-from promp_predictor_ros.core.calibration import CalibratedPredictor
+from promp_predictor_ros.core.calibration import CalibratedPredictor, with_calibration_spreads
 from promp_predictor_ros.core.evaluation import evaluate_trajectory, summarize_scores
 from promp_predictor_ros.core.metrics import nominal_coverage
-from promp_predictor_ros.experiments import paper_setup
+from promp_predictor_ros.experiments import N_DEMOS, PRIMITIVE_SHAPES, _demonstration, paper_setup
 
 ROOT = Path(__file__).resolve().parent.parent
 FRACTIONS = (0.25, 0.5, 0.75)
 #: A second LASA library, of shapes the benchmark does not use, and shapes not in it.
 SECOND_LIBRARY = ("GShape", "Leaf_1", "NShape", "PShape", "RShape", "Snake", "Spoon", "Worm")
 SECOND_NOVEL = ("DoubleBendedLine", "JShape_2", "Khamesh", "Leaf_2", "Line", "Saeghe", "Sharpc", "heee")
-BAGS = {"arm": (ROOT / "bags/arm_test", "/joint_states", ROOT / "config/arm_library.npz"),
-        "pen": (ROOT / "bags/point_test", "/tool_tip", ROOT / "config/point_library.yaml")}
+#: Per bag: the test bag, its topic, the shipped library and the demonstrations it was trained from.
+BAGS = {"arm": (ROOT / "bags/arm_test", "/joint_states", ROOT / "config/arm_library.npz", ROOT / "bags/arm_demos"),
+        "pen": (ROOT / "bags/point_test", "/tool_tip", ROOT / "config/point_library.yaml", ROOT / "bags/point_demos")}
 
 
 # --------------------------------------------------------------------------- the cases
@@ -55,9 +56,10 @@ def lasa_cases(library_shapes, novel_shapes):
     dataset = lasa.load_lasa()
     shapes = {s: lasa.load_shape(dataset, s) for s in (*library_shapes, *novel_shapes)}
     train = lasa.TRAIN_DEMOS
-    library = ProMPLibrary.train({s: [d.positions for d in shapes[s][:train]] for s in library_shapes},
-                                 n_basis=25, dof_names=lasa.DOF_NAMES,
-                                 timestamps={s: [d.times for d in shapes[s][:train]] for s in library_shapes})
+    demos = {s: [d.positions for d in shapes[s][:train]] for s in library_shapes}
+    stamps = {s: [d.times for d in shapes[s][:train]] for s in library_shapes}
+    library = with_calibration_spreads(ProMPLibrary.train(demos, n_basis=25, dof_names=lasa.DOF_NAMES,
+                                                          timestamps=stamps), demos, stamps)
 
     def case(demo):
         return f"{demo.shape}#{demo.index}", library, demo.positions, (demo.times - demo.times[0]) / (
@@ -70,13 +72,21 @@ def lasa_cases(library_shapes, novel_shapes):
 
 def paper_cases(seed):
     library, trajectories = paper_setup(seed)
+    rng = np.random.default_rng(seed)                      # paper_setup's demonstrations, drawn again
+    phase = np.linspace(0.0, 1.0, len(trajectories["Tr1"]))
+    demos = {name: [_demonstration(rng, shape, phase) for _ in range(N_DEMOS)]
+             for name, shape in PRIMITIVE_SHAPES.items()}
+    library = with_calibration_spreads(library, demos)
     return {"Tr1 (in library)": [("Tr1", library, trajectories["Tr1"], None)],
             "Tr2-Tr8 (novel)": [(k, library, v, None) for k, v in trajectories.items() if k != "Tr1"]}
 
 
 def bag_cases(name):
-    bag, topic, library_path = BAGS[name]
+    bag, topic, library_path, demos_bag = BAGS[name]
     library = ProMPLibrary.load(library_path)
+    demos, stamps, _ = demos_from_bag(demos_bag, topic, marker_topic="/movement_markers")
+    library = with_calibration_spreads(library, {n: demos[n] for n in library.names},
+                                       {n: stamps[n] for n in library.names})
     movements, _ = movements_from_bag(bag, topic, marker_topic="/movement_markers", dof_names=library.dof_names)
     groups = {"in library": [], "novel": []}
     for m in movements:
@@ -86,12 +96,14 @@ def bag_cases(name):
     return groups
 
 
-def score(cases, method, growth_rates=None, **params) -> list:
-    """Every case's scores (calibrated, with the raw ones in ``raw``) for ``method``."""
+def score(cases, method, growth_rates=None, spread=True, **params) -> list:
+    """Every case's scores (calibrated, with the raw ones in ``raw``) for ``method``; ``spread`` False: the
+    libraries without their leave-one-demo-out spreads (the online layer alone)."""
     predictors, scores = {}, []
     for _, library, values, phase in cases:
         if id(library) not in predictors:
-            predictor = make_predictor(method, library, calibration=True, **params)
+            used = library if spread else ProMPLibrary(library.primitives, library.basis)
+            predictor = make_predictor(method, used, calibration=True, **params)
             if growth_rates is not None:
                 predictor = CalibratedPredictor(predictor.predictor, growth_rates=growth_rates)
             predictors[id(library)] = predictor
@@ -186,21 +198,21 @@ def tuning_score(groups, **design) -> tuple[float, dict]:
 
 
 DESIGNS = {
-    "defaults: g chosen among 0, 1, 3, 10, 30; forgetting 0.99, prior 30": {},
-    "one scale per DoF, no growth (g = 0)": {"growth_rates": (0.0,)},
-    "fixed growth g = 10": {"growth_rates": (10.0,)},
-    "fixed growth g = 30": {"growth_rates": (30.0,)},
-    "forgetting 0.95": {"calibration_forgetting": 0.95},
-    "forgetting 0.98": {"calibration_forgetting": 0.98},
-    "prior weight 10": {"calibration_prior_weight": 10.0},
-    "prior weight 100": {"calibration_prior_weight": 100.0},
+    "kept: leave-one-demo-out spread, then g chosen among 0, 1, 3, 10, 30; forgetting 0.99, prior 30": {},
+    "spread, one scale per DoF, no growth (g = 0)": {"growth_rates": (0.0,)},
+    "spread, prior weight 100": {"calibration_prior_weight": 100.0},
+    "spread, prior weight 10": {"calibration_prior_weight": 10.0},
+    "no spread (the online layer alone, the previous default)": {"spread": False},
+    "no spread, g = 0": {"spread": False, "growth_rates": (0.0,)},
+    "no spread, fixed g = 30": {"spread": False, "growth_rates": (30.0,)},
 }
 
 
 def cmd_designs():
     groups = tuning_cases()
     print("\n## Designs on the tuning data (score: lower is better; the raw bands score "
-          f"{tuning_score(groups, calibration_prior_weight=1e4)[0]:.2f} with the prior weight at its maximum)\n")
+          f"{tuning_score(groups, spread=False, calibration_prior_weight=1e4)[0]:.2f}: no spread and the prior weight "
+          "at its maximum)\n")
     print("| design | score | library: coverage held-out / novel | baseline: coverage held-out / novel |")
     print("|---|---|---|---|")
     for label, design in DESIGNS.items():

@@ -1,20 +1,29 @@
 """A recursive calibration layer over either predictor: it rescales the predicted variance, never the mean.
 
-Every new sample tests what earlier predictions of the same movement said about
-it. :class:`CalibratedPredictor` keeps the raw predictions made every
-:data:`SNAPSHOT_SPACING` of phase (from :data:`FIRST_SNAPSHOT_PHASE` on, over
-the last :data:`MAX_LEAD`), on their horizon grid. When a sample y arrives at
-phase z it reads, from each kept prediction made at phase a, the mean m and the
-variance v at z: an innovation e = y - m at the lead l = z - a.
+Two parts, one learned at training time and one online.
 
-The model: the raw variance is off by a factor per DoF d that grows linearly
-with the lead,
+**The spread** s_d(l): by how much the raw variance of DoF d must grow, at the
+lead l (phase ahead of the last sample), for the raw bands to hold the
+library's own demonstrations when each is left out of training in turn
+(:func:`leave_one_out_spread`; linear between the leads
+:data:`~.library.SPREAD_LEADS`). It is a property of the library and the
+method, stored in the library file (``calibration_spreads``, optional); a
+library without it has s = 1.
 
-    v_cal(l) = F_d(l) v,    F_d(l) = a_d (1 + g l),
+**The online level.** Every new sample tests what earlier predictions of the
+same movement said about it. :class:`CalibratedPredictor` keeps the predictions
+made every :data:`SNAPSHOT_SPACING` of phase (from :data:`FIRST_SNAPSHOT_PHASE`
+on, over the last :data:`MAX_LEAD`), on their horizon grid, with variance
+s(l) v. When a sample y arrives at phase z it reads, from each kept prediction
+made at phase a, the mean m and that variance v at z: an innovation e = y - m at
+the lead l = z - a. The model: the variance is still off by a factor per DoF d
+that grows linearly with the lead,
+
+    v_cal(l) = F_d(l) s_d(l) v_raw,    F_d(l) = a_d (1 + g l),
 
 with g one of :data:`GROWTH_RATES`. For each rate g_j the level a_jd is the
 mean of the standardized squared innovations, with forgetting and a pull toward
-1 (the raw variance):
+1 (the spread's variance):
 
     N_jd <- f N_jd + w sum_innovations e^2 / (v (1 + g_j l)),
     W    <- f W    + w (number of innovations),
@@ -26,14 +35,15 @@ does not matter), f = ``calibration_forgetting`` ** w and p =
 predicted the innovations best so far: each new sample's innovations are
 scored by their Gaussian log-likelihood under each rate's current levels, and
 the scores summed with the same forgetting (a prequential score). Before any
-evidence the bands are the raw ones (a = 1, g = 0).
+evidence the bands are the spread's (a = 1, g = 0).
 
 The prediction returned after the sample has variance v_cal at every phase
 (lead from the sample; phases already observed take lead 0); the mean and all
 else are the raw prediction's. The per-sample cost is O((J K + T) D) for J rates,
 K = MAX_LEAD / SNAPSHOT_SPACING kept predictions, horizon T and D DoFs, however
-many samples came before; :meth:`CalibratedPredictor.reset` (a new movement)
-starts the statistics over.
+many samples came before; the two steps (:data:`CALIBRATION_KERNELS`) run in
+numpy or compiled by numba, as the wrapped predictor's kernel.
+:meth:`CalibratedPredictor.reset` (a new movement) starts the statistics over.
 """
 
 from __future__ import annotations
@@ -286,6 +296,8 @@ class CalibratedPrediction(Prediction):
     ----------
     raw : Prediction
         The predictor's own prediction (the same mean, the raw variance).
+    spread : ndarray, shape (D, L)
+        s_d at the leads :data:`~.library.SPREAD_LEADS` (ones: the library has none).
     level : ndarray, shape (D,)
         a_d: the variance factor at lead 0.
     growth : float
@@ -321,6 +333,7 @@ class CalibratedPredictor:
     growth_rates : sequence of float
         The rates g to choose among (default :data:`GROWTH_RATES`; one rate fixes it).
 
+    The spread is the library's for the predictor's method (``library.calibration_spreads``), 1 without it.
     Everything else the wrapped predictor has (``library``, ``kernel``,
     ``target_weights``, ...) is reachable on this object too.
     """
