@@ -5,14 +5,17 @@ Every table scores both methods in the same run, with the true timing (each
 movement's phase from its own duration), at 25, 50 and 75 % observed, on the
 unobserved remainder:
 
-* ``tables``: per movement group, the mean and the worst ±2 sd coverage and the
-  mean CRPS, raw and calibrated, and the mean distance (the same for both):
+* ``tables``: per movement group, the mean and the worst ±2 sd coverage, the
+  mean CRPS, NLL and Eq. 16 Mahalanobis error, raw and calibrated, and the mean
+  distance (the same for both); every library has its leave-one-demo-out
+  spreads, learned from the demos it was trained on:
   LASA with the benchmark's library (held-out demos, and the novel shapes' even
   demos, which tuned the calibration, and odd ones, which did not), LASA with a
   second library of eight other shapes (no tuning), the paper reconstruction
   (seed 0 tuned; seeds 1, 2 not) and the bundled test bags;
 * ``designs``: the tuning score of the alternatives the defaults were chosen
-  among (fixed growth rates, no growth, the forgetting and the prior weight);
+  among (with and without the leave-one-demo-out spread, growth rates, the
+  prior weight);
 * ``synthetic``: coverage over draws from a library's own ProMP (the model is
   right) and with the same library 100x over-confident;
 * ``cost``: the time the layer adds to one update (D = 7, N = 5, M = 25, T = 100).
@@ -123,8 +126,8 @@ def crps_cells(values):
 def group_table(title, groups, unit):
     print(f"\n### {title}\n")
     print(f"| group | method | ±2 sd coverage raw | calibrated | worst raw | worst calibrated | CRPS raw ({unit}) "
-          f"| calibrated | distance ({unit}) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          f"| calibrated | NLL raw | calibrated | Eq. 16 raw | calibrated | distance ({unit}) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     per_movement = []
     for group, cases in groups.items():
         for method in METHODS:
@@ -134,7 +137,9 @@ def group_table(title, groups, unit):
             print(f"| {group} ({len(cases)}) | {method} | {cells(raw['coverage']['2'])} | "
                   f"{cells(summary['coverage']['2'])} | {cells(raw['worst_coverage']['2'])} | "
                   f"{cells(summary['worst_coverage']['2'])} | {crps_cells(raw['crps'])} | "
-                  f"{crps_cells(summary['crps'])} | {crps_cells(summary['mean_distance'])} |")
+                  f"{crps_cells(summary['crps'])} | {crps_cells(raw['nll'])} | {crps_cells(summary['nll'])} | "
+                  f"{crps_cells(raw['mahalanobis'])} | {crps_cells(summary['mahalanobis'])} | "
+                  f"{crps_cells(summary['mean_distance'])} |")
             per_movement += [(group, method, name, s) for (name, *_), s in zip(cases, scores)]
     return per_movement
 
