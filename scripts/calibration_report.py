@@ -38,8 +38,9 @@ import numpy as np
 from promp_predictor_ros import lasa
 from promp_predictor_ros.bagtools import demos_from_bag, movements_from_bag
 from promp_predictor_ros.core import METHODS, ProMPLibrary, make_predictor
-from promp_predictor_ros.core.calibration import CalibratedPredictor, with_calibration_spreads
+from promp_predictor_ros.core.calibration import CALIBRATION_KERNELS, CalibratedPredictor, with_calibration_spreads
 from promp_predictor_ros.core.evaluation import evaluate_trajectory, summarize_scores
+from promp_predictor_ros.core.library_method import Kernel
 from promp_predictor_ros.core.metrics import nominal_coverage
 from promp_predictor_ros.experiments import N_DEMOS, PRIMITIVE_SHAPES, _demonstration, paper_setup
 
@@ -304,6 +305,39 @@ def cmd_cost():
             for values in (total[window], own[window]):
                 row.append(f"{np.median(values) * 1e6:.0f} / {np.percentile(values, 99) * 1e6:.0f}")
         print(f"| {method} ({inner.kernel}) | " + " | ".join(row) + " |")
+    print("\n## The layer alone, µs per sample (the same movement; median / p99 over 5 movements)\n")
+    print("| kernel | samples 1-200 | samples 201-2000 |")
+    print("|---|---|---|")
+    kernels = [kernel for kernel in (Kernel.NUMPY, Kernel.COMPILED) if kernel in CALIBRATION_KERNELS]
+    for kernel in kernels:
+        elapsed = layer_alone(library, kernel, stream_phase, stream)
+        cells_ = [f"{np.median(part) * 1e6:.1f} / {np.percentile(part, 99) * 1e6:.0f}"
+                  for part in (elapsed[:, :200], elapsed[:, 200:])]
+        print(f"| {kernel} | " + " | ".join(cells_) + " |")
+
+
+def layer_alone(library, kernel, stream_phase, stream, repeats=5) -> np.ndarray:
+    """Wall time (s, (repeats, samples)) of the layer alone: the calibrated predictor's update with the wrapped
+    predictor's update replaced by replaying its predictions, computed beforehand."""
+    predictor = make_predictor("library", library, kernel=kernel, calibration=True)
+    inner = predictor.predictor
+    raw = [inner.update(phase, y) for phase, y in zip(stream_phase, stream)]
+    elapsed = np.zeros((repeats, len(raw)))
+    for repeat in range(repeats):
+        predictor.reset()
+        replay = iter(raw)
+
+        def replayed(phase, y, replay=replay):
+            prediction = next(replay)
+            inner.last_phase = prediction.observed_phase
+            return prediction
+
+        inner.update = replayed
+        for k in range(len(raw)):
+            start = time.perf_counter()
+            predictor.update(stream_phase[k], stream[k])
+            elapsed[repeat, k] = time.perf_counter() - start
+    return elapsed
 
 
 COMMANDS = {"tables": cmd_tables, "designs": cmd_designs, "synthetic": cmd_synthetic, "cost": cmd_cost}
