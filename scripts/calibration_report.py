@@ -167,7 +167,8 @@ def cmd_tables():
     rows = group_table("LASA, the benchmark's library (Angle, CShape, JShape, Sine, Sshape)",
                        lasa_cases(lasa.LIBRARY_SHAPES, lasa.NOVEL_SHAPES), "mm")
     movement_table(rows, by_shape=True)
-    rows = group_table(f"LASA, a second library ({', '.join(SECOND_LIBRARY)}), not used for tuning",
+    rows = group_table(f"LASA, a second library ({', '.join(SECOND_LIBRARY)}), used only to choose the form of "
+                       "the spread",
                        lasa_cases(SECOND_LIBRARY, SECOND_NOVEL), "mm")
     movement_table(rows, by_shape=True)
     for seed in (0, 1, 2):
