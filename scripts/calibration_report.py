@@ -5,14 +5,17 @@ Every table scores both methods in the same run, with the true timing (each
 movement's phase from its own duration), at 25, 50 and 75 % observed, on the
 unobserved remainder:
 
-* ``tables``: per movement group, the mean and the worst ±2 sd coverage and the
-  mean CRPS, raw and calibrated, and the mean distance (the same for both):
+* ``tables``: per movement group, the mean and the worst ±2 sd coverage, the
+  mean CRPS, NLL and Eq. 16 Mahalanobis error, raw and calibrated, and the mean
+  distance (the same for both); every library has its leave-one-demo-out
+  spreads, learned from the demos it was trained on:
   LASA with the benchmark's library (held-out demos, and the novel shapes' even
   demos, which tuned the calibration, and odd ones, which did not), LASA with a
   second library of eight other shapes (no tuning), the paper reconstruction
   (seed 0 tuned; seeds 1, 2 not) and the bundled test bags;
 * ``designs``: the tuning score of the alternatives the defaults were chosen
-  among (fixed growth rates, no growth, the forgetting and the prior weight);
+  among (with and without the leave-one-demo-out spread, growth rates, the
+  prior weight);
 * ``synthetic``: coverage over draws from a library's own ProMP (the model is
   right) and with the same library 100x over-confident;
 * ``cost``: the time the layer adds to one update (D = 7, N = 5, M = 25, T = 100).
@@ -33,20 +36,22 @@ from pathlib import Path
 import numpy as np
 
 from promp_predictor_ros import lasa
-from promp_predictor_ros.bagtools import movements_from_bag
+from promp_predictor_ros.bagtools import demos_from_bag, movements_from_bag
 from promp_predictor_ros.core import METHODS, ProMPLibrary, make_predictor
-from promp_predictor_ros.core.calibration import CalibratedPredictor
+from promp_predictor_ros.core.calibration import CALIBRATION_KERNELS, CalibratedPredictor, with_calibration_spreads
 from promp_predictor_ros.core.evaluation import evaluate_trajectory, summarize_scores
+from promp_predictor_ros.core.library_method import Kernel
 from promp_predictor_ros.core.metrics import nominal_coverage
-from promp_predictor_ros.experiments import paper_setup
+from promp_predictor_ros.experiments import N_DEMOS, PRIMITIVE_SHAPES, _demonstration, paper_setup
 
 ROOT = Path(__file__).resolve().parent.parent
 FRACTIONS = (0.25, 0.5, 0.75)
 #: A second LASA library, of shapes the benchmark does not use, and shapes not in it.
 SECOND_LIBRARY = ("GShape", "Leaf_1", "NShape", "PShape", "RShape", "Snake", "Spoon", "Worm")
 SECOND_NOVEL = ("DoubleBendedLine", "JShape_2", "Khamesh", "Leaf_2", "Line", "Saeghe", "Sharpc", "heee")
-BAGS = {"arm": (ROOT / "bags/arm_test", "/joint_states", ROOT / "config/arm_library.npz"),
-        "pen": (ROOT / "bags/point_test", "/tool_tip", ROOT / "config/point_library.yaml")}
+#: Per bag: the test bag, its topic, the shipped library and the demonstrations it was trained from.
+BAGS = {"arm": (ROOT / "bags/arm_test", "/joint_states", ROOT / "config/arm_library.npz", ROOT / "bags/arm_demos"),
+        "pen": (ROOT / "bags/point_test", "/tool_tip", ROOT / "config/point_library.yaml", ROOT / "bags/point_demos")}
 
 
 # --------------------------------------------------------------------------- the cases
@@ -55,9 +60,10 @@ def lasa_cases(library_shapes, novel_shapes):
     dataset = lasa.load_lasa()
     shapes = {s: lasa.load_shape(dataset, s) for s in (*library_shapes, *novel_shapes)}
     train = lasa.TRAIN_DEMOS
-    library = ProMPLibrary.train({s: [d.positions for d in shapes[s][:train]] for s in library_shapes},
-                                 n_basis=25, dof_names=lasa.DOF_NAMES,
-                                 timestamps={s: [d.times for d in shapes[s][:train]] for s in library_shapes})
+    demos = {s: [d.positions for d in shapes[s][:train]] for s in library_shapes}
+    stamps = {s: [d.times for d in shapes[s][:train]] for s in library_shapes}
+    library = with_calibration_spreads(ProMPLibrary.train(demos, n_basis=25, dof_names=lasa.DOF_NAMES,
+                                                          timestamps=stamps), demos, stamps)
 
     def case(demo):
         return f"{demo.shape}#{demo.index}", library, demo.positions, (demo.times - demo.times[0]) / (
@@ -70,13 +76,21 @@ def lasa_cases(library_shapes, novel_shapes):
 
 def paper_cases(seed):
     library, trajectories = paper_setup(seed)
+    rng = np.random.default_rng(seed)                      # paper_setup's demonstrations, drawn again
+    phase = np.linspace(0.0, 1.0, len(trajectories["Tr1"]))
+    demos = {name: [_demonstration(rng, shape, phase) for _ in range(N_DEMOS)]
+             for name, shape in PRIMITIVE_SHAPES.items()}
+    library = with_calibration_spreads(library, demos)
     return {"Tr1 (in library)": [("Tr1", library, trajectories["Tr1"], None)],
             "Tr2-Tr8 (novel)": [(k, library, v, None) for k, v in trajectories.items() if k != "Tr1"]}
 
 
 def bag_cases(name):
-    bag, topic, library_path = BAGS[name]
+    bag, topic, library_path, demos_bag = BAGS[name]
     library = ProMPLibrary.load(library_path)
+    demos, stamps, _ = demos_from_bag(demos_bag, topic, marker_topic="/movement_markers")
+    library = with_calibration_spreads(library, {n: demos[n] for n in library.names},
+                                       {n: stamps[n] for n in library.names})
     movements, _ = movements_from_bag(bag, topic, marker_topic="/movement_markers", dof_names=library.dof_names)
     groups = {"in library": [], "novel": []}
     for m in movements:
@@ -86,12 +100,14 @@ def bag_cases(name):
     return groups
 
 
-def score(cases, method, growth_rates=None, **params) -> list:
-    """Every case's scores (calibrated, with the raw ones in ``raw``) for ``method``."""
+def score(cases, method, growth_rates=None, spread=True, **params) -> list:
+    """Every case's scores (calibrated, with the raw ones in ``raw``) for ``method``; ``spread`` False: the
+    libraries without their leave-one-demo-out spreads (the online layer alone)."""
     predictors, scores = {}, []
     for _, library, values, phase in cases:
         if id(library) not in predictors:
-            predictor = make_predictor(method, library, calibration=True, **params)
+            used = library if spread else ProMPLibrary(library.primitives, library.basis)
+            predictor = make_predictor(method, used, calibration=True, **params)
             if growth_rates is not None:
                 predictor = CalibratedPredictor(predictor.predictor, growth_rates=growth_rates)
             predictors[id(library)] = predictor
@@ -111,8 +127,8 @@ def crps_cells(values):
 def group_table(title, groups, unit):
     print(f"\n### {title}\n")
     print(f"| group | method | ±2 sd coverage raw | calibrated | worst raw | worst calibrated | CRPS raw ({unit}) "
-          f"| calibrated | distance ({unit}) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          f"| calibrated | NLL raw | calibrated | Eq. 16 raw | calibrated | distance ({unit}) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     per_movement = []
     for group, cases in groups.items():
         for method in METHODS:
@@ -122,7 +138,9 @@ def group_table(title, groups, unit):
             print(f"| {group} ({len(cases)}) | {method} | {cells(raw['coverage']['2'])} | "
                   f"{cells(summary['coverage']['2'])} | {cells(raw['worst_coverage']['2'])} | "
                   f"{cells(summary['worst_coverage']['2'])} | {crps_cells(raw['crps'])} | "
-                  f"{crps_cells(summary['crps'])} | {crps_cells(summary['mean_distance'])} |")
+                  f"{crps_cells(summary['crps'])} | {crps_cells(raw['nll'])} | {crps_cells(summary['nll'])} | "
+                  f"{crps_cells(raw['mahalanobis'])} | {crps_cells(summary['mahalanobis'])} | "
+                  f"{crps_cells(summary['mean_distance'])} |")
             per_movement += [(group, method, name, s) for (name, *_), s in zip(cases, scores)]
     return per_movement
 
@@ -149,7 +167,8 @@ def cmd_tables():
     rows = group_table("LASA, the benchmark's library (Angle, CShape, JShape, Sine, Sshape)",
                        lasa_cases(lasa.LIBRARY_SHAPES, lasa.NOVEL_SHAPES), "mm")
     movement_table(rows, by_shape=True)
-    rows = group_table(f"LASA, a second library ({', '.join(SECOND_LIBRARY)}), not used for tuning",
+    rows = group_table(f"LASA, a second library ({', '.join(SECOND_LIBRARY)}), used only to choose the form of "
+                       "the spread",
                        lasa_cases(SECOND_LIBRARY, SECOND_NOVEL), "mm")
     movement_table(rows, by_shape=True)
     for seed in (0, 1, 2):
@@ -186,21 +205,21 @@ def tuning_score(groups, **design) -> tuple[float, dict]:
 
 
 DESIGNS = {
-    "defaults: g chosen among 0, 1, 3, 10, 30; forgetting 0.99, prior 30": {},
-    "one scale per DoF, no growth (g = 0)": {"growth_rates": (0.0,)},
-    "fixed growth g = 10": {"growth_rates": (10.0,)},
-    "fixed growth g = 30": {"growth_rates": (30.0,)},
-    "forgetting 0.95": {"calibration_forgetting": 0.95},
-    "forgetting 0.98": {"calibration_forgetting": 0.98},
-    "prior weight 10": {"calibration_prior_weight": 10.0},
-    "prior weight 100": {"calibration_prior_weight": 100.0},
+    "kept: leave-one-demo-out spread, then g chosen among 0, 1, 3, 10, 30; forgetting 0.99, prior 30": {},
+    "spread, one scale per DoF, no growth (g = 0)": {"growth_rates": (0.0,)},
+    "spread, prior weight 100": {"calibration_prior_weight": 100.0},
+    "spread, prior weight 10": {"calibration_prior_weight": 10.0},
+    "no spread (the online layer alone, the previous default)": {"spread": False},
+    "no spread, g = 0": {"spread": False, "growth_rates": (0.0,)},
+    "no spread, fixed g = 30": {"spread": False, "growth_rates": (30.0,)},
 }
 
 
 def cmd_designs():
     groups = tuning_cases()
     print("\n## Designs on the tuning data (score: lower is better; the raw bands score "
-          f"{tuning_score(groups, calibration_prior_weight=1e4)[0]:.2f} with the prior weight at its maximum)\n")
+          f"{tuning_score(groups, spread=False, calibration_prior_weight=1e4)[0]:.2f}: no spread and the prior weight "
+          "at its maximum)\n")
     print("| design | score | library: coverage held-out / novel | baseline: coverage held-out / novel |")
     print("|---|---|---|---|")
     for label, design in DESIGNS.items():
@@ -287,6 +306,39 @@ def cmd_cost():
             for values in (total[window], own[window]):
                 row.append(f"{np.median(values) * 1e6:.0f} / {np.percentile(values, 99) * 1e6:.0f}")
         print(f"| {method} ({inner.kernel}) | " + " | ".join(row) + " |")
+    print("\n## The layer alone, µs per sample (the same movement; median / p99 over 5 movements)\n")
+    print("| kernel | samples 1-200 | samples 201-2000 |")
+    print("|---|---|---|")
+    kernels = [kernel for kernel in (Kernel.NUMPY, Kernel.COMPILED) if kernel in CALIBRATION_KERNELS]
+    for kernel in kernels:
+        elapsed = layer_alone(library, kernel, stream_phase, stream)
+        cells_ = [f"{np.median(part) * 1e6:.1f} / {np.percentile(part, 99) * 1e6:.0f}"
+                  for part in (elapsed[:, :200], elapsed[:, 200:])]
+        print(f"| {kernel} | " + " | ".join(cells_) + " |")
+
+
+def layer_alone(library, kernel, stream_phase, stream, repeats=5) -> np.ndarray:
+    """Wall time (s, (repeats, samples)) of the layer alone: the calibrated predictor's update with the wrapped
+    predictor's update replaced by replaying its predictions, computed beforehand."""
+    predictor = make_predictor("library", library, kernel=kernel, calibration=True)
+    inner = predictor.predictor
+    raw = [inner.update(phase, y) for phase, y in zip(stream_phase, stream)]
+    elapsed = np.zeros((repeats, len(raw)))
+    for repeat in range(repeats):
+        predictor.reset()
+        replay = iter(raw)
+
+        def replayed(phase, y, replay=replay):
+            prediction = next(replay)
+            inner.last_phase = prediction.observed_phase
+            return prediction
+
+        inner.update = replayed
+        for k in range(len(raw)):
+            start = time.perf_counter()
+            predictor.update(stream_phase[k], stream[k])
+            elapsed[repeat, k] = time.perf_counter() - start
+    return elapsed
 
 
 COMMANDS = {"tables": cmd_tables, "designs": cmd_designs, "synthetic": cmd_synthetic, "cost": cmd_cost}

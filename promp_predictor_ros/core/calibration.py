@@ -1,20 +1,29 @@
 """A recursive calibration layer over either predictor: it rescales the predicted variance, never the mean.
 
-Every new sample tests what earlier predictions of the same movement said about
-it. :class:`CalibratedPredictor` keeps the raw predictions made every
-:data:`SNAPSHOT_SPACING` of phase (from :data:`FIRST_SNAPSHOT_PHASE` on, over
-the last :data:`MAX_LEAD`), on their horizon grid. When a sample y arrives at
-phase z it reads, from each kept prediction made at phase a, the mean m and the
-variance v at z: an innovation e = y - m at the lead l = z - a.
+Two parts, one learned at training time and one online.
 
-The model: the raw variance is off by a factor per DoF d that grows linearly
-with the lead,
+**The spread** s_d(l): by how much the raw variance of DoF d must grow, at the
+lead l (phase ahead of the last sample), for the raw bands to hold the
+library's own demonstrations when each is left out of training in turn
+(:func:`leave_one_out_spread`; linear between the leads
+:data:`~.library.SPREAD_LEADS`). It is a property of the library and the
+method, stored in the library file (``calibration_spreads``, optional); a
+library without it has s = 1.
 
-    v_cal(l) = F_d(l) v,    F_d(l) = a_d (1 + g l),
+**The online level.** Every new sample tests what earlier predictions of the
+same movement said about it. :class:`CalibratedPredictor` keeps the predictions
+made every :data:`SNAPSHOT_SPACING` of phase (from :data:`FIRST_SNAPSHOT_PHASE`
+on, over the last :data:`MAX_LEAD`), on their horizon grid, with variance
+s(l) v. When a sample y arrives at phase z it reads, from each kept prediction
+made at phase a, the mean m and that variance v at z: an innovation e = y - m at
+the lead l = z - a. The model: the variance is still off by a factor per DoF d
+that grows linearly with the lead,
+
+    v_cal(l) = F_d(l) s_d(l) v_raw,    F_d(l) = a_d (1 + g l),
 
 with g one of :data:`GROWTH_RATES`. For each rate g_j the level a_jd is the
 mean of the standardized squared innovations, with forgetting and a pull toward
-1 (the raw variance):
+1 (the spread's variance):
 
     N_jd <- f N_jd + w sum_innovations e^2 / (v (1 + g_j l)),
     W    <- f W    + w (number of innovations),
@@ -26,24 +35,29 @@ does not matter), f = ``calibration_forgetting`` ** w and p =
 predicted the innovations best so far: each new sample's innovations are
 scored by their Gaussian log-likelihood under each rate's current levels, and
 the scores summed with the same forgetting (a prequential score). Before any
-evidence the bands are the raw ones (a = 1, g = 0).
+evidence the bands are the spread's (a = 1, g = 0).
 
 The prediction returned after the sample has variance v_cal at every phase
 (lead from the sample; phases already observed take lead 0); the mean and all
 else are the raw prediction's. The per-sample cost is O((J K + T) D) for J rates,
 K = MAX_LEAD / SNAPSHOT_SPACING kept predictions, horizon T and D DoFs, however
-many samples came before; :meth:`CalibratedPredictor.reset` (a new movement)
-starts the statistics over.
+many samples came before; the two steps (:data:`CALIBRATION_KERNELS`) run in
+numpy or compiled by numba, as the wrapped predictor's kernel.
+:meth:`CalibratedPredictor.reset` (a new movement) starts the statistics over.
 """
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .parameters import PHASE_UNIT, validate_parameters
-from .predictors import Prediction
+from .library import SPREAD_LEADS, ProMPLibrary
+from .library_method import Kernel
+from .library_method.twins import NUMBA_IMPORT_ERROR, compiled_twin
+from .parameters import METHODS, PHASE_UNIT, validate_parameters
+from .predictors import Prediction, make_predictor
 
 #: Phase between the predictions kept to test later samples against.
 SNAPSHOT_SPACING = 0.02
@@ -57,12 +71,221 @@ GROWTH_RATES = (0.0, 1.0, 3.0, 10.0, 30.0)
 #: Bounds of the level a: the band's variance shrinks or widens at most this much.
 LEVEL_BOUNDS = (1e-3, 1e6)
 
+#: First and last phase observed of the leave-one-demo-out predictions.
+SPREAD_OBSERVED = (0.1, 0.9)
+#: Phase between the leave-one-demo-out predictions.
+SPREAD_STEP = 0.02
+#: The coverage the leave-one-demo-out spread gives its errors at +-2 sd.
+SPREAD_COVERAGE = 0.954
+
 _N_SNAPSHOTS = int(round(MAX_LEAD / SNAPSHOT_SPACING)) + 1
 
 
 def calibrated_variance(variance, level, growth: float, lead) -> np.ndarray:
     """a (1 + g l) v for variances v (T, D), levels a (D,) and leads l (T,) (negative leads count as 0)."""
     return variance * (level * (1.0 + growth * np.maximum(np.asarray(lead, dtype=float), 0.0))[:, None])
+
+
+# --------------------------------------------------------------------------- the kernels
+# Each step twice with one signature: numpy, and explicit loops compiled by numba (``*_compiled``).
+def learn_errors(grid, snapshot_phase, snapshot_mean, snapshot_variance, phase, y, weight, rates, decay,
+                 prior_weight, error_sums, totals, scores, levels) -> int:
+    """Test the kept predictions against the sample ``y`` (D,) at ``phase``; the statistics in place.
+
+    ``grid`` (T,) is the horizon grid of the kept predictions (``snapshot_mean`` and ``snapshot_variance``,
+    each (K, T, D), made at ``snapshot_phase`` (K,), NaN for an empty slot); ``weight`` the sample's phase step
+    in units of PHASE_UNIT, ``decay`` the forgetting over it. Updated in place: ``error_sums`` N (J, D),
+    ``totals`` [W], ``scores`` (J,) and ``levels`` a (J, D). Returns the index of the rate in use.
+    """
+    lead = phase - snapshot_phase
+    tested = lead <= MAX_LEAD                                                      # False for empty (NaN) slots
+    count = int(np.count_nonzero(tested))
+    if weight <= 0.0 or phase > grid[-1] or count == 0:
+        return int(np.argmax(scores))
+    # Every kept prediction shares the horizon grid: one interpolation index for all of them (empty slots
+    # hold a mean 0 and a variance 1 and are left out below).
+    index = min(int(np.searchsorted(grid, phase, side="right")) - 1, len(grid) - 2)
+    upper = (phase - grid[index]) / (grid[index + 1] - grid[index])
+    mean = snapshot_mean[:, index] * (1.0 - upper) + snapshot_mean[:, index + 1] * upper
+    variance = snapshot_variance[:, index] * (1.0 - upper) + snapshot_variance[:, index + 1] * upper
+    standardized = (y - mean) ** 2 / variance                                      # e^2 / v, (K, D)
+    shape = 1.0 + rates[:, None] * np.where(tested, lead, 0.0)                     # (J, K)
+    shaped = (tested / shape) @ standardized                                       # sum_k e^2 / (v shape)
+    log_shape = np.log(shape) @ tested                                             # sum_k log shape
+    # Score each rate's current levels on these innovations before learning from them:
+    # the Gaussian log-likelihood -1/2 sum_k,d [log(a_jd shape_jk) + e^2 / (v a_jd shape_jk)].
+    log_likelihood = -0.5 * (len(y) * log_shape + count * np.log(levels).sum(axis=1) + (shaped / levels).sum(axis=1))
+    scores *= decay
+    scores += weight * log_likelihood
+    error_sums *= decay
+    error_sums += weight * shaped
+    totals[0] = decay * totals[0] + weight * count
+    evidence = totals[0] + prior_weight
+    if evidence > 0.0:
+        np.clip((error_sums + prior_weight) / evidence, LEVEL_BOUNDS[0], LEVEL_BOUNDS[1], out=levels)
+    return int(np.argmax(scores))
+
+
+def learn_errors_compiled(grid, snapshot_phase, snapshot_mean, snapshot_variance, phase, y, weight, rates, decay,
+                          prior_weight, error_sums, totals, scores, levels) -> int:
+    """:func:`learn_errors` in loops."""
+    n_snapshots, n_grid, n_dofs = snapshot_mean.shape
+    n_rates = rates.shape[0]
+    best = 0
+    for j in range(1, n_rates):
+        if scores[j] > scores[best]:
+            best = j
+    if weight <= 0.0 or phase > grid[n_grid - 1]:
+        return best
+    index = n_grid - 2
+    for t in range(1, n_grid - 1):
+        if grid[t] > phase:
+            index = t - 1
+            break
+    upper = (phase - grid[index]) / (grid[index + 1] - grid[index])
+    shaped = np.zeros((n_rates, n_dofs))
+    log_shape = np.zeros(n_rates)
+    inverse_shape = np.empty(n_rates)
+    count = 0
+    for k in range(n_snapshots):
+        lead = phase - snapshot_phase[k]
+        if not lead <= MAX_LEAD:                                                   # also an empty (NaN) slot
+            continue
+        count += 1
+        for j in range(n_rates):
+            shape = 1.0 + rates[j] * lead
+            log_shape[j] += np.log(shape)
+            inverse_shape[j] = 1.0 / shape
+        for d in range(n_dofs):
+            mean = snapshot_mean[k, index, d] * (1.0 - upper) + snapshot_mean[k, index + 1, d] * upper
+            variance = snapshot_variance[k, index, d] * (1.0 - upper) + snapshot_variance[k, index + 1, d] * upper
+            standardized = (y[d] - mean) ** 2 / variance
+            for j in range(n_rates):
+                shaped[j, d] += standardized * inverse_shape[j]
+    if count == 0:
+        return best
+    totals[0] = decay * totals[0] + weight * count
+    evidence = totals[0] + prior_weight
+    for j in range(n_rates):
+        log_likelihood = n_dofs * log_shape[j]
+        for d in range(n_dofs):
+            log_likelihood += count * np.log(levels[j, d]) + shaped[j, d] / levels[j, d]
+        scores[j] = decay * scores[j] - 0.5 * weight * log_likelihood
+        for d in range(n_dofs):
+            error_sums[j, d] = decay * error_sums[j, d] + weight * shaped[j, d]
+            if evidence > 0.0:
+                levels[j, d] = min(max((error_sums[j, d] + prior_weight) / evidence, LEVEL_BOUNDS[0]),
+                                   LEVEL_BOUNDS[1])
+    best = 0
+    for j in range(1, n_rates):
+        if scores[j] > scores[best]:
+            best = j
+    return best
+
+
+def calibrate(variance, grid, observed_phase, level, growth, spread, out) -> None:
+    """``out`` (T, D) = a (1 + g l) s(l) v: the raw variance ``variance`` times the ``spread`` (D, L) at leads
+    l = ``grid`` - ``observed_phase`` (:func:`spread_at`) and :func:`calibrated_variance`'s factor."""
+    lead = grid - observed_phase
+    factor = spread_at(spread, lead) * (level * (1.0 + growth * np.maximum(lead, 0.0))[:, None])
+    np.multiply(variance, factor, out=out)
+
+
+def calibrate_compiled(variance, grid, observed_phase, level, growth, spread, out) -> None:
+    """:func:`calibrate` in loops (the spread's leads are :data:`SPREAD_LEADS`, evenly spaced from 0)."""
+    n_grid, n_dofs = variance.shape
+    n_leads = spread.shape[1]
+    spacing = SPREAD_LEADS[-1] / (n_leads - 1)
+    for t in range(n_grid):
+        lead = max(grid[t] - observed_phase, 0.0)
+        position = min(lead, SPREAD_LEADS[-1]) / spacing
+        node = min(int(position), n_leads - 2)
+        upper = position - node
+        factor = 1.0 + growth * lead
+        for d in range(n_dofs):
+            spread_factor = spread[d, node] * (1.0 - upper) + spread[d, node + 1] * upper
+            out[t, d] = variance[t, d] * (spread_factor * (level[d] * factor))
+
+
+CalibrationKernel = namedtuple("CalibrationKernel", ("learn_errors", "calibrate"))
+
+#: The calibration's steps per kernel of the library method (:class:`~.library_method.Kernel`); the
+#: compiled ones when numba imports.
+CALIBRATION_KERNELS = {Kernel.NUMPY: CalibrationKernel(learn_errors, calibrate)}
+if NUMBA_IMPORT_ERROR is None:
+    CALIBRATION_KERNELS[Kernel.COMPILED] = CalibrationKernel(compiled_twin(learn_errors_compiled),
+                                                             compiled_twin(calibrate_compiled))
+
+
+def leave_one_out_spread(method: str, demos, timestamps=None, n_basis: int = 25, dof_names=None,
+                         **params) -> np.ndarray:
+    """The variance factor (D, L) at the leads :data:`SPREAD_LEADS` that makes the raw bands of ``method`` hold
+    demonstrations the library was not trained on.
+
+    For every demo of every primitive with at least 3 demos, the library is trained without it and the raw
+    method (``params``) predicts it from every :data:`SPREAD_STEP` of phase observed in
+    :data:`SPREAD_OBSERVED`; at each lead node the factor is the one whose ±2 sd band holds
+    :data:`SPREAD_COVERAGE` of the standardized errors within half a node's spacing (over all primitives,
+    demos and observed phases), at least 1. A node with no errors takes the previous lead's. Without a
+    primitive of 3 demos it is all ones (the raw band).
+    """
+    names = list(demos)
+    first = np.asarray(demos[names[0]][0], dtype=float)
+    n_dofs = 1 if first.ndim == 1 else first.shape[1]
+    errors = [[] for _ in SPREAD_LEADS]
+    spacing = SPREAD_LEADS[1] - SPREAD_LEADS[0]
+    for name in names:
+        group = demos[name]
+        if len(group) < 3:
+            continue
+        for i in range(len(group)):
+            kept = {**demos, name: [d for j, d in enumerate(group) if j != i]}
+            stamps = None if timestamps is None else {
+                **timestamps, name: [t for j, t in enumerate(timestamps[name]) if j != i]}
+            predictor = make_predictor(method, ProMPLibrary.train(kept, n_basis=n_basis, timestamps=stamps,
+                                                                  dof_names=dof_names), **params)
+            values = np.asarray(group[i], dtype=float).reshape(len(group[i]), -1)
+            if timestamps is None:
+                phase = np.linspace(0.0, 1.0, len(values))
+            else:
+                t = np.asarray(timestamps[name][i], dtype=float)
+                phase = (t - t[0]) / (t[-1] - t[0])
+            stops = np.searchsorted(phase, np.arange(SPREAD_OBSERVED[0], SPREAD_OBSERVED[1] + 1e-9, SPREAD_STEP))
+            for k in range(min(int(stops[-1]) + 1, len(phase) - 1)):
+                prediction = predictor.update(phase[k], values[k])
+                if k in stops:
+                    mean, variance = prediction.evaluate(phase[k + 1:])
+                    z = np.abs(values[k + 1:] - mean) / np.sqrt(variance)             # (T', D)
+                    node = np.rint((phase[k + 1:] - phase[k]) / spacing).astype(int)
+                    for column in np.unique(node[node < len(SPREAD_LEADS)]):
+                        errors[column].append(z[node == column])
+    spread = np.ones((n_dofs, len(SPREAD_LEADS)))
+    for column, cell in enumerate(errors):
+        if cell:
+            quantile = np.quantile(np.concatenate(cell), SPREAD_COVERAGE, axis=0)
+            spread[:, column] = np.maximum(1.0, (quantile / 2.0) ** 2)
+        elif column:
+            spread[:, column] = spread[:, column - 1]
+    return spread
+
+
+def with_calibration_spreads(library: ProMPLibrary, demos, timestamps=None, methods=METHODS,
+                              method_params=None) -> ProMPLibrary:
+    """``library`` with the :func:`leave_one_out_spread` of each of ``methods`` (``method_params``: each
+    method's parameters), from the ``demos`` (and ``timestamps``) it was trained on."""
+    method_params = method_params or {}
+    spreads = {method: leave_one_out_spread(method, demos, timestamps, n_basis=library.basis.n_basis,
+                                            dof_names=library.dof_names, **method_params.get(method, {}))
+               for method in methods}
+    return ProMPLibrary(library.primitives, library.basis, calibration_spreads={**library.calibration_spreads,
+                                                                                **spreads})
+
+
+def spread_at(spread, lead) -> np.ndarray:
+    """The spread (D, L) at leads (T,), shape (T, D): linear between the nodes, held at the end nodes outside
+    them (negative leads count as 0)."""
+    lead = np.clip(np.asarray(lead, dtype=float), 0.0, SPREAD_LEADS[-1])
+    return np.stack([np.interp(lead, SPREAD_LEADS, factor) for factor in spread], axis=1)
 
 
 @dataclass
@@ -73,6 +296,8 @@ class CalibratedPrediction(Prediction):
     ----------
     raw : Prediction
         The predictor's own prediction (the same mean, the raw variance).
+    spread : ndarray, shape (D, L)
+        s_d at the leads :data:`~.library.SPREAD_LEADS` (ones: the library has none).
     level : ndarray, shape (D,)
         a_d: the variance factor at lead 0.
     growth : float
@@ -82,11 +307,13 @@ class CalibratedPrediction(Prediction):
     raw: Prediction | None = None
     level: np.ndarray | None = None
     growth: float = 0.0
+    spread: np.ndarray | None = None
 
     def evaluate(self, phase) -> tuple[np.ndarray, np.ndarray]:
         """Mean and calibrated variance (each (T, D)) at arbitrary phases."""
         mean, variance = self.raw.evaluate(phase)
         lead = np.asarray(phase, dtype=float).reshape(-1) - self.observed_phase
+        variance = variance * spread_at(self.spread, lead)
         return mean, calibrated_variance(variance, self.level, self.growth, lead)
 
 
@@ -106,6 +333,7 @@ class CalibratedPredictor:
     growth_rates : sequence of float
         The rates g to choose among (default :data:`GROWTH_RATES`; one rate fixes it).
 
+    The spread is the library's for the predictor's method (``library.calibration_spreads``), 1 without it.
     Everything else the wrapped predictor has (``library``, ``kernel``,
     ``target_weights``, ...) is reachable on this object too.
     """
@@ -115,10 +343,14 @@ class CalibratedPredictor:
             raise ValueError("wrap a predictor built with calibration=True (make_predictor does)")
         self.predictor = predictor
         self.enabled = True
+        self._kernel = CALIBRATION_KERNELS[predictor.kernel]    # the wrapped predictor's kernel
         self._rates = np.asarray(growth_rates, dtype=float)
         if self._rates.ndim != 1 or not self._rates.size or np.any(self._rates < 0) or not np.all(
                 np.isfinite(self._rates)):
             raise ValueError(f"growth_rates must be finite rates >= 0, got {growth_rates!r}")
+        # The library's leave-one-demo-out spread for this method; without one, 1 (the raw variance)
+        self._spread = predictor.library.calibration_spreads.get(
+            predictor.method, np.ones((predictor.n_dofs, len(SPREAD_LEADS))))
         self._apply_parameters()
         self.reset()
 
@@ -156,7 +388,7 @@ class CalibratedPredictor:
         self.predictor.reset()
         n_dofs = self.predictor.n_dofs
         self._error_sums = np.zeros((len(self._rates), n_dofs))  # N_jd
-        self._evidence = 0.0                                     # W
+        self._evidence = np.zeros(1)                             # [W]
         self._scores = np.zeros(len(self._rates))                # prequential log-likelihood per rate
         self._levels = np.ones((len(self._rates), n_dofs))       # a_jd
         self._rate = 0
@@ -194,54 +426,25 @@ class CalibratedPredictor:
     def _calibrated(self, raw: Prediction, y, previous_phase) -> Prediction:
         phase = raw.observed_phase
         if previous_phase is not None:
-            self._learn(phase, np.asarray(y, dtype=float).reshape(-1), (phase - previous_phase) / PHASE_UNIT)
+            weight = (phase - previous_phase) / PHASE_UNIT
+            self._rate = self._kernel.learn_errors(
+                self.predictor.horizon_phase, self._snapshot_phase, self._snapshot_mean, self._snapshot_variance,
+                phase, np.asarray(y, dtype=float).reshape(-1), weight, self._rates, self._forgetting ** weight,
+                self._prior_weight, self._error_sums, self._evidence, self._scores, self._levels)
         if phase >= FIRST_SNAPSHOT_PHASE and phase - self._last_snapshot >= SNAPSHOT_SPACING * (1.0 - 1e-9):
             self._take_snapshot(raw)
         if not self.enabled:
             return raw
         values = {name: getattr(raw, name) for name in _PREDICTION_FIELDS}
-        level, growth = self.level, self.growth
-        values["variance"] = calibrated_variance(raw.variance, level, growth, raw.phase - phase)
-        return CalibratedPrediction(**values, raw=raw, level=level, growth=growth)
-
-    def _learn(self, phase: float, y: np.ndarray, weight: float) -> None:
-        grid = self.predictor.horizon_phase
-        if weight <= 0.0 or phase > grid[-1]:
-            return
-        lead = phase - self._snapshot_phase
-        tested = lead <= MAX_LEAD                               # False for empty (NaN) slots
-        count = int(np.count_nonzero(tested))
-        if count == 0:
-            return
-        # Every kept prediction shares the horizon grid: one interpolation index for all of them (empty slots
-        # hold a mean 0 and a variance 1 and are left out below).
-        index = min(int(np.searchsorted(grid, phase, side="right")) - 1, len(grid) - 2)
-        upper = (phase - grid[index]) / (grid[index + 1] - grid[index])
-        mean = self._snapshot_mean[:, index] * (1.0 - upper) + self._snapshot_mean[:, index + 1] * upper
-        variance = self._snapshot_variance[:, index] * (1.0 - upper) + self._snapshot_variance[:, index + 1] * upper
-        standardized = (y - mean) ** 2 / variance                                      # e^2 / v, (K, D)
-        shape = 1.0 + self._rates[:, None] * np.where(tested, lead, 0.0)               # (J, K)
-        shaped = (tested / shape) @ standardized                                       # sum_k e^2 / (v shape)
-        log_shape = np.log(shape) @ tested                                             # sum_k log shape
-
-        decay = self._forgetting ** weight
-        # Score each rate's current levels on these innovations before learning from them:
-        # the Gaussian log-likelihood -1/2 sum_k,d [log(a_jd shape_jk) + e^2 / (v a_jd shape_jk)].
-        levels = self._levels
-        log_likelihood = -0.5 * (len(y) * log_shape + count * np.log(levels).sum(axis=1)
-                                 + (shaped / levels).sum(axis=1))
-        self._scores = decay * self._scores + weight * log_likelihood
-        self._error_sums = decay * self._error_sums + weight * shaped
-        self._evidence = decay * self._evidence + weight * count
-        evidence = self._evidence + self._prior_weight
-        if evidence > 0.0:
-            np.clip((self._error_sums + self._prior_weight) / evidence, *LEVEL_BOUNDS, out=self._levels)
-        self._rate = int(np.argmax(self._scores))
+        level, growth = self._levels[self._rate].copy(), float(self._rates[self._rate])
+        values["variance"] = np.empty_like(raw.variance)
+        self._kernel.calibrate(raw.variance, raw.phase, phase, level, growth, self._spread, values["variance"])
+        return CalibratedPrediction(**values, raw=raw, level=level, growth=growth, spread=self._spread)
 
     def _take_snapshot(self, raw: Prediction) -> None:
         slot = self._next_slot
         self._snapshot_phase[slot] = raw.observed_phase
         self._snapshot_mean[slot] = raw.mean
-        self._snapshot_variance[slot] = raw.variance
+        self._snapshot_variance[slot] = raw.variance * spread_at(self._spread, raw.phase - raw.observed_phase)
         self._next_slot = (slot + 1) % _N_SNAPSHOTS
         self._last_snapshot = raw.observed_phase
