@@ -21,6 +21,7 @@ from .cli_support import (
     write_json_atomically,
 )
 from .core import METHODS, ProMPLibrary, make_predictor
+from .core.calibration import with_calibration_spreads
 from .core.datasets import STAMPS_SUFFIX, load_demos, load_trajectories
 from .core.evaluation import band_table_text, evaluate_trajectory, summarize_scores
 from .core.parameters import TOOL_DEFAULTS, method_parameters
@@ -69,6 +70,8 @@ def cmd_train(args) -> int:
         check_npz_archive(args.demos)
         demos, stamps, dof_names = load_demos(args.demos)
     library = ProMPLibrary.train(demos, n_basis=args.n_basis, timestamps=stamps, dof_names=dof_names)
+    if not args.no_calibration_spread:
+        library = with_calibration_spreads(library, demos, stamps)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     library.save(out)
@@ -151,6 +154,10 @@ def register(subparsers) -> None:
     train.add_argument("demos", nargs="?", help=DEMOS_HELP)
     train.add_argument("--out", required=True, help="library file to write (.npz or .yaml)")
     train.add_argument("--n-basis", type=int, default=25, help="basis functions per DoF (default 25)")
+    train.add_argument("--no-calibration-spread", action="store_true",
+                       help="do not learn the leave-one-demo-out spread of the bands (each demo of a primitive "
+                            "with 3 or more left out and predicted; docs/calibration.md); the calibrated band "
+                            "then starts from the raw one")
     train.add_argument("--bag", help="train from a rosbag2 folder or .mcap file instead")
     train.add_argument("--topic", help="JointState or PointStamped topic of the bag (default: its only one)")
     train.add_argument("--marker-topic", help="std_msgs/String topic naming each movement's primitive; "
