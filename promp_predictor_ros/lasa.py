@@ -33,6 +33,7 @@ from tqdm import tqdm
 from . import synthetic
 from .cli_support import UsageError, load_params_file, write_json_atomically
 from .core import METHODS, ProMPLibrary
+from .core.calibration import with_calibration_spreads
 from .core.evaluation import band_table_text, summarize_scores
 from .core.learning import Learner, LearningMode, Movement
 from .core.parameters import TOOL_DEFAULTS, method_parameters
@@ -154,10 +155,7 @@ def run_benchmark(library_shapes: Sequence[str] = LIBRARY_SHAPES, novel_shapes: 
     timing_params, predictor_params = split_timing_parameters(params or {})
     per_method = method_parameters({**TOOL_DEFAULTS, **predictor_params})
     shapes = {shape: load_shape(dataset, shape, n_samples) for shape in (*library_shapes, *novel_shapes)}
-    library = ProMPLibrary.train({s: [d.positions for d in shapes[s][:train_demos]] for s in library_shapes},
-                                 n_basis=n_basis,
-                                 timestamps={s: [d.times for d in shapes[s][:train_demos]] for s in library_shapes},
-                                 dof_names=DOF_NAMES)
+    library = train_library({s: shapes[s][:train_demos] for s in library_shapes}, n_basis)
     tests = {"held_out": [d for s in library_shapes for d in shapes[s][train_demos:]],
              "novel": [d for s in novel_shapes for d in shapes[s]]}
     predictors = {method: make_timed_predictor(method, library, **per_method[method], **timing_params)
@@ -263,6 +261,15 @@ REPEAT_SCORED = (2, 4)
 REPEAT_FRACTION = 0.5
 
 
+def train_library(groups: Mapping[str, Sequence[Demo]], n_basis: int = 25) -> ProMPLibrary:
+    """A library of the demos of each shape with their recorded stamps, as ``promp-predictor train`` makes it
+    (with the leave-one-demo-out calibration spread)."""
+    demos = {shape: [d.positions for d in group] for shape, group in groups.items()}
+    stamps = {shape: [d.times for d in group] for shape, group in groups.items()}
+    library = ProMPLibrary.train(demos, n_basis=n_basis, timestamps=stamps, dof_names=DOF_NAMES)
+    return with_calibration_spreads(library, demos, stamps)
+
+
 def _distance_at(predictor, demo: Demo, fraction: float, timing: Timing) -> float:
     return evaluate_in_time(predictor, demo.times, demo.positions, (fraction,), timing)["mean_distance"][0]
 
@@ -311,9 +318,7 @@ def run_repeat_benchmark(library_shapes: Sequence[str] = LIBRARY_SHAPES, novel_s
         return _distance_at(predictor_for(method, library), demo, fraction, timing)
 
     def train(groups):
-        return ProMPLibrary.train({s: [d.positions for d in demos] for s, demos in groups.items()}, n_basis=n_basis,
-                                  timestamps={s: [d.times for d in demos] for s, demos in groups.items()},
-                                  dof_names=DOF_NAMES)
+        return train_library(groups, n_basis)
 
     base_groups = {s: shapes[s][:train_demos] for s in library_shapes}
     library = train(base_groups)

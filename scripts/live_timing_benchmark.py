@@ -33,11 +33,11 @@ from timing_designs import DESIGNS
 
 from promp_predictor_ros.cli_support import load_params_file
 from promp_predictor_ros.core import METHODS, ProMPLibrary
+from promp_predictor_ros.core.calibration import with_calibration_spreads
 from promp_predictor_ros.core.parameters import method_parameters
 from promp_predictor_ros.core.timed_evaluation import evaluate_in_time
 from promp_predictor_ros.core.timing import TIMING_NAMES, make_timed_predictor, split_timing_parameters
 from promp_predictor_ros.lasa import (
-    DOF_NAMES,
     FRACTIONS,
     LIBRARY_SHAPES,
     N_SAMPLES,
@@ -45,6 +45,7 @@ from promp_predictor_ros.lasa import (
     TRAIN_DEMOS,
     load_lasa,
     load_shape,
+    train_library,
 )
 
 TIMINGS = ("true", "live", "fixed")
@@ -67,10 +68,7 @@ def lasa_data(n_samples: int = N_SAMPLES):
     """The LASA benchmark's library (trained with stamps) and test sets: ``held_out`` and ``novel``."""
     dataset = load_lasa()
     shapes = {s: load_shape(dataset, s, n_samples) for s in (*LIBRARY_SHAPES, *NOVEL_SHAPES)}
-    library = ProMPLibrary.train({s: [d.positions for d in shapes[s][:TRAIN_DEMOS]] for s in LIBRARY_SHAPES},
-                                 n_basis=25,
-                                 timestamps={s: [d.times for d in shapes[s][:TRAIN_DEMOS]] for s in LIBRARY_SHAPES},
-                                 dof_names=DOF_NAMES)
+    library = train_library({s: shapes[s][:TRAIN_DEMOS] for s in LIBRARY_SHAPES})
     tests = {"held_out": [d for s in LIBRARY_SHAPES for d in shapes[s][TRAIN_DEMOS:]],
              "novel": [d for s in NOVEL_SHAPES for d in shapes[s]]}
     return [(library, {group: [TestMovement(f"{d.shape}#{d.index}", d.times, d.positions) for d in demos]
@@ -86,7 +84,8 @@ def bag_data(stride: int = 1):
     data = []
     for demos_bag, test_bag, topic in BAGS:
         demos, stamps, names = demos_from_bag(ROOT / "bags" / demos_bag, topic, marker_topic="/movement_markers")
-        library = ProMPLibrary.train(demos, n_basis=25, timestamps=stamps, dof_names=names)
+        library = with_calibration_spreads(ProMPLibrary.train(demos, n_basis=25, timestamps=stamps, dof_names=names),
+                                           demos, stamps)
         movements, _ = movements_from_bag(ROOT / "bags" / test_bag, topic, marker_topic="/movement_markers",
                                           dof_names=names)
         tests, draws = {}, {}
