@@ -61,6 +61,7 @@ from rosbags.typesys import Stores, get_typestore
 from scipy.ndimage import maximum_filter1d
 
 from .core import ProMPLibrary
+from .core.learning import LEARNING_PARAMETERS
 from .messages import prediction_messages
 from .node_interface import LIVE_ONLY_PARAMETERS
 from .node_interface import PREDICTION_TOPICS as NODE_PREDICTION_TOPICS
@@ -847,7 +848,8 @@ def _session_for(library: ProMPLibrary, bag, topic: str, msgtype: str, parameter
     """
     parameters = dict(parameters)
     parameters.pop("library_path", None)            # the library is given explicitly
-    for name in LIVE_ONLY_PARAMETERS:
+    # The learning's parameters are its own (replay's observe callback, SessionLearning), not the session's.
+    for name in (*LIVE_ONLY_PARAMETERS, "learning", *(spec.name for spec in LEARNING_PARAMETERS)):
         parameters.pop(name, None)
     frame_id = parameters.pop("frame_id", "world")
     if not isinstance(frame_id, str):

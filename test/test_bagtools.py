@@ -41,7 +41,6 @@ from promp_predictor_ros.core import ProMPLibrary
 from promp_predictor_ros.core.timing import make_timed_predictor
 from promp_predictor_ros.live_replay import replay_live
 from promp_predictor_ros.session import stamp_seconds
-from promp_predictor_ros.session_learning import LEARNING_PARAMETER_NAMES
 
 ROOT = Path(__file__).resolve().parent.parent
 RATE = 50.0
@@ -619,11 +618,8 @@ def test_train_from_a_bag_and_offline_replay_work_without_rclpy(tmp_path, demos,
                                  "--marker-topic", "/movement_markers", "--params", tmp_path / "params.yaml",
                                  "--out", tmp_path / "replayed")
     assert replayed.returncode == 0, replayed.stderr
-    # The learning parameters go to the learning, not to the session (suggest: decisions printed, nothing changes).
-    session_parameters = {name: value for name, value in parameters.items()
-                          if name != "learning" and name not in LEARNING_PARAMETER_NAMES}
     expected = replay_offline(bag, bundled, tmp_path / "expected", marker_topic="/movement_markers",
-                              parameters=session_parameters)
+                              parameters=parameters)
     # The bag's twelve movements; the session's thirteenth is the rest before the first marker.
     assert expected.counts["movements"] == 13 and expected.movements_before_markers == 1
     assert (f"movements 12 (and 1 before the first marker), processed {expected.counts['processed']}, idle "
