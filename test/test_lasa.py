@@ -7,10 +7,9 @@ import numpy as np
 import pytest
 
 from promp_predictor_ros.cli import main
-from promp_predictor_ros.core import METHODS, ProMPLibrary, make_predictor
+from promp_predictor_ros.core import METHODS, make_predictor
 from promp_predictor_ros.core.evaluation import evaluate_trajectory
 from promp_predictor_ros.lasa import (
-    DOF_NAMES,
     FRACTIONS,
     LIBRARY_SHAPES,
     NOVEL_SHAPES,
@@ -18,6 +17,7 @@ from promp_predictor_ros.lasa import (
     load_shape,
     report_text,
     run_benchmark,
+    train_library,
 )
 
 SMALL = {"library_shapes": ("Angle",), "novel_shapes": ("Line",), "n_samples": 40, "train_demos": 5}
@@ -85,8 +85,7 @@ def test_true_timing_scores_as_the_known_phase_evaluation_of_the_recorded_stamps
     """--timing true (the default) fed by the stamps equals feeding the phase t / duration of each demo."""
     assert small_report["timing"] == "true"
     shapes = load_shape(load_lasa(), "Angle", SMALL["n_samples"])
-    library = ProMPLibrary.train({"Angle": [d.positions for d in shapes[:5]]}, n_basis=25,
-                                 timestamps={"Angle": [d.times for d in shapes[:5]]}, dof_names=DOF_NAMES)
+    library = train_library({"Angle": shapes[:5]})              # as the benchmark trains it (with the spread)
     demo = shapes[6]
     for method in METHODS:
         known = evaluate_trajectory(make_predictor(method, library, calibration=True), demo.positions, FRACTIONS,
