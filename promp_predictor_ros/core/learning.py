@@ -30,7 +30,7 @@ import numpy as np
 
 from .library import MAX_PRIMITIVES, ProMPLibrary
 from .metrics import novelty
-from .parameters import ParameterSpec
+from .parameters import ParameterSpec, merge_validated
 from .promp import demo_phase, fit_weights
 
 
@@ -94,11 +94,8 @@ def learning_parameters(values=None, base=None) -> dict:
     ValueError
         Naming the parameter and its range; an unknown name; an add distance below the merge distance.
     """
-    merged = dict(base or LEARNING_DEFAULTS)
-    for name, value in (values or {}).items():
-        if name not in _SPECS:
-            raise ValueError(f"unknown learning parameter '{name}' (known: {', '.join(_SPECS)})")
-        merged[name] = _SPECS[name].validate(value)
+    merged = merge_validated(_SPECS, values or {}, base or LEARNING_DEFAULTS,
+                             f"unknown learning parameter '{{name}}' (known: {', '.join(_SPECS)})")
     if merged["learning_add_distance"] < merged["learning_merge_distance"]:
         raise ValueError(f"parameter 'learning_add_distance' ({merged['learning_add_distance']:g}) must not be "
                          f"below learning_merge_distance ({merged['learning_merge_distance']:g})")

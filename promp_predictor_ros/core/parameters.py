@@ -146,11 +146,20 @@ def validate_parameters(method: str, values: Mapping, current: Mapping | None = 
     is changed unless every value is valid.
     """
     specs = {spec.name: spec for spec in PARAMETERS[method]}
-    merged = dict(current) if current is not None else {s.name: s.default for s in specs.values()}
+    return merge_validated(specs, values, current,
+                           f"unknown parameter '{{name}}' for method '{method}' (known: {', '.join(sorted(specs))})")
+
+
+def merge_validated(specs: Mapping[str, ParameterSpec], values: Mapping, current: Mapping | None,
+                    unknown: str) -> dict:
+    """``values`` merged into ``current`` (default: the specs' defaults), each checked by its spec.
+
+    ``unknown`` is the message of a name ``specs`` lacks, with ``{name}`` where the name goes.
+    """
+    merged = dict(current) if current is not None else {name: spec.default for name, spec in specs.items()}
     for name, value in values.items():
         if name not in specs:
-            raise ValueError(f"unknown parameter '{name}' for method '{method}' "
-                             f"(known: {', '.join(sorted(specs))})")
+            raise ValueError(unknown.format(name=name))
         merged[name] = specs[name].validate(value)
     return merged
 

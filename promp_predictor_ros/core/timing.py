@@ -45,7 +45,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .library import ProMPLibrary
-from .parameters import Method, ParameterSpec
+from .parameters import Method, ParameterSpec, merge_validated
 from .predictors import BaselinePredictor, Prediction, make_predictor
 from .speed_bank import SpeedBank, speed_candidates
 
@@ -87,11 +87,8 @@ TIMING_NAMES = tuple(_TIMING_SPECS)
 
 def validate_timing_parameters(values: Mapping, current: Mapping | None = None) -> dict:
     """Merge ``values`` into ``current`` (default: the defaults) after checking every one."""
-    merged = dict(current) if current is not None else {s.name: s.default for s in TIMING_PARAMETERS}
-    for name, value in values.items():
-        if name not in _TIMING_SPECS:
-            raise ValueError(f"unknown timing parameter '{name}' (known: {', '.join(TIMING_NAMES)})")
-        merged[name] = _TIMING_SPECS[name].validate(value)
+    merged = merge_validated(_TIMING_SPECS, values, current,
+                             f"unknown timing parameter '{{name}}' (known: {', '.join(TIMING_NAMES)})")
     if merged["speed_min"] >= merged["speed_max"]:
         raise ValueError(f"parameter 'speed_min' ({merged['speed_min']:g}) must be below 'speed_max' "
                          f"({merged['speed_max']:g})")
