@@ -270,8 +270,6 @@ def train_library(groups: Mapping[str, Sequence[Demo]], n_basis: int = 25) -> Pr
     return with_calibration_spreads(library, demos, stamps)
 
 
-def _distance_at(predictor, demo: Demo, fraction: float, timing: Timing) -> float:
-    return evaluate_in_time(predictor, demo.times, demo.positions, (fraction,), timing)["mean_distance"][0]
 
 
 def run_repeat_benchmark(library_shapes: Sequence[str] = LIBRARY_SHAPES, novel_shapes: Sequence[str] = NOVEL_SHAPES,
@@ -314,8 +312,10 @@ def run_repeat_benchmark(library_shapes: Sequence[str] = LIBRARY_SHAPES, novel_s
     def predictor_for(method, library):
         return make_timed_predictor(method, library, **per_method[method], **timing_params)
 
-    def distance(method, library, demo, fraction=REPEAT_FRACTION):
-        return _distance_at(predictor_for(method, library), demo, fraction, timing)
+    def distances(method, library, demo, fractions=(REPEAT_FRACTION,)) -> list:
+        """The error of the mean at each of ``fractions`` observed, from one pass over ``demo``."""
+        return evaluate_in_time(predictor_for(method, library), demo.times, demo.positions, fractions,
+                                timing)["mean_distance"]
 
     def train(groups):
         return train_library(groups, n_basis)
@@ -331,7 +331,7 @@ def run_repeat_benchmark(library_shapes: Sequence[str] = LIBRARY_SHAPES, novel_s
             for shape in novel_shapes:
                 demo = shapes[shape][execution]
                 for method in METHODS:
-                    executions[method][shape].append({"error": distance(method, learner.library, demo)})
+                    executions[method][shape].append({"error": distances(method, learner.library, demo)[0]})
                 decision = learner.end_of_movement(Movement(demo.times, demo.positions, ended="end"))
                 decisions.append({"movement": f"{shape}#{demo.index}", **decision.to_json()})
                 for method in METHODS:
@@ -343,14 +343,14 @@ def run_repeat_benchmark(library_shapes: Sequence[str] = LIBRARY_SHAPES, novel_s
                 others = [d for d in shapes[shape] if d.index != k - 1][:5]
                 oracle_library = train({**base_groups, shape: others})
                 for method in METHODS:
-                    oracle[method][shape][k] = distance(method, oracle_library, shapes[shape][k - 1])
+                    oracle[method][shape][k] = distances(method, oracle_library, shapes[shape][k - 1])[0]
                 bar.update()
 
     held_out = [d for s in library_shapes for d in shapes[s][train_demos:]]
     no_harm = {}
     for method in METHODS:
-        without = [[distance(method, library, d, f) for f in FRACTIONS] for d in held_out]
-        with_learning = [[distance(method, learner.library, d, f) for f in FRACTIONS] for d in held_out]
+        without = [distances(method, library, d, FRACTIONS) for d in held_out]
+        with_learning = [distances(method, learner.library, d, FRACTIONS) for d in held_out]
         no_harm[method] = {"without_learning": np.mean(without, axis=0).tolist(),
                            "with_learning": np.mean(with_learning, axis=0).tolist(),
                            "ratio": (np.mean(with_learning, axis=0) / np.mean(without, axis=0)).tolist()}
