@@ -303,7 +303,7 @@ class PredictorNode(Node):
     def _handle_observation(self, message) -> None:
         begin = time.perf_counter()
         outcome = self.session.step_message(message)
-        self.learning.observe(outcome, message)
+        self.learning.observe(outcome)
         movements = self.session.counts["movements"]
         # The sample that ends a movement may start the next. (One call site per severity: rclpy refuses a
         # call site whose severity changes.)

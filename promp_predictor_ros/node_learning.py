@@ -28,7 +28,6 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from .core import LibraryFormatError, ProMPLibrary
 from .core.learning import LEARNING_DEFAULTS, LEARNING_PARAMETERS, LearningMode, learning_mode, learning_parameters
 from .node_interface import LEARNING_SERVICES, LEARNING_TOPIC, LEARNING_TOPIC_NAME, message_class
-from .session import Status
 from .session_learning import SessionLearning
 
 LEARNING_MODE_DESCRIPTION = ("at the end of a movement, 'off': nothing; 'suggest': decide added / merged / ignored and "
@@ -91,15 +90,11 @@ class NodeLearning:
         self._movements = 0
 
     # ------------------------------------------------------------------ samples
-    def observe(self, outcome, message) -> None:
+    def observe(self, outcome) -> None:
         """After each sample (under the node's lock): record it; publish a decision when a movement ended."""
         if self.learning.learner.mode == LearningMode.OFF:
             return
-        if outcome.status in (Status.PROCESSED, Status.PUBLISHED):
-            decision = self.learning.observe(outcome, *self.session.extract(message))
-        else:
-            decision = self.learning.observe(outcome)
-        self._publish(decision)
+        self._publish(self.learning.observe(outcome))
 
     def before_reset(self) -> None:
         """``~/reset`` is about to reset the session (under the lock): the movement under way ends."""

@@ -16,7 +16,6 @@ from .cli_support import UsageError, check_npz_archive, import_command_module, l
 from .core import ProMPLibrary
 from .core.learning import LearningMode, Verdict
 from .package_share import resolve_library_path
-from .session import Status
 from .session_learning import LEARNING_PARAMETER_NAMES, SessionLearning
 
 
@@ -86,8 +85,6 @@ class _ReplayLearning:
             if message.data.strip().startswith(MARKER_START):        # the session has just reset
                 self.learning.end_movement("reset")
                 self.learning.before_reset()
-        elif outcome.status in (Status.PROCESSED, Status.PUBLISHED):
-            self.learning.observe(outcome, *session.extract(message))
         else:
             self.learning.observe(outcome)
 

@@ -271,6 +271,8 @@ class Outcome:
     ended : EndReason or None
         Why a movement ended at this sample; the sample itself is then not
         part of it.
+    stamp, values : float and ndarray (D,), or None
+        The sample the predictor was fed (processed or published).
     """
 
     status: Status
@@ -281,6 +283,8 @@ class Outcome:
     display: bool = False
     started: bool = False
     ended: EndReason | None = None
+    stamp: float | None = None
+    values: np.ndarray | None = None
 
     @property
     def publish(self) -> bool:
@@ -745,13 +749,15 @@ class PredictionSession:
         self._last_moving = last_moving
         self.counts["processed"] += 1
         if _too_soon(stamp, self._last_publish, self.parameters["publish_rate"]):
-            return Outcome(Status.PROCESSED, prediction, phase, started=started, ended=ended)
+            return Outcome(Status.PROCESSED, prediction, phase, started=started, ended=ended, stamp=stamp,
+                           values=values)
         self._last_publish = stamp
         self.counts["published"] += 1
         display = not _too_soon(stamp, self._last_display, self.parameters["display_rate"])
         if display:
             self._last_display = stamp
-        return Outcome(Status.PUBLISHED, prediction, phase, display=display, started=started, ended=ended)
+        return Outcome(Status.PUBLISHED, prediction, phase, display=display, started=started, ended=ended,
+                       stamp=stamp, values=values)
 
     def _off_clock(self, stamp: float) -> tuple[DropReason, str] | None:
         """Why a sample whose stamp does not follow the previous one (not later, or too far ahead) is dropped,

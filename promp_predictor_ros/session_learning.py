@@ -51,8 +51,8 @@ class SessionLearning:
     def library(self) -> ProMPLibrary:
         return self.learner.library
 
-    def observe(self, outcome, stamp: float | None = None, values=None) -> Decision | None:
-        """Record one sample's outcome (``stamp`` and ``values`` of a processed or published one); returns the
+    def observe(self, outcome) -> Decision | None:
+        """Record one sample's outcome (the sample itself when it was processed or published); returns the
         decision when the outcome ended a movement (None in mode ``off``)."""
         decision = None
         if outcome.ended is not None or (outcome.started and self.recorder.active):
@@ -62,7 +62,7 @@ class SessionLearning:
                 return decision
             self.recorder.start()
         if outcome.status in (Status.PROCESSED, Status.PUBLISHED):
-            self.recorder.add(stamp, values, outcome.prediction.contributions)
+            self.recorder.add(outcome.stamp, outcome.values, outcome.prediction.contributions)
         elif outcome.status == Status.DROPPED:
             self.recorder.drop()
         return decision

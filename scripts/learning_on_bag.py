@@ -37,7 +37,7 @@ def errors_over(movements, library: ProMPLibrary, mode: LearningMode) -> tuple[l
         half = int(FRACTION * (len(movement.stamps) - 1))
         for k, (stamp, row) in enumerate(zip(movement.stamps, movement.values)):
             outcome = session.step(float(stamp), row)
-            learning.observe(outcome, float(stamp), row)
+            learning.observe(outcome)
             if k == half:
                 mean, _ = outcome.prediction.evaluate_time(movement.stamps[half + 1:] - movement.stamps[0])
                 errors.append(float(np.mean(np.linalg.norm(mean - movement.values[half + 1:], axis=1))))

@@ -323,7 +323,7 @@ def error_at_half(session, learning, values, start):
     for k, row in enumerate(values):
         stamp = start + k / RATE
         outcome = session.step(stamp, row)
-        learning.observe(outcome, stamp, row)
+        learning.observe(outcome)
         if k == half:
             mean, _ = outcome.prediction.evaluate(np.linspace(0, 1, len(values))[half:] * (len(values) - 1) / RATE
                                                   / session.duration)
@@ -359,7 +359,7 @@ def test_in_motion_mode_the_grown_library_is_used_from_the_next_movement(joint_l
         for row in values:
             stamp += 1 / RATE
             outcome = session.step(stamp, row)
-            learning.observe(outcome, stamp, row)
+            learning.observe(outcome)
     learning.end_movement("end_of_data")
     assert [(str(d.verdict), d.primitive) for d in learning.decisions] == [
         ("added", "learned_1"), ("merged", "learned_1"), ("merged", "up"), ("merged", "learned_1")]
@@ -471,10 +471,7 @@ def test_the_node_learns_publishes_saves_and_reverts_as_the_offline_session_does
                 message.header.stamp = time_message(stamp)
                 messages.append(message)
                 outcome = offline.step_message(message)
-                if outcome.prediction is not None:
-                    offline_learning.observe(outcome, *offline.extract(message))
-                else:
-                    offline_learning.observe(outcome)
+                offline_learning.observe(outcome)
                 if outcome.publish:
                     offline_means.append(outcome.prediction.mean)
             harness.feed(*messages)
@@ -521,7 +518,7 @@ def test_in_first_sample_mode_the_swap_restarts_the_movement_and_no_empty_moveme
         for row in np.r_[values, np.tile(values[-1], (20, 1))]:
             stamp += 1 / RATE
             outcome = session.step(stamp, row)
-            learning.observe(outcome, stamp, row) if outcome.prediction is not None else learning.observe(outcome)
+            learning.observe(outcome)
     assert [(str(d.verdict), d.primitive) for d in learning.decisions] == [("added", "learned_1"),
                                                                            ("merged", "learned_1")]
     assert session.library is learning.library
