@@ -244,3 +244,21 @@ def test_the_primitives_are_blended_in_time(n_dofs, n_primitives, n_basis, seed,
                                np.einsum("nkm,ndm->ndk", own, model.means), atol=1e-9)
     np.testing.assert_allclose(written["blend_values"],
                                np.einsum("n,nkm,ndm->dk", contributions, own, state.target_weights), atol=1e-9)
+
+
+@pytest.mark.parametrize("n_basis", [2, 3, 25, 60])
+def test_the_compiled_basis_row_by_neighbour_ratios_equals_the_normalized_gaussians(n_basis):
+    """The compiled row (two exponentials and ratios of neighbours) against the direct formula, also far outside
+    [0, 1] and half-way between centers, where the nearest center changes."""
+    from promp_predictor_ros.core.basis import RBFBasis, normalized_gaussians
+    from promp_predictor_ros.core.library_method.basis_row import normalized_row
+
+    basis = RBFBasis(n_basis)
+    spacing = 1.0 / (n_basis - 1)
+    phases = np.concatenate([np.linspace(-0.5, 1.6, 301), (np.arange(n_basis) + 0.5) * spacing, [0.0, 1.0]])
+    row = np.empty(n_basis)
+    for phase in phases:
+        normalized_row(basis.centers, basis.variance, phase, row)
+        expected = normalized_gaussians(phase, basis.centers, basis.variance)[0]
+        np.testing.assert_allclose(row, expected, rtol=1e-11, atol=1e-300, err_msg=f"phase {phase}")
+        assert row.sum() == pytest.approx(1.0, abs=1e-14)

@@ -270,14 +270,17 @@ def blend_and_condition_compiled(model, settings, phase, blend_psi, y, blend_val
             for i in range(n_past):
                 for k in range(n_basis):
                     cross[i, k] += coefficient * model.center_cross[n, d, i, k]
-                for j in range(n_past):
+                for j in range(i, n_past):
                     innovation[i, j] += coefficient * model.center_gram[n, d, i, j]
+        for i in range(n_past):
+            for j in range(i):
+                innovation[i, j] = innovation[j, i]
         # The row of y: Psi(t_k) Sigma_f and its products with every row
-        for k in range(n_basis):
-            total = 0.0
-            for m in range(n_basis):
-                total += blend_psi[m] * blend_cov[m, k]
-            cross[n_past, k] = total
+        cross[n_past, :] = 0.0
+        for m in range(n_basis):
+            weight = blend_psi[m]
+            for k in range(n_basis):
+                cross[n_past, k] += weight * blend_cov[m, k]
         for i in range(n_rows):
             total = 0.0
             for k in range(n_basis):
@@ -313,16 +316,16 @@ def blend_and_condition_compiled(model, settings, phase, blend_psi, y, blend_val
             residual[i] *= inverse_pivot
         # mu' = mu_f + A^T a
         for m in range(n_basis):
-            total = 0.0
-            for i in range(n_rows):
-                total += residual[i] * cross[i, m]
-            weight_mean[d, m] = blend_mean[m] + total
-        # Sigma' = Sigma_f - A^T A (symmetrized)
+            weight_mean[d, m] = blend_mean[m]
+        for i in range(n_rows):
+            coefficient = residual[i]
+            for m in range(n_basis):
+                weight_mean[d, m] += coefficient * cross[i, m]
+        # Sigma' = Sigma_f - A^T A (its upper triangle, mirrored)
         explained = cross.T @ cross
         for m in range(n_basis):
             for k in range(m, n_basis):
-                value = 0.5 * ((blend_cov[m, k] - explained[m, k]) + (blend_cov[k, m] - explained[k, m]))
-                weight_covariance[d, m, k] = weight_covariance[d, k, m] = value
+                weight_covariance[d, m, k] = weight_covariance[d, k, m] = blend_cov[m, k] - explained[m, k]
 
 
 @compiled_twin

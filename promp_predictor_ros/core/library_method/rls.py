@@ -39,20 +39,40 @@ def rls_update(model, settings, state, psi, steps, y):
 def rls_update_compiled(model, settings, state, psi, steps, y):
     """Update ``state.rls_covariance`` and ``state.target_weights`` with ``y`` (D,) at regressors ``psi`` (N, M)."""
     n_prims, n_basis = psi.shape
+    # Explicit loops: numba allocates a temporary for every array expression.
+    p_psi = np.empty(n_basis)
+    updated = np.empty((n_basis, n_basis))
     for n in range(n_prims):
         covariance = state.rls_covariance[n]
         row = psi[n]
+        trace = 0.0
+        for m in range(n_basis):
+            trace += covariance[m, m]
         # lambda = forgetting_factor^(step / phase_unit), so that trace(P / lambda) <= rls_max_trace M
         forgetting = min(1.0, max(settings.forgetting_factor ** (steps[n] / settings.phase_unit),
-                                  np.trace(covariance) / (settings.rls_max_trace * n_basis)))
-        p_psi = covariance @ row
+                                  trace / (settings.rls_max_trace * n_basis)))
+        denominator = forgetting
+        for m in range(n_basis):
+            total = 0.0
+            for k in range(n_basis):
+                total += covariance[m, k] * row[k]
+            p_psi[m] = total
+            denominator += row[m] * total
         # g = P Psi^T / (lambda + Psi P Psi^T)
-        gain = p_psi / (forgetting + row @ p_psi)
+        gain = p_psi / denominator
         # P <- (P - g Psi P) / lambda, kept exactly symmetric
-        updated = covariance - np.outer(gain, p_psi)
-        covariance[:, :] = (0.5 / forgetting) * (updated + updated.T)
+        for m in range(n_basis):
+            for k in range(n_basis):
+                updated[m, k] = covariance[m, k] - gain[m] * p_psi[k]
+        half_inverse = 0.5 / forgetting
+        for m in range(n_basis):
+            for k in range(n_basis):
+                covariance[m, k] = half_inverse * (updated[m, k] + updated[k, m])
         # w-hat <- w-hat + g (y - Psi w-hat)
         target_weights = state.target_weights[n]
         for d in range(y.size):
-            residual = y[d] - target_weights[d] @ row
-            target_weights[d] += residual * gain
+            residual = y[d]
+            for m in range(n_basis):
+                residual -= target_weights[d, m] * row[m]
+            for m in range(n_basis):
+                target_weights[d, m] += residual * gain[m]

@@ -2,8 +2,12 @@
 
 Every step is written twice in the module of its equations: ``name`` in
 numpy, and ``name_compiled`` in explicit loops under :func:`compiled_twin`,
-which is ``numba.njit(cache=True, nogil=True)``. Without numba the compiled
-twins stay plain Python functions and only the numpy kernel is offered.
+which is ``numba.njit(cache=True, nogil=True)`` allowed to reassociate sums
+and contract products into fused multiply-adds (``fastmath`` "reassoc" and
+"contract" only: NaN and Inf keep their meaning, so the finiteness checks
+hold), which lets the compiler vectorize the dot products of the loops. The
+twins then agree with numpy to rounding, not bit for bit. Without numba the
+compiled twins stay plain Python functions and only the numpy kernel is offered.
 
 numba's disk cache checks only the source file of the function it caches,
 while the compiled update calls twins from every module of this package. The
@@ -65,7 +69,8 @@ if numba is not None:
 
 
 def compiled_twin(function):
-    """``function`` compiled by numba (cached on disk, releasing the GIL); unchanged without numba."""
+    """``function`` compiled by numba (cached on disk, releasing the GIL, sums reassociable); unchanged without
+    numba."""
     if numba is None:
         return function
-    return numba.njit(cache=True, nogil=True)(function)
+    return numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})(function)
