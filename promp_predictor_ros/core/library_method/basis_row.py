@@ -34,7 +34,7 @@ def normalized_row(centers, variance, phase, row):
     nearest = min(max(int(np.rint((phase - centers[0]) / spacing)), 0), size - 1)
     offset = phase - centers[nearest]
     half_step = 0.5 * spacing * spacing
-    # e_{k+1} / e_k = exp((d (z - c_k) - d^2 / 2) / h), e_{k-1} / e_k = exp((-d (z - c_k) - d^2 / 2) / h), d the spacing,
+    # e_{k+1} / e_k = exp((d (z - c_k) - d^2 / 2) / h), e_{k-1} / e_k = exp((-d (z - c_k) - d^2 / 2) / h) (d: spacing),
     # each ratio times exp(-d^2 / h) one center further out
     decay = np.exp(-2.0 * half_step / variance)
     row[nearest] = 1.0
