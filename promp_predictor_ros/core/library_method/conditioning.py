@@ -51,6 +51,9 @@ from .twins import compiled_twin
 MIN_NOISE_RATIO = 1e-10
 #: A primitive's contribution d_n below which :func:`align_in_time` leaves it unmoved and out of the target values.
 NEGLIGIBLE_CONTRIBUTION = 1e-12
+#: The compiled Eq. 14 leaves out a primitive whose (d_n u_n)^2 is below this: far below the rounding of the sum
+#: it would join, and its products would be subnormal numbers, which cost the CPU about 100 times a normal one.
+NEGLIGIBLE_COVARIANCE_WEIGHT = 1e-200
 
 
 def blend(contributions, scale, shift, means, blocks):
@@ -263,6 +266,9 @@ def blend_and_condition_compiled(model, settings, phase, blend_psi, y, blend_val
             for m in range(n_basis):
                 # Eq. 13: mu_f = sum_n d_n (u_n mu_n + v_n)
                 blend_mean[m] += mean_scale * aligned_means[n, d, m] + mean_shift
+            if coefficient < NEGLIGIBLE_COVARIANCE_WEIGHT:
+                continue
+            for m in range(n_basis):
                 # Eq. 14: Sigma_f = sum_n (d_n u_n)^2 Sigma_n
                 for k in range(n_basis):
                     blend_cov[m, k] += coefficient * model.blocks[n, d, m, k]
