@@ -843,11 +843,14 @@ def build_predictor(method: Method | str, library: ProMPLibrary, parameters: dic
 
 
 def _finite(prediction: TimedPrediction) -> bool:
-    """Whether every published value of ``prediction`` is finite."""
-    return all(np.isfinite(values).all() for values in (prediction.mean, prediction.variance,
-                                                         prediction.contributions, prediction.scale,
-                                                         prediction.shift, prediction.time)) and all(
-        math.isfinite(value) for value in (prediction.duration, prediction.duration_std, prediction.speed))
+    """Whether every published value of ``prediction`` is finite.
+
+    One sum: NaN and Inf propagate through it; finite values so large that their sum overflows (beyond 1e308,
+    no movement's) count as not finite too.
+    """
+    return math.isfinite(prediction.mean.sum() + prediction.variance.sum() + prediction.contributions.sum()
+                         + prediction.scale.sum() + prediction.shift.sum() + prediction.time.sum()
+                         + prediction.duration + prediction.duration_std + prediction.speed)
 
 
 def _try_predictor(predictor, library: ProMPLibrary) -> None:
