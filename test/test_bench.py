@@ -106,10 +106,21 @@ def test_quick_report_has_every_section_with_finite_positive_numbers(quick_repor
     assert published["periods"] >= 1 and node["kernel"] == "compiled"
     assert 0 < published["median_ms"] <= published["worst_p99_ms"] <= published["max_ms"]
 
+    live = report["library_live"]
+    assert (live["kernel"], live["n_dofs"], live["n_primitives"], live["n_basis"]) == ("compiled", *settings.target)
+    assert [b["phase_to"] for b in live["phase_bins"]] == pytest.approx([0.1 * (i + 1) for i in range(12)])
+    for phase_bin in live["phase_bins"]:
+        _check_stats(phase_bin)
+        assert phase_bin["updates"] == 20 * settings.repetitions
+
     names = [t["target"] for t in report["targets"]]
-    assert len(names) == 7, names
+    assert len(names) == 9, names
     assert all(isinstance(t["passed"], bool) for t in report["targets"])
-    targets = {t["limit"]: t for t in report["targets"] if t["target"].startswith("library")}
+    live_targets = {t["limit"]: t for t in report["targets"] if t["target"].startswith("library fed by time")}
+    assert live_targets["<= 200 us"]["measured"] == max(b["median_us"] for b in live["phase_bins"])
+    assert live_targets["<= 500 us"]["measured"] == max(b["p99_us"] for b in live["phase_bins"])
+    targets = {t["limit"]: t for t in report["targets"]
+               if t["target"].startswith("library") and not t["target"].startswith("library fed by time")}
     assert set(targets) == {"<= 1.1x", "<= 200 us", "<= 500 us"}
     at_phase = {int(k): s["median_us"] for k, s in report["library_at_phase"]["checkpoints"].items()}
     assert targets["<= 1.1x"]["measured"] == pytest.approx(at_phase[200] / at_phase[20])
@@ -123,6 +134,7 @@ def test_quick_report_prints_the_tables_and_a_verdict_per_target(quick_report):
     assert "per-update latency" in output and "mp 0.9.1" in output and "GFLOP/s" in output
     assert "library (compiled)" in output and "library (numpy)" in output and "at phase 0.5" in output
     assert "library per phase bin" in output and "(1.1, 1.2]" in output and "worst phase bin" in output
+    assert "fed by time as the node feeds it" in output
     verdicts = re.findall(r"^\s+(PASS|FAIL)\s", output, flags=re.MULTILINE)
     assert verdicts == ["PASS" if t["passed"] else "FAIL" for t in report["targets"]]
 

@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from ..core import BaselinePredictor, ProMPLibrary, make_predictor
+from ..core.timing import make_timed_predictor
 from .settings import MOVEMENT_DURATION, BenchSettings
 
 
@@ -144,6 +145,29 @@ def time_library(library: ProMPLibrary, phases, values, settings: BenchSettings,
                                              cpu[:, _window(settings, k)].ravel())
                             for k in settings.checkpoints},
             "phase_bins": phase_bin_stats(wall, phases, settings.phase_bins)}
+
+
+def time_library_live(library: ProMPLibrary, phases, values, settings: BenchSettings, kernel: str) -> dict:
+    """Per-sample latency of the node's predictor fed by time, in each phase bin of whole movements.
+
+    The predictor the node runs by default (the timing layer over the calibrated library method: the movement's
+    duration estimated online, a phase per primitive, calibrated bands) is fed ``observe(t, y)`` at the
+    library's mean duration (``t = phase * duration``), every sample of ``settings.repetitions`` movements
+    timed after an untimed warm-up; the bins are of the true phase.
+    """
+    predictor = make_timed_predictor("library", library, kernel=kernel, horizon=settings.horizon, calibration=True)
+    times = np.asarray(phases) * library.duration
+    for t, y in zip(times[:100], values[:100]):
+        predictor.observe(t, y)
+    wall = np.empty((settings.repetitions, len(phases)), dtype=np.int64)
+    clock = time.perf_counter_ns
+    for repetition in range(settings.repetitions):
+        predictor.reset()
+        for i, (t, y) in enumerate(zip(times, values)):
+            begin = clock()
+            predictor.observe(t, y)
+            wall[repetition, i] = clock() - begin
+    return {"phase_bins": phase_bin_stats(wall, phases, settings.phase_bins)}
 
 
 def phase_bin_stats(nanoseconds, phases, n_bins: int) -> list:

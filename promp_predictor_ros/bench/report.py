@@ -36,7 +36,14 @@ import numpy as np
 
 from ..core import parameter_defaults
 from ..core.predictors import resolve_kernel
-from .core_timing import movement_samples, synthetic_library, time_baseline, time_library, time_library_at_phase
+from .core_timing import (
+    movement_samples,
+    synthetic_library,
+    time_baseline,
+    time_library,
+    time_library_at_phase,
+    time_library_live,
+)
 from .flops import flop_report
 from .machine import machine_info
 from .node_harness import default_domain_id, measure_node
@@ -88,6 +95,10 @@ def _run_bench(settings, seed, domain_id, blas_threads, progress) -> dict:
     results["library_at_phase"] = {"phase": settings.flat_phase, "kernel": kernel, "n_dofs": d, "n_primitives": n,
                                    "n_basis": m,
                                    "checkpoints": time_library_at_phase(library, movement, settings, kernel)}
+    progress(f"D={d} N={n} M={m}: library fed by time (the node's predictor) ...")
+    live_phases, live_values = movement_samples(movement, settings.movement_samples, settings.overrun_samples)
+    results["library_live"] = {"kernel": kernel, "n_dofs": d, "n_primitives": n, "n_basis": m,
+                               **time_library_live(library, live_phases, live_values, settings, kernel)}
     phases, values = movement_samples(movement, settings.movement_samples)
     progress(f"movement_primitives D={d} M={m} ...")
     peer = train_peer(demos["primitive0"], m)
@@ -191,6 +202,13 @@ def evaluate_targets(results: dict, settings: BenchSettings) -> list:
         if half in baseline_at and half in library_at:
             add(f"baseline / library at k={half}", baseline_at[half]["median_us"] / library_at[half]["median_us"],
                 10, "x", digits=1, at_least=True)
+    live = results.get("library_live")
+    if live:
+        worst_median, worst_p99 = _worst_bin(live, "median_us"), _worst_bin(live, "p99_us")
+        add(f"library fed by time (the node's predictor) median in its worst phase bin, {_bin_label(worst_median)}",
+            worst_median["median_us"], 200, " us")
+        add(f"library fed by time p99 in its worst phase bin, {_bin_label(worst_p99)}", worst_p99["p99_us"], 500,
+            " us")
     node = results.get("node")
     if node and "error" not in node:
         add("node samples dropped at 1 kHz", node["dropped"], 0, "")
@@ -247,6 +265,13 @@ def format_report(results: dict, settings: BenchSettings) -> str:
             lines.append(f"{_bin_label(phase_bin):<18}" + "".join(
                 cell(row["phase_bins"][index]["median_us"], row["phase_bins"][index]["p99_us"])
                 for row in target_rows))
+    live = results.get("library_live")
+    if live:
+        lines += ["", f"library ({live['kernel']}) fed by time as the node feeds it (observe: duration estimated, a "
+                      f"phase per primitive, calibrated bands; D={live['n_dofs']} N={live['n_primitives']} "
+                      f"M={live['n_basis']}), median / p99 in us per phase bin:"]
+        lines += [f"{_bin_label(phase_bin):<18}{cell(phase_bin['median_us'], phase_bin['p99_us'])}"
+                  for phase_bin in live["phase_bins"]]
     at_phase = results.get("library_at_phase")
     if at_phase:
         lines += ["", f"library ({at_phase['kernel']}) at phase {at_phase['phase']:g}, reached after k samples "
