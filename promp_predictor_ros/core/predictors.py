@@ -313,7 +313,7 @@ class LibraryPredictor(_OnlinePredictor):
         phases = np.array(phases, dtype=float).reshape(-1)
         if phases.shape != (len(self.library),):
             raise ValueError(f"phases has {phases.size} values, the library has {len(self.library)} primitives")
-        if not (np.isfinite(phases).all() and np.abs(phases).max() <= PHASE_LIMIT):
+        if not (np.abs(phases) <= PHASE_LIMIT).all():                    # also False for NaN
             raise ValueError(f"phases must be finite and within +-{PHASE_LIMIT:g}, got {phases.tolist()}")
         if self._last_phases is not None and (phases < self._last_phases).any():
             n = int(np.flatnonzero(phases < self._last_phases)[0])
