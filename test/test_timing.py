@@ -270,6 +270,34 @@ def test_a_phase_per_primitive_over_random_inputs(seed, n_dofs, kernel, spread):
 
 
 # ------------------------------------------------------------ the layer
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+def test_the_feed_kept_between_scored_samples_is_the_one_recomputed(library, kernel):
+    """observe keeps the library method's feed (durations, time prior) until the estimate scores a sample, or
+    the parameters change: the same predictions as recomputing it at every sample."""
+    class Recomputing(TimedPredictor):
+        def _observe_library(self, t, y, fixed):
+            self._feed = None
+            return super()._observe_library(t, y, fixed)
+
+    class Counting(TimedPredictor):
+        made = 0
+
+        def _new_feed(self, step, fixed):
+            self.made += 1
+            return super()._new_feed(step, fixed)
+
+    times, values, _ = replay(library, "wave", 0.8, rate=1000.0)
+    kept, recomputed = (cls(make_predictor("library", library, kernel=kernel)) for cls in (Counting, Recomputing))
+    for k, (t, y) in enumerate(zip(times, values)):
+        if k == len(times) // 2:                        # the duration fixed mid-movement: a new feed
+            for predictor in (kept, recomputed):
+                predictor.configure(duration=3.0)
+        a, b = kept.observe(t, y), recomputed.observe(t, y)
+        for field in ("mean", "variance", "time", "contributions", "duration", "duration_std", "phase_rate", "speed"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
+    assert kept.made <= times[-1] / 2 / (0.005 * library.duration) + 2 < len(times) / 5
+
+
 def test_fixed_duration_is_the_known_phase_mode(library):
     times, values, duration = replay(library, "wave", 0.8)
     timed = make_timed_predictor("library", library, duration=3.0)

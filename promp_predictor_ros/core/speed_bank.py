@@ -341,12 +341,14 @@ if NUMBA_IMPORT_ERROR is None:
 
 
 class BankStep(NamedTuple):
-    """A scored sample's state, log-posterior and summary, before :meth:`SpeedBank.commit` takes them."""
+    """A scored sample's state, log-posterior, summary and primitives' log posterior, before
+    :meth:`SpeedBank.commit` takes them."""
 
     state: BankState
     last_scored: float
     log_posterior: np.ndarray
     summary: np.ndarray
+    time_prior: np.ndarray
 
 
 class SpeedBank:
@@ -449,20 +451,19 @@ class SpeedBank:
             return None
         covered = self._interval if self._last_scored is None else t - self._last_scored
         weight = max(covered, 1e-9 * self._unit) / self._unit
-        step = BankStep(new_state(self.model), float(t), np.empty_like(self.log_posterior),
-                        np.empty_like(self._summary))
+        next_state, log_posterior, summary = new_state(self.model), np.empty_like(self.log_posterior), \
+            np.empty_like(self._summary)
         state = self._state
         if self._memory > 0:                               # the old samples' sums fade with e^(-dt / memory)
             state = BankState(*(array * math.exp(-covered / self._memory) for array in state))
-        self._step(self.model, state, step.state, float(t), np.asarray(y, dtype=float), weight,
-                   step.log_posterior, step.summary)
-        return step
+        self._step(self.model, state, next_state, float(t), np.asarray(y, dtype=float), weight,
+                   log_posterior, summary)
+        return BankStep(next_state, float(t), log_posterior, summary, primitive_log_posterior(log_posterior))
 
     def commit(self, step: BankStep | None) -> None:
         """Take a proposed step (None: nothing to take)."""
         if step is not None:
-            self._state, self._last_scored, self.log_posterior, self._summary = step
-            self._time_prior = primitive_log_posterior(self.log_posterior)
+            self._state, self._last_scored, self.log_posterior, self._summary, self._time_prior = step
 
     def observe(self, t: float, y: np.ndarray) -> bool:
         """Score the sample now if ``timing_interval`` has passed; True if it was scored."""
@@ -478,9 +479,7 @@ class SpeedBank:
     def time_prior(self, step: BankStep | None = None) -> np.ndarray:
         """log p(n | samples) (N,): each primitive's log posterior, its time scaling marginalized, now or after
         ``step``."""
-        if step is None:
-            return self._time_prior
-        return primitive_log_posterior(step.log_posterior)
+        return self._time_prior if step is None else step.time_prior
 
     @property
     def primitive_weights(self) -> np.ndarray:
@@ -495,7 +494,8 @@ class SpeedBank:
 
 def primitive_log_posterior(log_posterior: np.ndarray) -> np.ndarray:
     """log p(n | samples) (N,) of the log-posterior (N, K J): each primitive's, normalized over the primitives."""
-    primitive = logsumexp(log_posterior, axis=1)
+    top = log_posterior.max(axis=1)
+    primitive = np.log(np.exp(log_posterior - top[:, None]).sum(axis=1)) + top
     return primitive - logsumexp(primitive, axis=0)
 
 

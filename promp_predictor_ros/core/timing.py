@@ -180,8 +180,11 @@ class TimedPrediction(Prediction):
 def timing_variance(slope, weight_mean, observed_time, phase_rate, duration_std, times) -> np.ndarray:
     """``(dmu/dz * sigma_z)^2`` (len(times), D) of the weights (D, M) with the basis slope rows (len(times), M),
     sigma_z = (t - t_k) phase_rate^2 duration_std after the last observation t_k, else 0."""
-    sigma = np.maximum(times - observed_time, 0.0) * (phase_rate ** 2 * duration_std)
-    return (slope @ weight_mean.T * sigma[:, None]) ** 2
+    sigma = np.maximum(times - observed_time, 0.0)
+    sigma *= phase_rate ** 2 * duration_std
+    variance = slope @ weight_mean.T
+    variance *= sigma[:, None]
+    return np.square(variance, out=variance)
 
 
 def _times_of(phase_grid, observed_time, observed_phase, phase_rate) -> np.ndarray:
@@ -295,6 +298,19 @@ class SpeedGrid:
 
 
 # ------------------------------------------------------------------ the layer
+class LibraryFeed(NamedTuple):
+    """How the library method is fed between two scored samples of its duration estimate."""
+
+    duration: float                       # the estimate, s
+    std: float
+    speed: float
+    durations: np.ndarray                 # each primitive's, T_n (N,)
+    rate: float                           # 1 / T_0: the phase rate when every T_n is the same
+    inverse_durations: np.ndarray | None  # 1 / T_n (N,), None when every T_n is the same
+    time_prior: np.ndarray | None         # Eq. 10's log prior of each primitive's time scaling (N,)
+    own: bool                             # the wrapped predictor takes a phase per primitive
+
+
 class TimedPredictor:
     """Either predictor fed by time: ``observe(t, y)`` next to the known-phase ``update(phase, y)``.
 
@@ -321,6 +337,8 @@ class TimedPredictor:
         else:
             self.estimator = SpeedGrid(library, self.timing, self._observation_variance())
         self._slope_grid = None
+        self._library_method = predictor.method == Method.LIBRARY
+        self._value_shape = (library.n_dofs,)
         self.reset()
 
     def __getattr__(self, name):
@@ -337,6 +355,7 @@ class TimedPredictor:
         merged = validate_timing_parameters(timing, self.timing)
         self.predictor.configure(**others)
         self.timing = merged
+        self._feed = None
         if self.predictor.method == Method.LIBRARY:
             self.estimator.configure(merged)
         else:
@@ -353,6 +372,7 @@ class TimedPredictor:
         self.last_time = None
         self._phase = None
         self._fed_duration = None        # the baseline's duration its history was fed with
+        self._feed = None                # the library method's LibraryFeed, kept until the estimate changes
         self._mode = None
 
     def update(self, phase, y) -> Prediction:
@@ -369,12 +389,12 @@ class TimedPredictor:
         """Feed ``y`` (D,) observed ``t`` s after the movement's first sample; the prediction in time."""
         t = _check_time(t, self.last_time)
         y = np.asarray(y, dtype=float).reshape(-1)
-        if y.shape != (self.library.n_dofs,):
+        if y.shape != self._value_shape:
             raise ValueError(f"observation has {y.size} values, the library has {self.library.n_dofs} DoFs "
                              f"({', '.join(self.library.dof_names)})")
         self._enter("observe")
         fixed = self.timing["duration"]
-        if self.predictor.method == Method.LIBRARY:
+        if self._library_method:
             prediction, duration, std, speed, rate = self._observe_library(t, y, fixed)
         else:
             prediction, duration, std, speed = self._observe_baseline(t, y, fixed)
@@ -384,6 +404,22 @@ class TimedPredictor:
 
     def _observe_library(self, t, y, fixed):
         step = None if fixed > 0 else self.estimator.propose(t, y)
+        # the feed changes only when the estimate scores a sample (or the parameters change)
+        feed = self._feed if step is None and self._feed is not None else self._new_feed(step, fixed)
+        phases = t / feed.durations if self._phase is None else np.maximum(self._phase, t / feed.durations)
+        if feed.own:                                    # a sample it refuses raises: nothing changed
+            prediction = self.predictor.update_phases(phases, y, feed.time_prior)
+        else:
+            prediction = self.predictor.update(phases[0], y)
+        self.estimator.commit(step)
+        self._phase = phases
+        self._feed = feed
+        # the blend's phase sum_n d_n z_n runs at sum_n d_n / T_n
+        rate = feed.rate if feed.inverse_durations is None else float(prediction.contributions @ feed.inverse_durations)
+        return prediction, feed.duration, feed.std, feed.speed, rate
+
+    def _new_feed(self, step, fixed) -> LibraryFeed:
+        """What the library method is fed with the estimate after ``step`` (None: the current one)."""
         own = hasattr(self.predictor, "update_phases")         # the library method, calibrated or not
         if fixed > 0:
             duration, std, speed = fixed, 0.0, float(self.library.duration / fixed)
@@ -394,17 +430,10 @@ class TimedPredictor:
             durations = self._primitive_durations(step, duration)
         else:
             durations = np.full(len(self.library), duration)
-        phases = t / durations if self._phase is None else np.maximum(self._phase, t / durations)
-        if own:                                         # a sample it refuses raises: nothing changed
-            prediction = self.predictor.update_phases(phases, y, self._time_prior(step) if per_primitive else None)
-        else:
-            prediction = self.predictor.update(phases[0], y)
-        self.estimator.commit(step)
-        self._phase = phases
-        # the blend's phase sum_n d_n z_n runs at sum_n d_n / T_n
-        uniform = (durations == durations[0]).all()
-        rate = 1.0 / durations[0] if uniform else float(prediction.contributions @ (1.0 / durations))
-        return prediction, duration, std, speed, rate
+        uniform = bool((durations == durations[0]).all())
+        return LibraryFeed(duration, std, speed, durations, 1.0 / durations[0],
+                           None if uniform else 1.0 / durations,
+                           self._time_prior(step) if per_primitive else None, own)
 
     def _primitive_durations(self, step, duration) -> np.ndarray:
         """The duration each primitive is fed at (N,): its own estimate T_n as far as the estimate believes in
@@ -470,10 +499,12 @@ class TimedPredictor:
     def _timed(self, prediction: Prediction, t: float, rate: float, std: float, speed: float) -> TimedPrediction:
         phase = prediction.observed_phase
         times = _times_of(prediction.phase, t, phase, rate)
-        fields = {name: getattr(prediction, name) for name in _PREDICTION_FIELDS}
+        fields = prediction.__dict__
+        fields = {name: fields[name] for name in _PREDICTION_FIELDS}
         if std > 0:
-            fields["variance"] = prediction.variance + timing_variance(
-                self._horizon_slope(prediction.phase), prediction.weight_mean, t, rate, std, times)
+            variance = timing_variance(self._horizon_slope(prediction.phase), prediction.weight_mean, t, rate, std,
+                                       times)
+            fields["variance"] = np.add(variance, prediction.variance, out=variance)
         total = max(t, t + (1.0 - phase) / rate)
         return TimedPrediction(**fields, time=times, duration=total, duration_std=std, observed_time=t,
                                phase_rate=rate, speed=speed, source=prediction)
