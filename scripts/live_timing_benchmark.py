@@ -214,12 +214,22 @@ def summary(report: dict) -> dict:
             for timing in ("live", "fixed"):
                 if key(timing) not in results:
                     continue
-                ratio = _column(results[key(timing)], "mean_distance") / _column(results[key("true")], "mean_distance")
+                rows, true_rows = results[key(timing)], results[key("true")]
+                live, true = _column(rows, "mean_distance"), _column(true_rows, "mean_distance")
+                ratio = live / true
                 worst = np.argmax(ratio, axis=0)
+                columns = np.arange(ratio.shape[1])
+                true_durations = np.array([row["true_duration"] for row in rows])[:, None]
+                duration_error = _column(rows, "duration") / true_durations - 1
                 entry[f"{timing}_ratio"] = {
                     "geometric_mean": np.exp(np.log(ratio).mean(axis=0)).tolist(),
+                    "of_means": (live.mean(axis=0) / true.mean(axis=0)).tolist(),
                     "worst": ratio.max(axis=0).tolist(),
-                    "worst_movement": [results[key(timing)][i]["movement"] for i in worst]}
+                    "worst_movement": [rows[i]["movement"] for i in worst],
+                    # the worst movement's own errors: its true-phase error against the group's median
+                    "worst_true": true[worst, columns].tolist(), "worst_live": live[worst, columns].tolist(),
+                    "median_true": np.median(true, axis=0).tolist(),
+                    "worst_duration_error": duration_error[worst, columns].tolist()}
             out[f"{group}/{method}"] = entry
     return out
 
@@ -240,8 +250,12 @@ def table(report: dict) -> str:
         for timing in ("live", "fixed"):
             if f"{timing}_ratio" in entry:
                 r = entry[f"{timing}_ratio"]
-                lines.append(f"  {timing}/true ratio: geomean {fmt.format(*r['geometric_mean'])}  worst "
-                             f"{fmt.format(*r['worst'])} ({', '.join(r['worst_movement'])})")
+                lines.append(f"  {timing}/true ratio: geomean {fmt.format(*r['geometric_mean'])}  of the means "
+                             f"{fmt.format(*r['of_means'])}  worst {fmt.format(*r['worst'])} "
+                             f"({', '.join(r['worst_movement'])})")
+                lines.append(f"    the worst: true {fmt.format(*r['worst_true'])} (group median "
+                             f"{fmt.format(*r['median_true'])}), {timing} {fmt.format(*r['worst_live'])}, "
+                             f"duration error {' / '.join(f'{100 * e:+.1f}' for e in r['worst_duration_error'])} %")
     return "\n".join(lines)
 
 
