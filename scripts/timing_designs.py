@@ -19,6 +19,13 @@ Used by ``scripts/live_timing_benchmark.py --design``; the kept design lives in
   ``max(z_{k-1}, t_k / T_k)``.
 * ``raw``: the SpeedBank with its affine map pinned to a = 1, b = 0 (priors of
   std 0.003): the candidates scored on the raw values.
+* ``end_at_estimate``: the horizon's time map ends at the estimated duration T:
+  phase rate ``(1 - z_k) / (T - t_k)`` ahead of the last observation instead of
+  the blend's ``sum_n d_n / T_n``.
+* ``regressed_remainder``: the remainder's speed regressed half-way to the
+  contributing primitives' mean demonstration duration: the phase rate ahead
+  times ``(T / sum_n d_n D_n) ** (1 - REMAINDER_CORRELATION)`` (a person's speed
+  in the rest of a movement correlated by 0.5 with the speed so far).
 * ``filter``: a phase filter. Per primitive an extended Kalman filter whose
   state is the phase z, the phase rate r (1/s) and the affine map a_d, b_d of
   every DoF (2 + 2D states), observing y = a * mu_n(z) + b; the rate drifts as
@@ -41,6 +48,8 @@ from promp_predictor_ros.core.timing import TimedPredictor
 PINNED_STD = 0.003
 #: Random-walk intensity of the filter's phase rate, relative to the rate, per second.
 RATE_DRIFT = 0.05
+#: ``regressed_remainder``: correlation of the log speed of a movement's remainder with its log speed so far.
+REMAINDER_CORRELATION = 0.5
 
 
 class RawValueBank(SpeedBank):
@@ -118,6 +127,26 @@ class NoTimePriorPredictor(TimedPredictor):
 
     def _time_prior(self, step):
         return None
+
+
+class EndAtEstimatePredictor(TimedPredictor):
+    """The TimedPredictor whose horizon reaches phase 1 at the estimated duration T."""
+
+    def _timed(self, prediction, t, rate, std, speed):
+        duration, phase = self._feed.duration, prediction.observed_phase
+        if duration > t and phase < 1.0:
+            rate = (1.0 - phase) / (duration - t)
+        return super()._timed(prediction, t, rate, std, speed)
+
+
+class RegressedRemainderPredictor(TimedPredictor):
+    """The TimedPredictor whose horizon runs at a speed regressed towards the primitives' mean durations."""
+
+    def _timed(self, prediction, t, rate, std, speed):
+        if self.timing["duration"] == 0:
+            prior = float(prediction.contributions @ self.library.durations()[0])
+            rate *= (self._feed.duration / prior) ** (1.0 - REMAINDER_CORRELATION)
+        return super()._timed(prediction, t, rate, std, speed)
 
 
 class PhaseFilter:
@@ -220,4 +249,6 @@ class PhaseFilter:
 DESIGNS = {"bank": (None, None), "one_phase": (None, OnePhasePredictor), "own_durations": (None, OwnDurationPredictor),
            "no_time_prior": (None, NoTimePriorPredictor), "one_phase_prior": (None, OnePhasePriorPredictor),
            "shared_scale": (SharedScaleBank, OnePhasePredictor), "integrated": (None, IntegratedPhasePredictor),
-           "raw": (RawValueBank, OnePhasePredictor), "filter": (PhaseFilter, OnePhasePredictor)}
+           "raw": (RawValueBank, OnePhasePredictor), "filter": (PhaseFilter, OnePhasePredictor),
+           "end_at_estimate": (None, EndAtEstimatePredictor),
+           "regressed_remainder": (None, RegressedRemainderPredictor)}
