@@ -99,6 +99,8 @@
     learning_merge_distance: 0.05
     # added as a new primitive when the nearest primitive's novelty is at least this (between the two: ignored as ambiguous); not below learning_merge_distance; range [0, 10]
     learning_add_distance: 0.06
+    # also merged into the nearest primitive when its novelty is at most this times the second nearest's (and below 1.5 times learning_add_distance): a distinct match; 0: never; range [0, 1]
+    learning_distinct_ratio: 0.5
     # ignored when shorter than this times the library's mean duration; range [0, 100]
     learning_min_duration: 0.3
     # ignored when the RMS residual of the movement's own weight fit (Eq. 1) is above this fraction of the library's range; range [0, 10]

@@ -121,6 +121,7 @@ def test_a_bad_demonstration_is_refused_and_the_library_unchanged(bad, message):
 
 # ------------------------------------------------------------------ the decision
 from promp_predictor_ros.core.learning import (  # noqa: E402
+    DISTINCT_MATCH_REACH,
     LEARNING_DEFAULTS,
     Learner,
     Movement,
@@ -196,12 +197,35 @@ def test_between_the_thresholds_a_movement_is_ambiguous_and_a_full_library_adds_
     assert decide(library, movement(values), {"max_primitives": 2}).reason == "library_full"
 
 
+def test_a_repetition_of_a_just_learned_movement_is_merged_into_it_and_not_added_again(library):
+    first = a_novel_movement()
+    grown = library.add_demonstration("learned_1", first, np.linspace(0.0, 2.0, len(PHASE)))
+    add_distance = LEARNING_DEFAULTS["learning_add_distance"]
+    # the repetition is drawn 0.25 to the right: farther from the one demonstration than the add distance, but
+    # nearer to it than a fifth of the way to any other primitive
+    again = decide(grown, movement(first + [0.25, 0.0]))
+    shape_distance = again.evidence["novelty"]["learned_1"]["n_d_shape"]
+    assert add_distance <= shape_distance < DISTINCT_MATCH_REACH * add_distance
+    assert again.evidence["distinct_ratio"] <= 0.25
+    assert again.verdict == "merged" and again.primitive == "learned_1"
+    # without the distinct match it is a new primitive, a duplicate of learned_1
+    ratio = again.evidence["distinct_ratio"]
+    for parameters in ({"learning_distinct_ratio": 0.0}, {"learning_distinct_ratio": 0.99 * ratio}):
+        assert decide(grown, movement(first + [0.25, 0.0]), parameters).primitive == "learned_2"
+    # farther than DISTINCT_MATCH_REACH times the add distance it is novel, however far the others are
+    far = decide(grown, movement(first + [0.5, 0.0]))
+    assert far.evidence["novelty"]["learned_1"]["n_d_shape"] >= DISTINCT_MATCH_REACH * add_distance
+    assert far.evidence["distinct_ratio"] < LEARNING_DEFAULTS["learning_distinct_ratio"]
+    assert far.verdict == "added" and far.primitive == "learned_2"
+
+
 @pytest.mark.parametrize("values, message", [
     ({"learning_merge_distance": -1}, "learning_merge_distance"),
     ({"learning_merge_distance": 0.2, "learning_add_distance": 0.1}, "must not be below"),
     ({"max_primitives": 0}, "max_primitives"),
     ({"max_primitives": 2.5}, "max_primitives"),
     ({"learning_max_dropped": 1.5}, "learning_max_dropped"),
+    ({"learning_distinct_ratio": 1.5}, "learning_distinct_ratio"),
     ({"threshold": 1}, "unknown learning parameter"),
 ])
 def test_learning_parameters_are_range_checked(values, message):

@@ -16,9 +16,12 @@ The decision (docs/learning.md):
    primitive of n demonstrations (the distance to the shape rather than to the estimate of its
    mean: a new execution is sqrt(2) times farther from a single demonstration than from the
    shape's mean), ``n_d_shape``. ``merged`` into the nearest primitive when that is at most
-   ``learning_merge_distance``; ``added`` as a new primitive when it is at least
-   ``learning_add_distance`` (and the library has fewer than ``max_primitives``); ``ignored``
-   between the two (ambiguous) and when the library is full.
+   ``learning_merge_distance``, or when it is a distinct match: below :data:`DISTINCT_MATCH_REACH`
+   times ``learning_add_distance`` and at most ``learning_distinct_ratio`` times the novelty of the
+   second nearest primitive (a repetition of a shape whose own spread is wider than the distances
+   assume, such as a movement learnt from one demonstration); ``added`` as a new primitive when it
+   is at least ``learning_add_distance`` (and the library has fewer than ``max_primitives``);
+   ``ignored`` between the two (ambiguous) and when the library is full.
 """
 
 from __future__ import annotations
@@ -64,6 +67,9 @@ class IgnoredBecause(StrEnum):
 NOVELTY_OBSERVATION_NOISE = 0.01
 #: Names of added primitives: this prefix and a number.
 LEARNED_PREFIX = "learned_"
+#: A distinct match (merged although above ``learning_merge_distance``) is nearer than this times
+#: ``learning_add_distance``: farther, a movement is novel however far the other primitives are.
+DISTINCT_MATCH_REACH = 1.5
 
 LEARNING_PARAMETERS = (
     ParameterSpec("learning_merge_distance", 0.05, 0.0, 10.0,
@@ -72,6 +78,9 @@ LEARNING_PARAMETERS = (
     ParameterSpec("learning_add_distance", 0.06, 0.0, 10.0,
                   "added as a new primitive when the nearest primitive's novelty is at least this "
                   "(between the two: ignored as ambiguous); not below learning_merge_distance"),
+    ParameterSpec("learning_distinct_ratio", 0.5, 0.0, 1.0,
+                  "also merged into the nearest primitive when its novelty is at most this times the second "
+                  "nearest's (and below 1.5 times learning_add_distance): a distinct match; 0: never"),
     ParameterSpec("learning_min_duration", 0.3, 0.0, 100.0,
                   "ignored when shorter than this times the library's mean duration"),
     ParameterSpec("learning_max_residual", 0.05, 0.0, 10.0,
@@ -200,7 +209,8 @@ class Decision:
         ``n_samples``, ``duration`` (s), ``duration_fraction`` (of the library's mean duration),
         ``dropped``, ``dropped_fraction``, ``residual`` (fraction of the range), ``nearest`` (the
         primitive of least novelty), ``novelty`` ({primitive: {"n_d": fraction of the range,
-        "n_m": Mahalanobis, "n_d_shape": n_d / sqrt(1 + 1/n_demos)}}), ``contributions``
+        "n_m": Mahalanobis, "n_d_shape": n_d / sqrt(1 + 1/n_demos)}}), ``distinct_ratio`` (the nearest's
+        n_d_shape over the second nearest's, when it was needed), ``contributions``
         ({primitive: mean d_n over the movement}, when recorded), ``ended``.
     applied : bool
         The library was changed accordingly.
@@ -259,13 +269,19 @@ def decide(library: ProMPLibrary, movement: Movement, parameters: dict | None = 
     evidence["novelty"] = {name: {"n_d": m["n_d"][0] / scale, "n_m": m["n_m"][0]} for name, m in measures.items()}
     for p in library.primitives:
         evidence["novelty"][p.name]["n_d_shape"] = evidence["novelty"][p.name]["n_d"] / np.sqrt(1.0 + 1.0 / p.n_demos)
-    nearest = min(evidence["novelty"], key=lambda name: evidence["novelty"][name]["n_d_shape"])
+    ranked = sorted(evidence["novelty"], key=lambda name: evidence["novelty"][name]["n_d_shape"])
+    nearest = ranked[0]
     evidence["nearest"] = nearest
     if evidence["residual"] > parameters["learning_max_residual"]:
         return ignored(IgnoredBecause.TOO_NOISY)
     distance = evidence["novelty"][nearest]["n_d_shape"]
     if distance <= parameters["learning_merge_distance"]:
         return Decision(Verdict.MERGED, nearest, "", evidence)
+    if len(ranked) > 1:
+        evidence["distinct_ratio"] = distance / evidence["novelty"][ranked[1]]["n_d_shape"]
+        if (distance < DISTINCT_MATCH_REACH * parameters["learning_add_distance"]
+                and evidence["distinct_ratio"] <= parameters["learning_distinct_ratio"]):
+            return Decision(Verdict.MERGED, nearest, "", evidence)
     if distance < parameters["learning_add_distance"]:
         return ignored(IgnoredBecause.AMBIGUOUS)
     if len(library) >= parameters["max_primitives"]:
