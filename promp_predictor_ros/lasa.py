@@ -295,7 +295,7 @@ def run_repeat_benchmark(library_shapes: Sequence[str] = LIBRARY_SHAPES, novel_s
         ``executions``: per method, per novel shape, per execution: the error, its decision
         (verdict and primitive); ``scored``: per method and scored execution, the mean error over
         the novel shapes, the oracle's, and their ratio (of means), per shape too; ``no_harm``: per
-        method, the held-out demos' mean error with and without learning and the ratio;
+        method, the held-out demos' mean error with and without learning and the ratio, per library shape too;
         ``in_library``: the verdict counts of the held-out demos; ``decisions``: every decision.
     """
     if not 1 <= train_demos <= 6:
@@ -353,7 +353,15 @@ def run_repeat_benchmark(library_shapes: Sequence[str] = LIBRARY_SHAPES, novel_s
         with_learning = [distances(method, learner.library, d, FRACTIONS) for d in held_out]
         no_harm[method] = {"without_learning": np.mean(without, axis=0).tolist(),
                            "with_learning": np.mean(with_learning, axis=0).tolist(),
-                           "ratio": (np.mean(with_learning, axis=0) / np.mean(without, axis=0)).tolist()}
+                           "ratio": (np.mean(with_learning, axis=0) / np.mean(without, axis=0)).tolist(),
+                           "shapes": {}}
+        for shape in library_shapes:
+            of_shape = [k for k, demo in enumerate(held_out) if demo.shape == shape]
+            shape_with = np.mean([with_learning[k] for k in of_shape], axis=0)
+            shape_without = np.mean([without[k] for k in of_shape], axis=0)
+            no_harm[method]["shapes"][shape] = {"without_learning": shape_without.tolist(),
+                                                "with_learning": shape_with.tolist(),
+                                                "ratio": (shape_with / shape_without).tolist()}
     in_library = {"added": 0, "merged": 0, "ignored": 0}
     for demo in held_out:
         decision = learner.end_of_movement(Movement(demo.times, demo.positions, ended="end"))
@@ -407,6 +415,8 @@ def repeat_report_text(report: Mapping) -> str:
                     + ", ".join(f"{a:.2f}/{b:.2f} mm ({r:.2f}x)" for a, b, r in
                                 zip(entry["with_learning"], entry["without_learning"], entry["ratio"]))
                     + " (with/without learning)")
+        text.append(f"  per shape (ratio at {fractions}): " + "; ".join(
+            f"{shape} " + "/".join(f"{r:.2f}" for r in row["ratio"]) for shape, row in entry["shapes"].items()))
     counts = report["in_library"]
     text.append(f"in-library movements (held-out demos) after learning: added {counts['added']}, merged "
                 f"{counts['merged']}, ignored {counts['ignored']}; library now: "

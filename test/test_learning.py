@@ -291,8 +291,16 @@ def test_lasa_repeat_learns_a_novel_shape_and_leaves_in_library_movements_alone(
     # no harm: small; the library method's blend shifts a little more than the baseline's choice
     # with one more primitive (1.07x at 50 % in the full benchmark, README)
     assert max(report["no_harm"]["baseline"]["ratio"]) < 1.1 and max(report["no_harm"]["library"]["ratio"]) < 1.2
+    # per library shape: the held-out demos of that shape (2 each), whose mean over the shapes is the total
+    for entry in report["no_harm"].values():
+        assert list(entry["shapes"]) == ["Angle", "Sine"]
+        np.testing.assert_allclose(np.mean([row["with_learning"] for row in entry["shapes"].values()], axis=0),
+                                   entry["with_learning"], rtol=1e-12)
+        for row in entry["shapes"].values():
+            np.testing.assert_allclose(row["ratio"], np.divide(row["with_learning"], row["without_learning"]))
     assert report["primitives_after"] == ["Angle", "Sine", "learned_1"]
-    assert "no harm, library" in lasa.repeat_report_text(report)
+    text = lasa.repeat_report_text(report)
+    assert "no harm, library" in text and "per shape (ratio at 25%, 50%, 75%): Angle " in text
 
 
 def test_a_movement_that_never_leaves_rest_is_too_short(library):
