@@ -48,6 +48,8 @@ def _decision_line(number: int, decision) -> str:
             Verdict.IGNORED: f"ignored ({decision.reason})"}[decision.verdict]
     nearest = evidence.get("nearest")
     detail = (f", nearest {nearest} at novelty {evidence['novelty'][nearest]['n_d_shape']:.3f}" if nearest else "")
+    if "distinct_ratio" in evidence:
+        detail += f" ({evidence['distinct_ratio']:.2f} of the second nearest's)"
     applied = "" if decision.applied or decision.verdict == Verdict.IGNORED else " (suggested)"
     return (f"learning: movement {number} (ended {evidence['ended']}, {evidence['duration']:.2f} s, "
             f"{evidence['n_samples']} samples): {what}{applied}{detail}")

@@ -208,6 +208,10 @@ def test_a_repetition_of_a_just_learned_movement_is_merged_into_it_and_not_added
     assert add_distance <= shape_distance < DISTINCT_MATCH_REACH * add_distance
     assert again.evidence["distinct_ratio"] <= 0.25
     assert again.verdict == "merged" and again.primitive == "learned_1"
+    from promp_predictor_ros.replay_command import _decision_line
+    assert _decision_line(2, again).endswith(f"merged into learned_1 (suggested), nearest learned_1 at novelty "
+                                             f"{shape_distance:.3f} ({again.evidence['distinct_ratio']:.2f} of the "
+                                             f"second nearest's)")
     # without the distinct match it is a new primitive, a duplicate of learned_1
     ratio = again.evidence["distinct_ratio"]
     for parameters in ({"learning_distinct_ratio": 0.0}, {"learning_distinct_ratio": 0.99 * ratio}):
