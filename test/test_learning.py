@@ -121,6 +121,7 @@ def test_a_bad_demonstration_is_refused_and_the_library_unchanged(bad, message):
 
 # ------------------------------------------------------------------ the decision
 from promp_predictor_ros.core.learning import (  # noqa: E402
+    DISTINCT_MATCH_REACH,
     LEARNING_DEFAULTS,
     Learner,
     Movement,
@@ -196,12 +197,39 @@ def test_between_the_thresholds_a_movement_is_ambiguous_and_a_full_library_adds_
     assert decide(library, movement(values), {"max_primitives": 2}).reason == "library_full"
 
 
+def test_a_repetition_of_a_just_learned_movement_is_merged_into_it_and_not_added_again(library):
+    first = a_novel_movement()
+    grown = library.add_demonstration("learned_1", first, np.linspace(0.0, 2.0, len(PHASE)))
+    add_distance = LEARNING_DEFAULTS["learning_add_distance"]
+    # the repetition is drawn 0.25 to the right: farther from the one demonstration than the add distance, but
+    # nearer to it than a fifth of the way to any other primitive
+    again = decide(grown, movement(first + [0.25, 0.0]))
+    shape_distance = again.evidence["novelty"]["learned_1"]["n_d_shape"]
+    assert add_distance <= shape_distance < DISTINCT_MATCH_REACH * add_distance
+    assert again.evidence["distinct_ratio"] <= 0.25
+    assert again.verdict == "merged" and again.primitive == "learned_1"
+    from promp_predictor_ros.replay_command import _decision_line
+    assert _decision_line(2, again).endswith(f"merged into learned_1 (suggested), nearest learned_1 at novelty "
+                                             f"{shape_distance:.3f} ({again.evidence['distinct_ratio']:.2f} of the "
+                                             f"second nearest's)")
+    # without the distinct match it is a new primitive, a duplicate of learned_1
+    ratio = again.evidence["distinct_ratio"]
+    for parameters in ({"learning_distinct_ratio": 0.0}, {"learning_distinct_ratio": 0.99 * ratio}):
+        assert decide(grown, movement(first + [0.25, 0.0]), parameters).primitive == "learned_2"
+    # farther than DISTINCT_MATCH_REACH times the add distance it is novel, however far the others are
+    far = decide(grown, movement(first + [0.5, 0.0]))
+    assert far.evidence["novelty"]["learned_1"]["n_d_shape"] >= DISTINCT_MATCH_REACH * add_distance
+    assert far.evidence["distinct_ratio"] < LEARNING_DEFAULTS["learning_distinct_ratio"]
+    assert far.verdict == "added" and far.primitive == "learned_2"
+
+
 @pytest.mark.parametrize("values, message", [
     ({"learning_merge_distance": -1}, "learning_merge_distance"),
     ({"learning_merge_distance": 0.2, "learning_add_distance": 0.1}, "must not be below"),
     ({"max_primitives": 0}, "max_primitives"),
     ({"max_primitives": 2.5}, "max_primitives"),
     ({"learning_max_dropped": 1.5}, "learning_max_dropped"),
+    ({"learning_distinct_ratio": 1.5}, "learning_distinct_ratio"),
     ({"threshold": 1}, "unknown learning parameter"),
 ])
 def test_learning_parameters_are_range_checked(values, message):
@@ -267,8 +295,16 @@ def test_lasa_repeat_learns_a_novel_shape_and_leaves_in_library_movements_alone(
     # no harm: small; the library method's blend shifts a little more than the baseline's choice
     # with one more primitive (1.07x at 50 % in the full benchmark, README)
     assert max(report["no_harm"]["baseline"]["ratio"]) < 1.1 and max(report["no_harm"]["library"]["ratio"]) < 1.2
+    # per library shape: the held-out demos of that shape (2 each), whose mean over the shapes is the total
+    for entry in report["no_harm"].values():
+        assert list(entry["shapes"]) == ["Angle", "Sine"]
+        np.testing.assert_allclose(np.mean([row["with_learning"] for row in entry["shapes"].values()], axis=0),
+                                   entry["with_learning"], rtol=1e-12)
+        for row in entry["shapes"].values():
+            np.testing.assert_allclose(row["ratio"], np.divide(row["with_learning"], row["without_learning"]))
     assert report["primitives_after"] == ["Angle", "Sine", "learned_1"]
-    assert "no harm, library" in lasa.repeat_report_text(report)
+    text = lasa.repeat_report_text(report)
+    assert "no harm, library" in text and "per shape (ratio at 25%, 50%, 75%): Angle " in text
 
 
 def test_a_movement_that_never_leaves_rest_is_too_short(library):
