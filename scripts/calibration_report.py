@@ -38,7 +38,12 @@ import numpy as np
 from promp_predictor_ros import lasa
 from promp_predictor_ros.bagtools import demos_from_bag, movements_from_bag
 from promp_predictor_ros.core import METHODS, ProMPLibrary, make_predictor
-from promp_predictor_ros.core.calibration import CALIBRATION_KERNELS, CalibratedPredictor, with_calibration_spreads
+from promp_predictor_ros.core.calibration import (
+    CALIBRATION_KERNELS,
+    GROWTH_RATES,
+    CalibratedPredictor,
+    with_calibration_spreads,
+)
 from promp_predictor_ros.core.evaluation import evaluate_trajectory, summarize_scores
 from promp_predictor_ros.core.library_method import Kernel
 from promp_predictor_ros.core.metrics import nominal_coverage
@@ -205,8 +210,8 @@ def tuning_score(groups, **design) -> tuple[float, dict]:
 
 
 DESIGNS = {
-    "kept: leave-one-demo-out spread, then g chosen among 0, 1, 3, 10, 30; forgetting 0.99, prior 30": {},
-    "spread, one scale per DoF, no growth (g = 0)": {"growth_rates": (0.0,)},
+    "kept: leave-one-demo-out spread, one level per DoF, no online growth (g = 0); forgetting 0.99, prior 30": {},
+    "spread, then g chosen among 0, 1, 3, 10, 30 (session 4's default)": {"growth_rates": GROWTH_RATES},
     "spread, prior weight 100": {"calibration_prior_weight": 100.0},
     "spread, prior weight 10": {"calibration_prior_weight": 10.0},
     "no spread (the online layer alone, the previous default)": {"spread": False},

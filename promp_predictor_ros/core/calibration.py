@@ -21,7 +21,11 @@ that grows linearly with the lead,
 
     v_cal(l) = F_d(l) s_d(l) v_raw,    F_d(l) = a_d (1 + g l),
 
-with g one of :data:`GROWTH_RATES`. For each rate g_j the level a_jd is the
+with g one of :data:`GROWTH_RATES` when the library has no spread for the
+method, and g = 0 (:data:`SPREAD_GROWTH_RATES`) when it has one: the spread
+already says how the variance grows with the lead, and a growth chosen online
+from the short leads a movement has tested so far extrapolates badly to the
+long ones. For each rate g_j the level a_jd is the
 mean of the standardized squared innovations, with forgetting and a pull toward
 1 (the spread's variance):
 
@@ -66,8 +70,10 @@ SNAPSHOT_SPACING = 0.02
 FIRST_SNAPSHOT_PHASE = 0.1
 #: The longest lead at which a kept prediction is tested.
 MAX_LEAD = 0.5
-#: The growth rates g (per unit of phase ahead) among which the calibration chooses.
+#: The growth rates g (per unit of phase ahead) among which the calibration chooses for a library without a spread.
 GROWTH_RATES = (0.0, 1.0, 3.0, 10.0, 30.0)
+#: The growth rate of a library with a spread for the method: none, the spread's growth with the lead alone.
+SPREAD_GROWTH_RATES = (0.0,)
 #: Bounds of the level a: the band's variance shrinks or widens at most this much.
 LEVEL_BOUNDS = (1e-3, 1e6)
 
@@ -330,27 +336,30 @@ class CalibratedPredictor:
         use (``calibration_forgetting``, ``calibration_prior_weight``). Switched
         off with :meth:`configure`, the layer returns the raw predictions as they
         are and keeps its statistics, so that switching it on again has them.
-    growth_rates : sequence of float
-        The rates g to choose among (default :data:`GROWTH_RATES`; one rate fixes it).
+    growth_rates : sequence of float, optional
+        The rates g to choose among (one rate fixes it); default :data:`SPREAD_GROWTH_RATES` when the library has
+        a spread for the method, else :data:`GROWTH_RATES`.
 
     The spread is the library's for the predictor's method (``library.calibration_spreads``), 1 without it.
     Everything else the wrapped predictor has (``library``, ``kernel``,
     ``target_weights``, ...) is reachable on this object too.
     """
 
-    def __init__(self, predictor, growth_rates=GROWTH_RATES):
+    def __init__(self, predictor, growth_rates=None):
         if not predictor.params["calibration"]:
             raise ValueError("wrap a predictor built with calibration=True (make_predictor does)")
         self.predictor = predictor
         self.enabled = True
         self._kernel = CALIBRATION_KERNELS[predictor.kernel]    # the wrapped predictor's kernel
+        spread = predictor.library.calibration_spreads.get(predictor.method)
+        if growth_rates is None:
+            growth_rates = GROWTH_RATES if spread is None else SPREAD_GROWTH_RATES
         self._rates = np.asarray(growth_rates, dtype=float)
         if self._rates.ndim != 1 or not self._rates.size or np.any(self._rates < 0) or not np.all(
                 np.isfinite(self._rates)):
             raise ValueError(f"growth_rates must be finite rates >= 0, got {growth_rates!r}")
         # The library's leave-one-demo-out spread for this method; without one, 1 (the raw variance)
-        self._spread = predictor.library.calibration_spreads.get(
-            predictor.method, np.ones((predictor.n_dofs, len(SPREAD_LEADS))))
+        self._spread = np.ones((predictor.n_dofs, len(SPREAD_LEADS))) if spread is None else spread
         self._apply_parameters()
         self.reset()
 
