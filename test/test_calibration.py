@@ -370,24 +370,27 @@ def test_the_layer_starts_from_the_librarys_spread_and_never_moves_the_mean(spre
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_with_a_spread_the_variance_grows_with_the_lead_as_the_spread_says_and_without_one_the_growth_is_chosen(
+def test_with_a_spread_the_growth_is_the_methods_and_the_variance_is_level_times_spread_times_raw(
         spread_library, method):
-    """A library with a spread for the method: g = 0, the calibrated variance is a_d s_d(l) v_raw after any
-    evidence; without a spread the layer chooses among GROWTH_RATES."""
+    """A library with a spread for the method: the rates of SPREAD_GROWTH_RATES (the library method: g = 0),
+    and the calibrated variance a_d (1 + g l) s_d(l) v_raw after evidence; without a spread, GROWTH_RATES."""
     library, demos = spread_library
     plain = ProMPLibrary(library.primitives, library.basis)
     with_spread, without = (make_predictor(method, lib, calibration=True) for lib in (library, plain))
-    assert with_spread._rates.tolist() == list(SPREAD_GROWTH_RATES) == [0.0]
+    assert with_spread._rates.tolist() == list(SPREAD_GROWTH_RATES[method])
+    assert SPREAD_GROWTH_RATES["library"] == (0.0,)
     assert without._rates.tolist() == list(GROWTH_RATES)
-    assert CalibratedPredictor(with_spread.predictor, growth_rates=GROWTH_RATES)._rates.tolist() == list(GROWTH_RATES)
+    assert CalibratedPredictor(with_spread.predictor, growth_rates=(3.0,)).growth == 3.0
     values = 1.4 * demos["a"][1] + 0.3                                  # off the library: the level moves
     for k in range(70):
         prediction = with_spread.update(PHASE[k], values[k])
-        without.update(PHASE[k], values[k])
-    assert with_spread.growth == 0.0 and not np.allclose(prediction.level, 1.0)
+    assert not np.allclose(prediction.level, 1.0)
+    if method == "library":
+        assert prediction.growth == 0.0
     lead = PHASE - PHASE[69]
     np.testing.assert_allclose(prediction.variance, prediction.raw.variance * spread_at(
-        library.calibration_spreads[method], lead) * prediction.level, rtol=1e-12)
+        library.calibration_spreads[method], lead) * prediction.level[None, :]
+        * (1.0 + prediction.growth * np.maximum(lead, 0.0))[:, None], rtol=1e-12)
 
 
 @pytest.mark.parametrize("suffix", [".npz", ".yaml"])

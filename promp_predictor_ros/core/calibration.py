@@ -21,11 +21,12 @@ that grows linearly with the lead,
 
     v_cal(l) = F_d(l) s_d(l) v_raw,    F_d(l) = a_d (1 + g l),
 
-with g one of :data:`GROWTH_RATES` when the library has no spread for the
-method, and g = 0 (:data:`SPREAD_GROWTH_RATES`) when it has one: the spread
-already says how the variance grows with the lead, and a growth chosen online
-from the short leads a movement has tested so far extrapolates badly to the
-long ones. For each rate g_j the level a_jd is the
+with g one of :data:`GROWTH_RATES`, or of the method's
+:data:`SPREAD_GROWTH_RATES` when the library has a spread for it: for the
+library method g = 0, as the spread already says how the variance grows with the
+lead and a growth chosen from the short leads tested early in a movement widens
+the long ones too much; the baseline keeps the choice (its spread alone leaves
+movements not in the library under-covered early). For each rate g_j the level a_jd is the
 mean of the standardized squared innovations, with forgetting and a pull toward
 1 (the spread's variance):
 
@@ -72,8 +73,9 @@ FIRST_SNAPSHOT_PHASE = 0.1
 MAX_LEAD = 0.5
 #: The growth rates g (per unit of phase ahead) among which the calibration chooses for a library without a spread.
 GROWTH_RATES = (0.0, 1.0, 3.0, 10.0, 30.0)
-#: The growth rate of a library with a spread for the method: none, the spread's growth with the lead alone.
-SPREAD_GROWTH_RATES = (0.0,)
+#: The growth rates per method when the library has a spread for it: for the library method none (the spread's
+#: growth with the lead alone), for the baseline the same choice as without a spread.
+SPREAD_GROWTH_RATES = {"library": (0.0,), "baseline": GROWTH_RATES}
 #: Bounds of the level a: the band's variance shrinks or widens at most this much.
 LEVEL_BOUNDS = (1e-3, 1e6)
 
@@ -337,8 +339,8 @@ class CalibratedPredictor:
         off with :meth:`configure`, the layer returns the raw predictions as they
         are and keeps its statistics, so that switching it on again has them.
     growth_rates : sequence of float, optional
-        The rates g to choose among (one rate fixes it); default :data:`SPREAD_GROWTH_RATES` when the library has
-        a spread for the method, else :data:`GROWTH_RATES`.
+        The rates g to choose among (one rate fixes it); default the method's :data:`SPREAD_GROWTH_RATES` when
+        the library has a spread for the method, else :data:`GROWTH_RATES`.
 
     The spread is the library's for the predictor's method (``library.calibration_spreads``), 1 without it.
     Everything else the wrapped predictor has (``library``, ``kernel``,
@@ -353,7 +355,7 @@ class CalibratedPredictor:
         self._kernel = CALIBRATION_KERNELS[predictor.kernel]    # the wrapped predictor's kernel
         spread = predictor.library.calibration_spreads.get(predictor.method)
         if growth_rates is None:
-            growth_rates = GROWTH_RATES if spread is None else SPREAD_GROWTH_RATES
+            growth_rates = GROWTH_RATES if spread is None else SPREAD_GROWTH_RATES[predictor.method]
         self._rates = np.asarray(growth_rates, dtype=float)
         if self._rates.ndim != 1 or not self._rates.size or np.any(self._rates < 0) or not np.all(
                 np.isfinite(self._rates)):
