@@ -4,6 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import integrate, stats
@@ -14,6 +15,7 @@ from promp_predictor_ros.core.calibration import (
     GROWTH_RATES,
     SPREAD_COVERAGE,
     SPREAD_GROWTH_RATES,
+    SPREAD_ROW_PHASES,
     CalibratedPrediction,
     CalibratedPredictor,
     spread_at,
@@ -332,7 +334,8 @@ def test_the_spread_makes_the_raw_bands_hold_the_left_out_demos(spread_library):
     SPREAD_COVERAGE of the errors at every lead; the raw band holds fewer."""
     library, demos = spread_library
     spread = library.calibration_spreads["library"]
-    assert spread.shape == (2, len(SPREAD_LEADS)) and np.all(spread >= 1.0) and spread[:, 3:].mean() > 2.0
+    assert spread.shape == (len(SPREAD_ROW_PHASES), 2, len(SPREAD_LEADS)) and np.all(spread >= 1.0)
+    assert spread[:, :, 3:].mean() > 2.0
     inside, inside_raw = [], []
     for name, group in demos.items():
         for i in range(len(group)):
@@ -342,11 +345,13 @@ def test_the_spread_makes_the_raw_bands_hold_the_left_out_demos(spread_library):
                 prediction = predictor.update(PHASE[k], group[i][k])
                 if k in (10, 30, 50, 70):
                     mean, variance = prediction.evaluate(PHASE[k + 1:])
-                    factor = spread_at(spread, PHASE[k + 1:] - PHASE[k])
+                    row = int(np.searchsorted(SPREAD_ROW_PHASES, PHASE[k], side="right")) - 1
+                    factor = spread_at(spread[row], PHASE[k + 1:] - PHASE[k])
                     z_raw = np.abs(group[i][k + 1:] - mean) / np.sqrt(variance)
                     inside.append((z_raw / np.sqrt(factor) <= 2).ravel())
                     inside_raw.append((z_raw <= 2).ravel())
-    assert abs(np.concatenate(inside).mean() - SPREAD_COVERAGE) < 0.05
+    # Each row is the larger of the pooled factor and its own: its band holds at least about SPREAD_COVERAGE
+    assert SPREAD_COVERAGE - 0.05 < np.concatenate(inside).mean() < 0.99
     assert np.concatenate(inside_raw).mean() < np.concatenate(inside).mean() - 0.1
 
 
@@ -362,7 +367,7 @@ def test_the_layer_starts_from_the_librarys_spread_and_never_moves_the_mean(spre
         np.testing.assert_array_equal(prediction.mean, expected.mean)
         lead = PHASE - PHASE[k]
         np.testing.assert_allclose(prediction.variance, expected.variance * spread_at(
-            library.calibration_spreads["library"], lead), rtol=1e-12)
+            library.calibration_spreads["library"][0], lead), rtol=1e-12)          # the first row's
         np.testing.assert_allclose(unspread.variance, expected.variance, rtol=1e-12)
         mean, variance = prediction.evaluate(PHASE)
         np.testing.assert_allclose(variance, prediction.variance, rtol=1e-12)
@@ -382,14 +387,21 @@ def test_with_a_spread_the_growth_is_the_methods_and_the_variance_is_level_times
     assert without._rates.tolist() == list(GROWTH_RATES)
     assert CalibratedPredictor(with_spread.predictor, growth_rates=(3.0,)).growth == 3.0
     values = 1.4 * demos["a"][1] + 0.3                                  # off the library: the level moves
+    first_row, kept_late = library.calibration_spreads[method][0], 0
     for k in range(70):
         prediction = with_spread.update(PHASE[k], values[k])
-    assert not np.allclose(prediction.level, 1.0)
+        slot = (with_spread._next_slot - 1) % len(with_spread._snapshot_phase)
+        if PHASE[k] > 0.5 and with_spread._snapshot_phase[slot] == PHASE[k]:    # kept with the first row
+            np.testing.assert_allclose(with_spread._snapshot_variance[slot], prediction.raw.variance * spread_at(
+                first_row, prediction.phase - PHASE[k]), rtol=1e-12)
+            kept_late += 1
+    assert kept_late and not np.allclose(prediction.level, 1.0)
     if method == "library":
         assert prediction.growth == 0.0
-    lead = PHASE - PHASE[69]
+    lead = PHASE - PHASE[69]                                             # observed past 0.5: the second row
+    np.testing.assert_array_equal(prediction.spread, library.calibration_spreads[method][1])
     np.testing.assert_allclose(prediction.variance, prediction.raw.variance * spread_at(
-        library.calibration_spreads[method], lead) * prediction.level[None, :]
+        library.calibration_spreads[method][1], lead) * prediction.level[None, :]
         * (1.0 + prediction.growth * np.maximum(lead, 0.0))[:, None], rtol=1e-12)
 
 
@@ -402,6 +414,30 @@ def test_the_spread_is_stored_in_the_library_file_and_a_file_without_it_still_lo
         np.testing.assert_allclose(loaded.calibration_spreads[method], spread, rtol=1e-15)
     plain = ProMPLibrary.load(ProMPLibrary(library.primitives, library.basis).save(tmp_path / f"without{suffix}"))
     assert plain.calibration_spreads == {}
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".yaml"])
+def test_a_spread_without_rows_as_written_before_loads_and_applies_to_every_observed_phase(spread_library,
+                                                                                          tmp_path, suffix):
+    library, _ = spread_library
+    path = library.save(tmp_path / f"rows{suffix}")
+    single = {method: spread[0] for method, spread in library.calibration_spreads.items()}     # (D, L)
+    if suffix == ".npz":
+        with np.load(path) as archive:
+            arrays = dict(archive)
+        arrays.update({f"calibration_spread_{method}": spread for method, spread in single.items()})
+        np.savez(tmp_path / "single.npz", **arrays)
+    else:
+        document = yaml.safe_load(path.read_text())
+        document["calibration_spreads"] = {method: spread.tolist() for method, spread in single.items()}
+        (tmp_path / "single.yaml").write_text(yaml.safe_dump(document))
+    loaded = ProMPLibrary.load(tmp_path / f"single{suffix}")
+    for method, spread in single.items():
+        assert loaded.calibration_spreads[method].shape == (len(SPREAD_ROW_PHASES), *spread.shape)
+        for row in loaded.calibration_spreads[method]:
+            np.testing.assert_allclose(row, spread, rtol=1e-15)
+    rows = library.calibration_spreads["library"]                       # later rows: at least the first
+    assert np.all(rows[1:] >= rows[0]) and np.any(rows[1] > rows[0])
 
 
 def test_a_bad_spread_is_refused_with_its_field_named(spread_library, tmp_path):

@@ -6,15 +6,19 @@ Two parts, one learned at training time and one online.
 lead l (phase ahead of the last sample), for the raw bands to hold the
 library's own demonstrations when each is left out of training in turn
 (:func:`leave_one_out_spread`; linear between the leads
-:data:`~.library.SPREAD_LEADS`). It is a property of the library and the
-method, stored in the library file (``calibration_spreads``, optional); a
-library without it has s = 1.
+:data:`~.library.SPREAD_LEADS`), with a row per range of the observed phase
+(:data:`~.library.SPREAD_ROW_PHASES`: before and after half the movement): the
+first row pooled over every observed phase, a later one the larger of that and
+the errors of the predictions observed in its range alone. The bands use the
+row of the last sample's phase; the online level below is learned against the
+first row. It is a property of the library and the method, stored in the
+library file (``calibration_spreads``, optional); a library without it has s = 1.
 
 **The online level.** Every new sample tests what earlier predictions of the
 same movement said about it. :class:`CalibratedPredictor` keeps the predictions
 made every :data:`SNAPSHOT_SPACING` of phase (from :data:`FIRST_SNAPSHOT_PHASE`
 on, over the last :data:`MAX_LEAD`), on their horizon grid, with variance
-s(l) v. When a sample y arrives at phase z it reads, from each kept prediction
+s(l) v (s the spread's first row). When a sample y arrives at phase z it reads, from each kept prediction
 made at phase a, the mean m and that variance v at z: an innovation e = y - m at
 the lead l = z - a. The model: the variance is still off by a factor per DoF d
 that grows linearly with the lead,
@@ -58,7 +62,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .library import SPREAD_LEADS, ProMPLibrary
+from .library import SPREAD_LEADS, SPREAD_ROW_PHASES, ProMPLibrary
 from .library_method import Kernel
 from .library_method.twins import NUMBA_IMPORT_ERROR, compiled_twin
 from .parameters import METHODS, PHASE_UNIT, validate_parameters
@@ -85,6 +89,8 @@ SPREAD_OBSERVED = (0.1, 0.9)
 SPREAD_STEP = 0.02
 #: The coverage the leave-one-demo-out spread gives its errors at +-2 sd.
 SPREAD_COVERAGE = 0.954
+#: Fewest errors at a lead for a row of the spread to have its own factor there (else the pooled one).
+SPREAD_ROW_ERRORS = 20
 
 _N_SNAPSHOTS = int(round(MAX_LEAD / SNAPSHOT_SPACING)) + 1
 
@@ -227,20 +233,23 @@ if NUMBA_IMPORT_ERROR is None:
 
 def leave_one_out_spread(method: str, demos, timestamps=None, n_basis: int = 25, dof_names=None,
                          **params) -> np.ndarray:
-    """The variance factor (D, L) at the leads :data:`SPREAD_LEADS` that makes the raw bands of ``method`` hold
-    demonstrations the library was not trained on.
+    """The variance factor (R, D, L), per range of the observed phase (:data:`SPREAD_ROW_PHASES`) and at the
+    leads :data:`SPREAD_LEADS`, that makes the raw bands of ``method`` hold demonstrations the library was not
+    trained on.
 
     For every demo of every primitive with at least 3 demos, the library is trained without it and the raw
     method (``params``) predicts it from every :data:`SPREAD_STEP` of phase observed in
-    :data:`SPREAD_OBSERVED`; at each lead node the factor is the one whose ±2 sd band holds
+    :data:`SPREAD_OBSERVED`; at each lead node the pooled factor is the one whose ±2 sd band holds
     :data:`SPREAD_COVERAGE` of the standardized errors within half a node's spacing (over all primitives,
-    demos and observed phases), at least 1. A node with no errors takes the previous lead's. Without a
-    primitive of 3 demos it is all ones (the raw band).
+    demos and observed phases), at least 1: the first row. A later row r's factor is the larger of the pooled
+    one and the same quantile over the predictions observed in its range alone (at least
+    :data:`SPREAD_ROW_ERRORS` errors; the pooled one without). A node with no errors takes the previous
+    lead's. Without a primitive of 3 demos it is all ones (the raw band).
     """
     names = list(demos)
     first = np.asarray(demos[names[0]][0], dtype=float)
     n_dofs = 1 if first.ndim == 1 else first.shape[1]
-    errors = [[] for _ in SPREAD_LEADS]
+    errors = [[[] for _ in SPREAD_LEADS] for _ in SPREAD_ROW_PHASES]       # per observed-phase row and lead
     spacing = SPREAD_LEADS[1] - SPREAD_LEADS[0]
     for name in names:
         group = demos[name]
@@ -265,14 +274,25 @@ def leave_one_out_spread(method: str, demos, timestamps=None, n_basis: int = 25,
                     mean, variance = prediction.evaluate(phase[k + 1:])
                     z = np.abs(values[k + 1:] - mean) / np.sqrt(variance)             # (T', D)
                     node = np.rint((phase[k + 1:] - phase[k]) / spacing).astype(int)
+                    row = int(np.searchsorted(SPREAD_ROW_PHASES, phase[k], side="right")) - 1
                     for column in np.unique(node[node < len(SPREAD_LEADS)]):
-                        errors[column].append(z[node == column])
-    spread = np.ones((n_dofs, len(SPREAD_LEADS)))
-    for column, cell in enumerate(errors):
-        if cell:
+                        errors[row][column].append(z[node == column])
+    pooled = _spread_of([[e for row in errors for e in row[column]] for column in range(len(SPREAD_LEADS))],
+                        np.ones((n_dofs, len(SPREAD_LEADS))))
+    return np.stack([pooled] + [np.maximum(pooled, _spread_of(row, pooled, SPREAD_ROW_ERRORS))
+                                for row in errors[1:]])
+
+
+def _spread_of(cells, fallback, least: int = 1) -> np.ndarray:
+    """Per lead node, the factor (D, L) whose ±2 sd band holds SPREAD_COVERAGE of the node's errors (a list of
+    (n, D) arrays per node), at least 1; a node with fewer than ``least`` errors takes ``fallback``'s, the
+    first node with none the previous node's."""
+    spread = np.array(fallback, dtype=float)
+    for column, cell in enumerate(cells):
+        if sum(len(e) for e in cell) >= least:
             quantile = np.quantile(np.concatenate(cell), SPREAD_COVERAGE, axis=0)
             spread[:, column] = np.maximum(1.0, (quantile / 2.0) ** 2)
-        elif column:
+        elif column and least == 1:
             spread[:, column] = spread[:, column - 1]
     return spread
 
@@ -305,7 +325,8 @@ class CalibratedPrediction(Prediction):
     raw : Prediction
         The predictor's own prediction (the same mean, the raw variance).
     spread : ndarray, shape (D, L)
-        s_d at the leads :data:`~.library.SPREAD_LEADS` (ones: the library has none).
+        s_d at the leads :data:`~.library.SPREAD_LEADS`, the row of the observed phase (ones: the library has
+        none).
     level : ndarray, shape (D,)
         a_d: the variance factor at lead 0.
     growth : float
@@ -360,8 +381,11 @@ class CalibratedPredictor:
         if self._rates.ndim != 1 or not self._rates.size or np.any(self._rates < 0) or not np.all(
                 np.isfinite(self._rates)):
             raise ValueError(f"growth_rates must be finite rates >= 0, got {growth_rates!r}")
-        # The library's leave-one-demo-out spread for this method; without one, 1 (the raw variance)
-        self._spread = np.ones((predictor.n_dofs, len(SPREAD_LEADS))) if spread is None else spread
+        # The library's leave-one-demo-out spread for this method, a row per observed-phase range; without one,
+        # 1 (the raw variance). The bands use the last sample's row, the kept predictions the first (pooled) one.
+        self._spread_rows = (np.ones((len(SPREAD_ROW_PHASES), predictor.n_dofs, len(SPREAD_LEADS)))
+                             if spread is None else spread)
+        self._spread = self._spread_rows[0]
         self._apply_parameters()
         self.reset()
 
@@ -436,6 +460,7 @@ class CalibratedPredictor:
 
     def _calibrated(self, raw: Prediction, y, previous_phase) -> Prediction:
         phase = raw.observed_phase
+        self._spread = self._spread_rows[int(np.searchsorted(SPREAD_ROW_PHASES, phase, side="right")) - 1]
         if previous_phase is not None:
             weight = (phase - previous_phase) / PHASE_UNIT
             self._rate = self._kernel.learn_errors(
@@ -456,6 +481,6 @@ class CalibratedPredictor:
         slot = self._next_slot
         self._snapshot_phase[slot] = raw.observed_phase
         self._snapshot_mean[slot] = raw.mean
-        self._snapshot_variance[slot] = raw.variance * spread_at(self._spread, raw.phase - raw.observed_phase)
+        self._snapshot_variance[slot] = raw.variance * spread_at(self._spread_rows[0], raw.phase - raw.observed_phase)
         self._next_slot = (slot + 1) % _N_SNAPSHOTS
         self._last_snapshot = raw.observed_phase

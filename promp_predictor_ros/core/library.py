@@ -80,6 +80,8 @@ MAX_NPZ_SMALL_MEMBER_BYTES = 2 * 2**20
 NPY_HEADER_BYTES = 64 * 2**10
 #: The leads (phase ahead of a prediction) of an optional calibration spread (``calibration_spreads``).
 SPREAD_LEADS = np.linspace(0.0, 1.0, 11)
+#: The observed phase from which each row of a calibration spread applies (row r from the r-th on).
+SPREAD_ROW_PHASES = (0.0, 0.5)
 #: Bounds of a calibration spread's factors.
 MIN_SPREAD, MAX_SPREAD = 1e-6, 1e6
 
@@ -97,10 +99,12 @@ class ProMPLibrary:
         and unique names.
     basis : RBFBasis
         The basis every primitive's weights refer to.
-    calibration_spreads : mapping of method name to array (D, len(SPREAD_LEADS)), optional
+    calibration_spreads : mapping of method name to array (R, D, len(SPREAD_LEADS)), optional
         Per method, the factor on the raw variance at each lead of :data:`SPREAD_LEADS` learned by
-        leave-one-demo-out prediction (:func:`~.calibration.leave_one_out_spread`); the calibration layer
-        starts from it. Stored in the file when present (an optional field of format version 2).
+        leave-one-demo-out prediction (:func:`~.calibration.leave_one_out_spread`), a row per range of the
+        observed phase (:data:`SPREAD_ROW_PHASES`, R rows); the calibration layer starts from it. A spread
+        (D, len(SPREAD_LEADS)), as written before the rows, applies to every observed phase. Stored in the file
+        when present (an optional field of format version 2).
     """
 
     def __init__(self, primitives: Sequence[ProMP], basis: RBFBasis, calibration_spreads: Mapping | None = None):
@@ -125,13 +129,14 @@ class ProMPLibrary:
             spread = np.array(spread, dtype=float)
             if method not in METHODS:
                 raise ValueError(f"calibration spread for unknown method {method!r} (known: {', '.join(METHODS)})")
-            if spread.shape != (len(first.dof_names), len(SPREAD_LEADS)):
+            shapes = _spread_shapes(len(first.dof_names))
+            if spread.shape not in shapes:
                 raise ValueError(f"calibration spread of {method!r} has shape {spread.shape}, expected "
-                                 f"{(len(first.dof_names), len(SPREAD_LEADS))}")
+                                 f"{' or '.join(map(str, shapes))}")
             if not np.all((spread >= MIN_SPREAD) & (spread <= MAX_SPREAD)):
                 raise ValueError(f"calibration spread of {method!r} must be finite and in "
                                  f"[{MIN_SPREAD:g}, {MAX_SPREAD:g}]")
-            self.calibration_spreads[str(method)] = spread
+            self.calibration_spreads[str(method)] = np.array(np.broadcast_to(spread, shapes[0]))
 
     # ------------------------------------------------------------------ queries
     @property
@@ -351,6 +356,23 @@ class ProMPLibrary:
 _ARRAY_FIELDS = ("durations", "duration_stds", "n_demos", "means", "covariances", "timed_demos", "weight_scatters")
 
 
+def _spread_shapes(n_dofs: int) -> tuple:
+    """The shapes a calibration spread may have: with its observed-phase rows, and without (one for all)."""
+    return (len(SPREAD_ROW_PHASES), n_dofs, len(SPREAD_LEADS)), (n_dofs, len(SPREAD_LEADS))
+
+
+def _read_spread(archive: zipfile.ZipFile, key: str, n_dofs: int) -> np.ndarray:
+    """The spread member ``key`` in either of its shapes (:func:`_spread_shapes`)."""
+    rows, single = _spread_shapes(n_dofs)
+    try:
+        return _read_member(archive, key, NPY_HEADER_BYTES + 8 * math.prod(rows), rows,
+                            f"{len(SPREAD_ROW_PHASES)} rows, {n_dofs} DoFs and {len(SPREAD_LEADS)} leads"
+                            ).astype(np.float64)
+    except LibraryFormatError:
+        return _read_member(archive, key, NPY_HEADER_BYTES + 8 * math.prod(single), single,
+                            f"{n_dofs} DoFs and {len(SPREAD_LEADS)} leads").astype(np.float64)
+
+
 def _spread_field(method: str) -> str:
     return f"calibration_spread_{method}"
 
@@ -557,9 +579,10 @@ def _assemble(layout: _Layout, arrays: dict) -> ProMPLibrary:
     for key, method in _SPREAD_FIELDS.items():
         if key not in arrays:
             continue
-        spread, shape = arrays[key], (len(layout.dof_names), len(SPREAD_LEADS))
-        if spread.shape != shape:
-            raise LibraryFormatError(f"field '{key}': shape {spread.shape}, expected {shape} for "
+        spread, shapes = arrays[key], _spread_shapes(len(layout.dof_names))
+        if spread.shape not in shapes:
+            raise LibraryFormatError(f"field '{key}': shape {spread.shape}, expected {' or '.join(map(str, shapes))} "
+                                     f"for {len(SPREAD_ROW_PHASES)} observed-phase rows, "
                                      f"{len(layout.dof_names)} DoFs and {len(SPREAD_LEADS)} leads")
         if not np.all((spread >= MIN_SPREAD) & (spread <= MAX_SPREAD)):
             raise LibraryFormatError(f"field '{key}': every factor must be finite and in "
@@ -657,12 +680,9 @@ def _read_npz(path: Path) -> tuple[_Layout, dict]:
         layout = _layout(fmt, header["format_version"], header["n_basis"], header["names"], header["dof_names"])
         arrays = {key: _read_member(archive, key, NPY_HEADER_BYTES + 8 * math.prod(shape), shape, layout.describe())
                   .astype(np.float64) for key, shape in layout.shapes().items()}
-        spread_shape = (len(layout.dof_names), len(SPREAD_LEADS))
         for key in _SPREAD_FIELDS:
             if f"{key}.npy" in archive.namelist():
-                arrays[key] = _read_member(archive, key, NPY_HEADER_BYTES + 8 * math.prod(spread_shape), spread_shape,
-                                           f"{len(layout.dof_names)} DoFs and {len(SPREAD_LEADS)} leads"
-                                           ).astype(np.float64)
+                arrays[key] = _read_spread(archive, key, len(layout.dof_names))
     return layout, arrays
 
 
