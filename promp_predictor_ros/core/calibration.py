@@ -57,6 +57,7 @@ numpy or compiled by numba, as the wrapped predictor's kernel.
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections import namedtuple
 from dataclasses import dataclass, fields
 
@@ -460,7 +461,7 @@ class CalibratedPredictor:
 
     def _calibrated(self, raw: Prediction, y, previous_phase) -> Prediction:
         phase = raw.observed_phase
-        self._spread = self._spread_rows[int(np.searchsorted(SPREAD_ROW_PHASES, phase, side="right")) - 1]
+        self._spread = self._spread_rows[max(bisect_right(SPREAD_ROW_PHASES, phase) - 1, 0)]
         if previous_phase is not None:
             weight = (phase - previous_phase) / PHASE_UNIT
             self._rate = self._kernel.learn_errors(
