@@ -455,3 +455,25 @@ def test_a_bad_spread_is_refused_with_its_field_named(spread_library, tmp_path):
         ProMPLibrary.load(tmp_path / "shape.npz")
     with pytest.raises(ValueError, match="unknown method"):
         ProMPLibrary(library.primitives, library.basis, calibration_spreads={"other": np.ones((2, 11))})
+
+
+def test_the_baselines_leave_one_out_spread_conditioned_once_per_stop_equals_feeding_every_sample(monkeypatch):
+    """The baseline conditions on all its samples from scratch, so the spread taken from one condition_history
+    per stop must be the one from feeding the left-out demo sample by sample."""
+    from promp_predictor_ros.bench.core_timing import synthetic_demos
+    from promp_predictor_ros.core import calibration
+
+    demos, stamps, _ = synthetic_demos(2, 2, np.random.default_rng(3), n_demos=4)
+    once_per_stop = calibration.leave_one_out_spread("baseline", demos, stamps, n_basis=10)
+
+    def every_sample(predictor, phase, values, stops):
+        stops = sorted({int(k) for k in stops if k < len(phase) - 1})
+        for k in range(stops[-1] + 1):
+            prediction = predictor.update(phase[k], values[k])
+            if k in stops:
+                yield k, prediction
+
+    monkeypatch.setattr(calibration, "_predictions_at_stops", every_sample)
+    fed = calibration.leave_one_out_spread("baseline", demos, stamps, n_basis=10)
+    assert (once_per_stop > 1.0).any()
+    np.testing.assert_allclose(once_per_stop, fed, rtol=1e-12)

@@ -269,19 +269,35 @@ def leave_one_out_spread(method: str, demos, timestamps=None, n_basis: int = 25,
                 t = np.asarray(timestamps[name][i], dtype=float)
                 phase = (t - t[0]) / (t[-1] - t[0])
             stops = np.searchsorted(phase, np.arange(SPREAD_OBSERVED[0], SPREAD_OBSERVED[1] + 1e-9, SPREAD_STEP))
-            for k in range(min(int(stops[-1]) + 1, len(phase) - 1)):
-                prediction = predictor.update(phase[k], values[k])
-                if k in stops:
-                    mean, variance = prediction.evaluate(phase[k + 1:])
-                    z = np.abs(values[k + 1:] - mean) / np.sqrt(variance)             # (T', D)
-                    node = np.rint((phase[k + 1:] - phase[k]) / spacing).astype(int)
-                    row = int(np.searchsorted(SPREAD_ROW_PHASES, phase[k], side="right")) - 1
-                    for column in np.unique(node[node < len(SPREAD_LEADS)]):
-                        errors[row][column].append(z[node == column])
+            for k, prediction in _predictions_at_stops(predictor, phase, values, stops):
+                mean, variance = prediction.evaluate(phase[k + 1:])
+                z = np.abs(values[k + 1:] - mean) / np.sqrt(variance)             # (T', D)
+                node = np.rint((phase[k + 1:] - phase[k]) / spacing).astype(int)
+                row = int(np.searchsorted(SPREAD_ROW_PHASES, phase[k], side="right")) - 1
+                for column in np.unique(node[node < len(SPREAD_LEADS)]):
+                    errors[row][column].append(z[node == column])
     pooled = _spread_of([[e for row in errors for e in row[column]] for column in range(len(SPREAD_LEADS))],
                         np.ones((n_dofs, len(SPREAD_LEADS))))
     return np.stack([pooled] + [np.maximum(pooled, _spread_of(row, pooled, SPREAD_ROW_ERRORS))
                                 for row in errors[1:]])
+
+
+def _predictions_at_stops(predictor, phase, values, stops):
+    """(k, prediction after the samples up to k) for every k of ``stops`` below the last sample.
+
+    The baseline conditions on all its samples from scratch after each one, so it is conditioned once per stop
+    (:meth:`BaselinePredictor.condition_history`, the same prediction as feeding every sample in turn, in O(k)
+    instead of O(k^2)); the library method is fed every sample up to the last stop.
+    """
+    stops = sorted({int(k) for k in stops if k < len(phase) - 1})
+    if hasattr(predictor, "condition_history"):
+        for k in stops:
+            yield k, predictor.condition_history(phase[:k + 1], values[:k + 1])
+        return
+    for k in range(stops[-1] + 1 if stops else 0):
+        prediction = predictor.update(phase[k], values[k])
+        if k in stops:
+            yield k, prediction
 
 
 def _spread_of(cells, fallback, least: int = 1) -> np.ndarray:
