@@ -151,7 +151,8 @@ def draw(rng, as_printed: bool) -> dict:
                       shift_prior_std=float(10 ** rng.uniform(-1.5, 1)), scale_penalty_target=1.0,
                       fit_prior_weight=float(10 ** rng.uniform(-2.5, 0.5)),
                       fit_scale_prior_std=float(10 ** rng.uniform(-0.7, 0.3)),
-                      fit_shift_prior_std=float(10 ** rng.uniform(-1, 0.3)))
+                      fit_shift_prior_std=float(10 ** rng.uniform(-1.5, 0.3)),
+                      fit_prior_dof=float(10 ** rng.uniform(-0.5, 2)))
     return params
 
 

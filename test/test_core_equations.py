@@ -197,16 +197,19 @@ def test_scale_and_shift_fit_recovers_an_affine_copy_of_the_only_primitive():
 
 
 @pytest.mark.parametrize("fit_forgetting_factor", [0.7, 0.99])
-def test_eq8_solution_minimizes_the_data_rows_plus_the_log_normal_prior(fit_forgetting_factor):
-    """(u, v) minimizes theta^T R theta - 2 q^T theta + P_u (log u)^2 + P_v v^2, R and q the (forgotten) data
-    rows only and P_u = weight range^2 / sigma_u^2, P_v = weight / sigma_v^2 (not forgotten), sigma_u widened
-    by the spread of the demonstrations' scale; found here by a generic minimizer instead of Gauss-Newton."""
+@pytest.mark.parametrize("dof", [1.0, 1e6])
+def test_eq8_solution_minimizes_the_data_rows_plus_the_student_t_prior(fit_forgetting_factor, dof):
+    """(u, v) minimizes theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + x_u^2 / nu) + log(1 + x_v^2 / nu)],
+    x_u = log u / sigma_u, x_v = v / (sigma_v range), K = weight range^2, R and q the (forgotten) data rows only
+    (the prior is not forgotten), sigma_u widened by the spread of the demonstrations' scale; nu = 1e6 is the
+    Gaussian prior. Found here by a generic minimizer from the prior's center and from the data's solution
+    instead of reweighted least squares."""
     from scipy.optimize import minimize
 
     library = two_primitive_library(n_dofs=2)
     truth = 1.6 * library.primitives[0].trajectory(library.basis, PHASE)[0] + 0.3
     params = dict(fit_forgetting_factor=fit_forgetting_factor, fit_prior_weight=0.3, fit_scale_prior_std=0.4,
-                  fit_shift_prior_std=0.2)
+                  fit_shift_prior_std=0.2, fit_prior_dof=dof, scale_penalty=1.0)
     predictor = make_predictor("library", library, **params)
     for k in range(40):
         prediction = predictor.update(PHASE[k], truth[k])
@@ -219,19 +222,26 @@ def test_eq8_solution_minimizes_the_data_rows_plus_the_log_normal_prior(fit_forg
             block = library.primitives[n].covariance[d * 20:(d + 1) * 20, d * 20:(d + 1) * 20]
             design = np.column_stack([mean, np.ones(20)])
             scale_row = np.linalg.pinv(design)[0]                  # u of lstsq(design, w) is scale_row @ w
-            scale_prior = 0.3 * data_range[d] ** 2 / (0.4 ** 2 + scale_row @ block @ scale_row)
-            shift_prior = 0.3 / 0.2 ** 2
+            cost = 0.3 * data_range[d] ** 2
+            scale_variance = 0.4 ** 2 + scale_row @ block @ scale_row
+            shift_variance = (0.2 * data_range[d]) ** 2
 
-            def objective(theta, n=n, d=d, scale_prior=scale_prior, shift_prior=shift_prior):
+            def objective(theta, n=n, d=d, cost=cost, scale_variance=scale_variance, shift_variance=shift_variance):
                 u, v = np.exp(theta[0]), theta[1]
                 point = np.array([u, v])
                 return (point @ information[n, d] @ point - 2 * vector[n, d] @ point
-                        + scale_prior * theta[0] ** 2 + shift_prior * v ** 2)
+                        + cost * (dof + 1) * (np.log1p(theta[0] ** 2 / (dof * scale_variance))
+                                              + np.log1p(v ** 2 / (dof * shift_variance))))
 
-            best = minimize(objective, [0.0, 0.0], method="Nelder-Mead",
-                            options=dict(xatol=1e-10, fatol=1e-14, maxiter=20000))
-            assert prediction.scale[n, d] == pytest.approx(np.exp(best.x[0]), rel=1e-5)
-            assert prediction.shift[n, d] == pytest.approx(best.x[1], abs=1e-5 * data_range[d])
+            data_solution = np.linalg.solve(information[n, d], vector[n, d])
+            starts = [[0.0, 0.0], [np.log(max(data_solution[0], 0.05)), data_solution[1]]]
+            best = min((minimize(objective, start, method="Nelder-Mead",
+                                 options=dict(xatol=1e-10, fatol=1e-14, maxiter=20000)) for start in starts),
+                       key=lambda result: result.fun)
+            # The reweighted solves converge linearly, slower with the heavy tail (FIT_PRIOR_ITERATIONS)
+            tolerance = 1e-5 if dof > 1e3 else 1e-2
+            assert prediction.scale[n, d] == pytest.approx(np.exp(best.x[0]), rel=tolerance)
+            assert prediction.shift[n, d] == pytest.approx(best.x[1], abs=tolerance * data_range[d])
 
 
 def test_eq8_prior_loses_its_weight_as_the_movement_is_seen():
@@ -290,15 +300,19 @@ def test_library_method_beats_baseline_on_shifted_primitive_and_matches_in_libra
     assert errors["in_library"]["baseline"] < 0.1
 
 
-@pytest.mark.xfail(strict=True, reason="issue 13: with config/adaptive.yaml the Eq. 8 fit follows the movement, "
-                   "the ramp fits the bump + 1.5 ranges as u 1.57, v 1.2 against the bump's u 1.02, v 1.49, and "
-                   "Eq. 10's fixed shift prior (0.066 of a range) favours the smaller shift by ~40 nats from 20 % "
-                   "observed on: the contributions flip to the ramp (contributions.py)")
-def test_with_the_adaptive_parameters_the_library_method_beats_the_baseline_on_a_shifted_primitive():
+@pytest.mark.parametrize(("scale", "shift"), [(1.0, 1.5), (1.6, 0.0)])
+def test_with_the_defaults_eq8_follows_a_copy_far_outside_the_librarys_spread(scale, shift):
+    """The bump shifted by 1.5 ranges or scaled by 1.6, far outside the width of the defaults' Student-t prior
+    (0.05 of a range, 0.05 in log u): by 50 % observed the data have overruled it, u and v within 10 % of the
+    truth, and the bump (not the ramp) explains the movement."""
     library = two_primitive_library()
-    truth = library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0] + 1.5
-    errors = half_observed_errors(library, truth, **ADAPTIVE)
-    assert errors["library"] < 0.5 * errors["baseline"]
+    truth = scale * library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0] + shift
+    predictor = make_predictor("library", library)
+    for k in range(50):
+        prediction = predictor.update(PHASE[k], [truth[k]])
+    assert prediction.scale[0, 0] == pytest.approx(scale, rel=0.1)
+    assert prediction.shift[0, 0] == pytest.approx(shift, abs=0.1 * max(shift, library.data_scale()[0]))
+    assert prediction.contributions[0] > 0.9
 
 
 def test_metrics_against_direct_computation():

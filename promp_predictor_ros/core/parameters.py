@@ -88,18 +88,22 @@ _LIBRARY = (
                   "decay rate r of the approach coefficients away from the current phase (Eq. 7)"),
     ParameterSpec("continuity_weight", 0.5, 0.0, 1e6,
                   "weight h1 of the continuity row of the fit (Eq. 8)"),
-    ParameterSpec("scale_penalty", 1.0, 0.0, 1e6,
+    ParameterSpec("scale_penalty", 0.01, 0.0, 1e6,
                   "weight h2 of the soft constraint on the scale u_n (Eq. 8)", low_open=True),
     ParameterSpec("scale_penalty_target", 1.0, 0.0, 10.0,
                   "value the soft constraint h2 pulls the scale u_n toward (Eq. 8 as printed: 0)"),
-    ParameterSpec("fit_prior_weight", 0.5, 0.0, 1e6,
+    ParameterSpec("fit_prior_weight", 0.1, 0.0, 1e6,
                   "weight of the prior of the scale/shift fit (Eq. 8), pseudo-observations that are not forgotten, "
                   "in units of 1 % of phase of data (0: no prior, as printed)"),
-    ParameterSpec("fit_scale_prior_std", 0.7, 1e-3, 1e3,
+    ParameterSpec("fit_scale_prior_std", 0.05, 1e-3, 1e3,
                   "standard deviation of log u_n in the prior of the fit (Eq. 8; log-normal: 0.5x and 2x "
                   "equally plausible)"),
-    ParameterSpec("fit_shift_prior_std", 0.56, 1e-3, 1e3,
+    ParameterSpec("fit_shift_prior_std", 0.05, 1e-3, 1e3,
                   "standard deviation of v_n in the prior of the fit (Eq. 8), as a fraction of each DoF's range"),
+    ParameterSpec("fit_prior_dof", 1.0, 0.0, 1e6,
+                  "degrees of freedom nu of the Student-t prior of the fit on log u_n and v_n (Eq. 8): small, a "
+                  "movement far outside the prior's width overrules it; the upper end is the Gaussian prior",
+                  low_open=True),
     ParameterSpec("noise_base", 0.08, 1e-4, 10.0,
                   "standard deviation of the most recent via-point, as a fraction of each DoF's range "
                   "(sqrt of r1 in Eq. 15)"),

@@ -11,13 +11,26 @@ unit of scale costs as much as a range of value.
 The prior on (u, v) is a pair of pseudo-observations that are not forgotten:
 they are added to R and q when (u, v) is solved and never enter the state,
 so their weight relative to the data falls as the movement is seen. They are
-log u ~ N(0, sigma_u^2) (0.5x and 2x equally plausible) and v ~ N(0, (sigma_v
-range)^2), with the information ``model.fit_prior`` (N, D, 2): P_u on log u and
-P_v on v (:mod:`.model`). The log-normal term is solved by Gauss-Newton: at a
-point u-bar, log u ~ log u-bar + (u - u-bar) / u-bar is the row
-sqrt(P_u) / u-bar (u - u-bar (1 - log u-bar)); FIT_PRIOR_ITERATIONS solves,
-the first linearized at u-bar = 1, each next one at the last solution (kept
+Student-t with ``fit_prior_dof`` degrees of freedom nu (the Gaussian prior at
+the upper end): x_u = log u / sigma_u (0.5x and 2x equally plausible) and
+x_v = v / (sigma_v range), each costing K (nu + 1) log(1 + x^2 / nu) against
+the data's squared residuals, K = ``fit_prior_weight`` range^2 (one standard
+deviation costs as much as that many units of phase of data rows a range
+off). The information ``model.fit_prior`` (N, D, 2) is P_u = K / sigma_u^2 on
+log u and P_v = K / (sigma_v range)^2 on v (:mod:`.model`). A heavy tail
+holds (u, v) near (1, 0) while the movement stays within the library's own
+spread and lets the data take over when they say it is far out.
+
+The minimum is found by iteratively reweighted least squares: at the last
+solution (u-bar, v-bar) the prior's terms are weighted by the Student-t
+weights (nu + 1) / (nu + x^2), and log u ~ log u-bar + (u - u-bar) / u-bar is
+the row sqrt(w P_u) / u-bar (u - u-bar (1 - log u-bar)) (Gauss-Newton);
+FIT_PRIOR_ITERATIONS solves, each next one at the last solution (u-bar kept
 within FIT_PRIOR_SCALE_BOUNDS, the log-normal density being 0 at u <= 0).
+With a heavy tail the objective can have two minima, one near the prior's
+center and one near the data's own solution: the solves run twice, from
+(1, 0) and from the data's solution R^-1 q, and the lower objective
+theta^T R theta - 2 q^T theta + the prior's cost wins.
 
 Where R + prior has become numerically singular, det <= SINGULAR_FIT a d
 (forgetting has worn away every row that informs v and the prior is off or
@@ -30,6 +43,8 @@ The state keeps R as it is.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .twins import compiled_twin
@@ -39,9 +54,13 @@ from .twins import compiled_twin
 SINGULAR_FIT = 1e-12
 #: Weight of the prior added back to a singular R, relative to R's own (see the module's docstring).
 FIT_PRIOR_FLOOR = 1e-9
-#: Gauss-Newton solves of the log-normal prior on u per sample. They converge linearly: on the test of
-#: test_core_equations.py the 4th leaves u 1e-5 off the minimum, the 8th 1e-8.
-FIT_PRIOR_ITERATIONS = 8
+#: Reweighted solves of the prior per start (two starts per sample). Each one lowers the objective (a
+#: majorize-minimize step) and they converge linearly: on the test of test_core_equations.py (scale_penalty 1)
+#: the 4th leaves (u, v) within 1e-5 of the minimum with the Gaussian prior (nu = 1e6) and within 1 % of a
+#: range with nu = 1; with the defaults' scale_penalty 0.01, which informs u less, within 7e-5 and 1.2 %.
+FIT_PRIOR_ITERATIONS = 4
+#: Stands for a weight or an information of 0 where one is divided by (no prior: its terms vanish).
+NO_PRIOR = 1e-300
 #: The range of u-bar at which the log-normal prior is linearized.
 FIT_PRIOR_SCALE_BOUNDS = (0.05, 20.0)
 
@@ -72,20 +91,49 @@ def fit_scale_shift(model, settings, state, psi, approach, steps, y, scale, shif
     state.fit_information[:] = fit_forgetting[..., None] * state.fit_information + weight[..., None] * gram
     state.fit_vector[:] = fit_forgetting * state.fit_vector + weight * rhs
     information, vector = state.fit_information, state.fit_vector
-    # The prior, not forgotten: v ~ N(0, 1 / P_v) adds P_v to R_vv (and 0 to q_v)
+    a, b, d = information[..., 0, 0], information[..., 0, 1], information[..., 1, 1]
+    data_scale, data_shift = solve_scale_shift(model, a, b, b, d, vector[..., 0], vector[..., 1])
+    prior_cost = max(settings.fit_prior_weight, NO_PRIOR) * model.data_scale ** 2
+    # Two runs: from the prior's center (1, 0) and from the data's own solution; the lower objective wins
+    runs = [solve_with_prior(model, settings, a, b, d, vector[..., 0], vector[..., 1], prior_cost, start_scale,
+                             start_shift)
+            for start_scale, start_shift in ((np.ones_like(scale), np.zeros_like(shift)), (data_scale, data_shift))]
+    from_data = runs[1][2] < runs[0][2]
+    scale[:] = np.where(from_data, runs[1][0], runs[0][0])
+    shift[:] = np.where(from_data, runs[1][1], runs[0][1])
+
+
+def solve_with_prior(model, settings, a, b, d, scale_vector, shift_vector, prior_cost, scale_start, shift_start):
+    """(u, v) from FIT_PRIOR_ITERATIONS reweighted solves of R, q and the prior from a start, and the objective.
+
+    The objective is theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + x_u^2 / nu) + log(1 + x_v^2 / nu)]
+    (the data's squared residuals up to a constant, plus the Student-t prior), K = ``prior_cost``.
+    """
     scale_prior, shift_prior = model.fit_prior[..., 0], model.fit_prior[..., 1]
-    b, c = information[..., 0, 1], information[..., 1, 0]
-    d = information[..., 1, 1] + shift_prior
-    shift_vector = vector[..., 1]
+    # sigma_u^2 = K / P_u on log u, (sigma_v range)^2 = K / P_v on v: one standard deviation costs K
+    scale_variance = prior_cost / np.maximum(scale_prior, NO_PRIOR)
+    shift_variance = prior_cost / np.maximum(shift_prior, NO_PRIOR)
+    dof = settings.fit_prior_dof
     low, high = FIT_PRIOR_SCALE_BOUNDS
-    linearized_at = np.ones_like(scale)
+    linearized_at, shift_at = np.clip(scale_start, low, high), shift_start
     for _ in range(FIT_PRIOR_ITERATIONS):
-        # log u ~ N(0, 1 / P_u) linearized at u-bar: R_uu += P_u / u-bar^2, q_u += P_u / u-bar^2 u-bar (1 - log u-bar)
-        prior_information = scale_prior / linearized_at ** 2
-        a = information[..., 0, 0] + prior_information
-        scale_vector = vector[..., 0] + prior_information * linearized_at * (1.0 - np.log(linearized_at))
-        scale[:], shift[:] = solve_scale_shift(model, a, b, c, d, scale_vector, shift_vector)
-        linearized_at = np.clip(scale, low, high)
+        # Student-t weights w = (nu + 1) / (nu + x^2) at the last solution
+        log_scale = np.log(linearized_at)
+        scale_weight = (dof + 1.0) / (dof + log_scale * log_scale / scale_variance)
+        shift_weight = (dof + 1.0) / (dof + shift_at * shift_at / shift_variance)
+        # log u ~ t linearized at u-bar: R_uu += w P_u / u-bar^2, q_u += w P_u / u-bar^2 u-bar (1 - log u-bar);
+        # v ~ t: R_vv += w P_v
+        prior_information = scale_weight * scale_prior / linearized_at ** 2
+        scale, shift = solve_scale_shift(model, a + prior_information, b, b, d + shift_weight * shift_prior,
+                                         scale_vector + prior_information * linearized_at * (1.0 - log_scale),
+                                         shift_vector)
+        linearized_at, shift_at = np.clip(scale, low, high), shift
+    log_scale = np.log(linearized_at)
+    objective = (a * scale * scale + 2.0 * b * scale * shift + d * shift * shift
+                 - 2.0 * (scale_vector * scale + shift_vector * shift)
+                 + prior_cost * (dof + 1.0) * (np.log1p(log_scale * log_scale / (dof * scale_variance))
+                                               + np.log1p(shift * shift / (dof * shift_variance))))
+    return scale, shift, objective
 
 
 def solve_scale_shift(model, a, b, c, d, scale_vector, shift_vector):
@@ -110,7 +158,6 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, steps, y, sc
     """
     n_prims, n_dofs = scale.shape
     h1 = settings.continuity_weight ** 2
-    low, high = FIT_PRIOR_SCALE_BOUNDS
     for d in range(n_dofs):
         h2 = (settings.scale_penalty * model.data_scale[d]) ** 2
         squared_range = model.data_scale[d] ** 2
@@ -141,27 +188,61 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, steps, y, sc
             vector[0] = fit_forgetting * vector[0] + weight * (
                 products + continuity * y[d] + h2 * settings.scale_penalty_target)
             vector[1] = fit_forgetting * vector[1] + weight * (target_sum + h1 * y[d])
-            # The prior, not forgotten: v ~ N(0, 1 / P_v) adds P_v to R_vv (and 0 to q_v)
+            # Two runs: from the prior's center (1, 0) and from the data's own solution; the lower objective wins
+            a, b, e = information[0, 0], information[0, 1], information[1, 1]
+            data_scale, data_shift = solve_floored(a, b, e, vector[0], vector[1], squared_range)
+            prior_cost = max(settings.fit_prior_weight, NO_PRIOR) * squared_range
             scale_prior, shift_prior = model.fit_prior[n, d, 0], model.fit_prior[n, d, 1]
-            b, c = information[0, 1], information[1, 0]
-            e = information[1, 1] + shift_prior
-            shift_vector = vector[1]
-            linearized_at = 1.0
-            for _ in range(FIT_PRIOR_ITERATIONS):
-                # log u ~ N(0, 1 / P_u) linearized at u-bar: R_uu += P_u / u-bar^2,
-                # q_u += P_u / u-bar^2 u-bar (1 - log u-bar)
-                prior_information = scale_prior / (linearized_at * linearized_at)
-                a = information[0, 0] + prior_information
-                scale_vector = vector[0] + prior_information * linearized_at * (1.0 - np.log(linearized_at))
-                # (u, v) = R^-1 q, by Cramer's rule
-                determinant = a * e - b * c
-                floored_e = e
-                if not determinant > SINGULAR_FIT * a * e:
-                    # The prior theta_0 = (1, 0) with information lambda diag(range^2, 1) where R is singular
-                    floor = FIT_PRIOR_FLOOR * (1.0 + a / squared_range + e)
-                    a, floored_e = a + floor * squared_range, e + floor
-                    scale_vector += floor * squared_range
-                    determinant = a * floored_e - b * c
-                scale[n, d] = (floored_e * scale_vector - b * shift_vector) / determinant
-                shift[n, d] = (a * shift_vector - c * scale_vector) / determinant
-                linearized_at = min(max(scale[n, d], low), high)
+            centered = solve_with_prior_compiled(a, b, e, vector[0], vector[1], scale_prior, shift_prior, prior_cost,
+                                                 settings.fit_prior_dof, 1.0, 0.0, squared_range)
+            from_data = solve_with_prior_compiled(a, b, e, vector[0], vector[1], scale_prior, shift_prior,
+                                                  prior_cost, settings.fit_prior_dof, data_scale, data_shift,
+                                                  squared_range)
+            best = from_data if from_data[2] < centered[2] else centered
+            scale[n, d], shift[n, d] = best[0], best[1]
+
+
+@compiled_twin
+def solve_with_prior_compiled(a, b, e, scale_vector, shift_vector, scale_prior, shift_prior, prior_cost, dof,
+                              scale_start, shift_start, squared_range):
+    """(u, v, objective) of one DoF and primitive by FIT_PRIOR_ITERATIONS reweighted solves from a start."""
+    low, high = FIT_PRIOR_SCALE_BOUNDS
+    # sigma_u^2 = K / P_u on log u, (sigma_v range)^2 = K / P_v on v: one standard deviation costs K
+    scale_variance = prior_cost / max(scale_prior, NO_PRIOR)
+    shift_variance = prior_cost / max(shift_prior, NO_PRIOR)
+    linearized_at = min(max(scale_start, low), high)
+    shift_at = shift_start
+    scale, shift = scale_start, shift_start
+    for _ in range(FIT_PRIOR_ITERATIONS):
+        # Student-t weights w = (nu + 1) / (nu + x^2) at the last solution
+        log_scale = np.log(linearized_at)
+        scale_weight = (dof + 1.0) / (dof + log_scale * log_scale / scale_variance)
+        shift_weight = (dof + 1.0) / (dof + shift_at * shift_at / shift_variance)
+        # log u ~ t linearized at u-bar: R_uu += w P_u / u-bar^2, q_u += w P_u / u-bar^2 u-bar (1 - log u-bar);
+        # v ~ t: R_vv += w P_v
+        prior_information = scale_weight * scale_prior / (linearized_at * linearized_at)
+        scale, shift = solve_floored(a + prior_information, b, e + shift_weight * shift_prior,
+                                     scale_vector + prior_information * linearized_at * (1.0 - log_scale),
+                                     shift_vector, squared_range)
+        linearized_at = min(max(scale, low), high)
+        shift_at = shift
+    log_scale = np.log(linearized_at)
+    # theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + x_u^2 / nu) + log(1 + x_v^2 / nu)]
+    objective = (a * scale * scale + 2.0 * b * scale * shift + e * shift * shift
+                 - 2.0 * (scale_vector * scale + shift_vector * shift)
+                 + prior_cost * (dof + 1.0) * (math.log1p(log_scale * log_scale / (dof * scale_variance))
+                                               + math.log1p(shift * shift / (dof * shift_variance))))
+    return scale, shift, objective
+
+
+@compiled_twin
+def solve_floored(a, b, e, scale_vector, shift_vector, squared_range):
+    """(u, v) = [a b; b e]^-1 (scale_vector, shift_vector) by Cramer's rule, with the floor prior where singular."""
+    determinant = a * e - b * b
+    if not determinant > SINGULAR_FIT * a * e:
+        # The prior theta_0 = (1, 0) with information lambda diag(range^2, 1) where R is singular
+        floor = FIT_PRIOR_FLOOR * (1.0 + a / squared_range + e)
+        a, e = a + floor * squared_range, e + floor
+        scale_vector += floor * squared_range
+        determinant = a * e - b * b
+    return (e * scale_vector - b * shift_vector) / determinant, (a * shift_vector - b * scale_vector) / determinant
