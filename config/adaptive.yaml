@@ -3,7 +3,7 @@
 # defaults: with it the calibration layer's coverage on draws of the library's own primitive is 0.87
 # at 25 and 50 % observed (test_calibration.py asks 0.95 +- 0.03), and LASA's novel shapes are worse
 # than the baseline at 75 % observed (docs/tuning.md).
-# Measured with the Gaussian prior of the fit (fit_prior_dof 1e6, the default before session 5).
+# With the Gaussian prior of the fit (fit_prior_dof 1e6, the package default), as measured.
 #   promp-predictor benchmark synthetic --params config/adaptive.yaml
 #   .venv/bin/python scripts/tune_defaults.py check --params config/adaptive.yaml
 forgetting_factor: 0.82

@@ -62,17 +62,17 @@
     # weight h1 of the continuity row of the fit (Eq. 8); range [0, 1e+06]
     continuity_weight: 0.5
     # weight h2 of the soft constraint on the scale u_n (Eq. 8); range (0, 1e+06]
-    scale_penalty: 0.01
+    scale_penalty: 1.0
     # value the soft constraint h2 pulls the scale u_n toward (Eq. 8 as printed: 0); range [0, 10]
     scale_penalty_target: 1.0
     # weight of the prior of the scale/shift fit (Eq. 8), pseudo-observations that are not forgotten, in units of 1 % of phase of data (0: no prior, as printed); range [0, 1e+06]
-    fit_prior_weight: 0.1
+    fit_prior_weight: 0.5
     # standard deviation of log u_n in the prior of the fit (Eq. 8; log-normal: 0.5x and 2x equally plausible); range [0.001, 1000]
-    fit_scale_prior_std: 0.05
+    fit_scale_prior_std: 0.7
     # standard deviation of v_n in the prior of the fit (Eq. 8), as a fraction of each DoF's range; range [0.001, 1000]
-    fit_shift_prior_std: 0.05
+    fit_shift_prior_std: 0.56
     # degrees of freedom nu of the Student-t prior of the fit on log u_n and v_n (Eq. 8): small, a movement far outside the prior's width overrules it; the upper end is the Gaussian prior; range (0, 1e+06]
-    fit_prior_dof: 1.0
+    fit_prior_dof: 1000000.0
     # standard deviation of the most recent via-point, as a fraction of each DoF's range (sqrt of r1 in Eq. 15); range [0.0001, 10]
     noise_base: 0.08
     # growth rate r2 of the via-point variance with age in phase (Eq. 15); range [0, 1000]

@@ -16,6 +16,7 @@ pytestmark = pytest.mark.usefixtures("each_kernel")
 PHASE = np.linspace(0.0, 1.0, 100)
 #: The parameters re-tuned for an Eq. 8 fit that follows the movement (issue 13).
 ADAPTIVE = load_params_file(Path(__file__).resolve().parent.parent / "config" / "adaptive.yaml")
+HEAVY_TAILED = load_params_file(Path(__file__).resolve().parent.parent / "config" / "heavy_tailed_prior.yaml")
 
 
 def bump(center, width, height):
@@ -301,13 +302,14 @@ def test_library_method_beats_baseline_on_shifted_primitive_and_matches_in_libra
 
 
 @pytest.mark.parametrize(("scale", "shift"), [(1.0, 1.5), (1.6, 0.0)])
-def test_with_the_defaults_eq8_follows_a_copy_far_outside_the_librarys_spread(scale, shift):
-    """The bump shifted by 1.5 ranges or scaled by 1.6, far outside the width of the defaults' Student-t prior
-    (0.05 of a range, 0.05 in log u): by 50 % observed the data have overruled it, u and v within 10 % of the
-    truth, and the bump (not the ramp) explains the movement."""
+def test_with_the_heavy_tailed_prior_eq8_follows_a_copy_far_outside_the_librarys_spread(scale, shift):
+    """The bump shifted by 1.5 ranges or scaled by 1.6, far outside the width of the Student-t prior of
+    config/heavy_tailed_prior.yaml (0.05 of a range, 0.05 in log u): by 50 % observed the data have overruled
+    it, u and v within 10 % of the truth, and the bump (not the ramp) explains the movement (with
+    config/adaptive.yaml the shifted bump goes to the ramp: Eq. 10's shift prior favours the ramp's smaller v)."""
     library = two_primitive_library()
     truth = scale * library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0] + shift
-    predictor = make_predictor("library", library)
+    predictor = make_predictor("library", library, **HEAVY_TAILED)
     for k in range(50):
         prediction = predictor.update(PHASE[k], [truth[k]])
     assert prediction.scale[0, 0] == pytest.approx(scale, rel=0.1)
