@@ -31,6 +31,7 @@ Run (about 30 s per draw on one core)::
     .venv/bin/python scripts/tune_defaults.py search --draws 200 --seed 11 --as-printed
     .venv/bin/python scripts/tune_defaults.py check            # the package defaults
     .venv/bin/python scripts/tune_defaults.py check --params config/paper_as_written.yaml
+    .venv/bin/python scripts/tune_defaults.py check --params config/heavy_tailed_prior.yaml --per-case
 """
 
 from __future__ import annotations
@@ -189,6 +190,16 @@ def table(library_errors: dict, baseline_errors: dict) -> str:
     return "\n".join(lines)
 
 
+def case_table(cases: list, library_errors: dict, baseline_errors: dict) -> str:
+    """Every trajectory's ratio library / baseline at each fraction, in the order of ``cases``."""
+    names = {}
+    for group, name, *_ in cases:
+        names.setdefault(group, []).append(name)
+    return "\n".join(f"    {group:<21} {name:<32} ratio {np.round(errors / baseline_errors[group][i], 2)}"
+                     for group, errors_of_group in library_errors.items()
+                     for i, (name, errors) in enumerate(zip(names[group], errors_of_group)))
+
+
 def cmd_search(args) -> int:
     cases = tuning_cases()
     baseline = case_errors(cases, "baseline", {})
@@ -223,6 +234,8 @@ def cmd_check(args) -> int:
         errors = case_errors(cases, "library", library_params)
         print(f"{label}: score {score(errors, baseline):.3f}")
         print(table(errors, baseline))
+        if args.per_case:
+            print(case_table(cases, errors, baseline))
     for label, split in (("tuning", synthetic.Split.TUNE), ("unseen", synthetic.Split.HELD_OUT)):
         print(f"{label}: fit of the scaled and shifted first primitives ({split} libraries)")
         print(fit_table(fit_errors(library_params, split)))
@@ -244,6 +257,7 @@ def main(argv=None) -> int:
     search.set_defaults(func=cmd_search)
     check = commands.add_parser("check", help="score one parameter set, also on data the search never sees")
     check.add_argument("--params", help="YAML mapping of library-method parameters (default: the package's)")
+    check.add_argument("--per-case", action="store_true", help="also every trajectory's ratio at each fraction")
     check.set_defaults(func=cmd_check)
     args = parser.parse_args(argv)
     return args.func(args)
