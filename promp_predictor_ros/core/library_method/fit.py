@@ -30,7 +30,7 @@ within FIT_PRIOR_SCALE_BOUNDS, the log-normal density being 0 at u <= 0).
 With a heavy tail the objective can have two minima, one near the prior's
 center and one near the data's own solution: the solves run twice, from
 (1, 0) and from the data's solution R^-1 q, and the lower objective
-theta^T R theta - 2 q^T theta + the prior's cost wins.
+theta^T R theta - 2 q^T theta + the prior's cost wins (by more than FIT_START_MARGIN).
 
 Where R + prior has become numerically singular, det <= SINGULAR_FIT a d
 (forgetting has worn away every row that informs v and the prior is off or
@@ -59,6 +59,9 @@ FIT_PRIOR_FLOOR = 1e-9
 #: the 4th leaves (u, v) within 1e-5 of the minimum with the Gaussian prior (nu = 1e6) and within 1 % of a
 #: range with nu = 1; with the defaults' scale_penalty 0.01, which informs u less, within 7e-5 and 1.2 %.
 FIT_PRIOR_ITERATIONS = 4
+#: The run from the data's solution wins only where its objective is lower by more than this fraction of the
+#: objective's size: two runs that reached one minimum differ by rounding, which must not choose between them.
+FIT_START_MARGIN = 1e-8
 #: Stands for a weight or an information of 0 where one is divided by (no prior: its terms vanish).
 NO_PRIOR = 1e-300
 #: The range of u-bar at which the log-normal prior is linearized.
@@ -98,7 +101,7 @@ def fit_scale_shift(model, settings, state, psi, approach, steps, y, scale, shif
     runs = [solve_with_prior(model, settings, a, b, d, vector[..., 0], vector[..., 1], prior_cost, start_scale,
                              start_shift)
             for start_scale, start_shift in ((np.ones_like(scale), np.zeros_like(shift)), (data_scale, data_shift))]
-    from_data = runs[1][2] < runs[0][2]
+    from_data = runs[1][2] < runs[0][2] - FIT_START_MARGIN * (np.abs(runs[0][2]) + prior_cost)
     scale[:] = np.where(from_data, runs[1][0], runs[0][0])
     shift[:] = np.where(from_data, runs[1][1], runs[0][1])
 
@@ -198,7 +201,8 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, steps, y, sc
             from_data = solve_with_prior_compiled(a, b, e, vector[0], vector[1], scale_prior, shift_prior,
                                                   prior_cost, settings.fit_prior_dof, data_scale, data_shift,
                                                   squared_range)
-            best = from_data if from_data[2] < centered[2] else centered
+            margin = FIT_START_MARGIN * (abs(centered[2]) + prior_cost)
+            best = from_data if from_data[2] < centered[2] - margin else centered
             scale[n, d], shift[n, d] = best[0], best[1]
 
 
