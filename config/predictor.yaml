@@ -71,7 +71,7 @@
     fit_scale_prior_std: 0.7
     # standard deviation of v_n in the prior of the fit (Eq. 8), as a fraction of each DoF's range; range [0.001, 1000]
     fit_shift_prior_std: 0.56
-    # degrees of freedom nu of the Student-t prior of the fit on log u_n and v_n (Eq. 8): small, a movement far outside the prior's width overrules it; the upper end is the Gaussian prior; range (0, 1e+06]
+    # degrees of freedom nu of the Student-t prior of the fit on log u_n and v_n (Eq. 8): small, a movement far outside the prior's width overrules it; the upper end is the Gaussian prior; range [0.1, 1e+06]
     fit_prior_dof: 1000000.0
     # standard deviation of the most recent via-point, as a fraction of each DoF's range (sqrt of r1 in Eq. 15); range [0.0001, 10]
     noise_base: 0.08

@@ -100,10 +100,9 @@ _LIBRARY = (
                   "equally plausible)"),
     ParameterSpec("fit_shift_prior_std", 0.56, 1e-3, 1e3,
                   "standard deviation of v_n in the prior of the fit (Eq. 8), as a fraction of each DoF's range"),
-    ParameterSpec("fit_prior_dof", 1e6, 0.0, 1e6,
+    ParameterSpec("fit_prior_dof", 1e6, 0.1, 1e6,
                   "degrees of freedom nu of the Student-t prior of the fit on log u_n and v_n (Eq. 8): small, a "
-                  "movement far outside the prior's width overrules it; the upper end is the Gaussian prior",
-                  low_open=True),
+                  "movement far outside the prior's width overrules it; the upper end is the Gaussian prior"),
     ParameterSpec("noise_base", 0.08, 1e-4, 10.0,
                   "standard deviation of the most recent via-point, as a fraction of each DoF's range "
                   "(sqrt of r1 in Eq. 15)"),
