@@ -48,8 +48,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .basis import normalized_gaussians
 from .library import ProMPLibrary
 from .library_method import Kernel, resolve_kernel
+from .library_method.basis_row import normalized_row
 from .library_method.twins import NUMBA_IMPORT_ERROR, compiled_twin
 
 #: Pseudo-samples of the noise prior of the shape likelihood (nu0): how much ``timing_noise``
@@ -146,11 +148,9 @@ def accumulate(model, state, next_state, t, y, weight) -> None:
     phase = t / model.candidate_durations                                  # (N, K)
     running = phase < 1.0                                                  # after its end a movement rests
     phase = np.minimum(phase, 1.0)
-    q = model.centers - phase[..., None]                                   # (N, K, M)
-    exponent = -0.5 * q * q / model.basis_variance
-    psi = np.exp(exponent - exponent.max(axis=2, keepdims=True))
-    psi /= psi.sum(axis=2, keepdims=True)
-    q /= model.basis_variance                                              # d exponent / d z
+    psi = normalized_gaussians(phase.reshape(-1), model.centers, model.basis_variance).reshape(
+        phase.shape + model.centers.shape)                                 # (N, K, M)
+    q = (model.centers - phase[..., None]) / model.basis_variance          # d exponent / d z
     dpsi = psi * (q - np.sum(psi * q, axis=2, keepdims=True))
     m = psi @ model.means_by_basis                                         # mu_n(t / T_nk), (N, K, D)
     g = -(phase * running)[..., None] * (dpsi @ model.means_by_basis)      # d mu_n(t / (T e^d)) / d d
@@ -228,18 +228,9 @@ def bank_step_compiled(model, state, next_state, t, y, weight, log_posterior, su
             z = t / model.candidate_durations[n, s]
             factor = -z if z < 1.0 else 0.0
             z = min(z, 1.0)
-            top = -np.inf
-            for i in range(n_basis):
-                q = model.centers[i] - z
-                psi[i] = -0.5 * q * q / h
-                top = max(top, psi[i])
-            norm = 0.0
-            for i in range(n_basis):
-                psi[i] = math.exp(psi[i] - top)
-                norm += psi[i]
+            normalized_row(model.centers, h, z, psi)
             mean_q = 0.0
             for i in range(n_basis):
-                psi[i] /= norm
                 mean_q += psi[i] * (model.centers[i] - z) / h
             for i in range(n_basis):
                 slope[i] = psi[i] * ((model.centers[i] - z) / h - mean_q)
