@@ -130,17 +130,7 @@ def time_library(library: ProMPLibrary, phases, values, settings: BenchSettings,
         k; ``phase_bins``: :func:`phase_bin_stats` of every update.
     """
     predictor = make_predictor("library", library, kernel=kernel, horizon=settings.horizon)
-    for phase, y in zip(phases[:100], values[:100]):
-        predictor.update(phase, y)
-    wall = np.empty((settings.repetitions, len(phases)), dtype=np.int64)
-    cpu = np.empty_like(wall)
-    clock, cpu_clock = time.perf_counter_ns, time.process_time_ns
-    for repetition in range(settings.repetitions):
-        predictor.reset()
-        for i, (phase, y) in enumerate(zip(phases, values)):
-            begin, cpu_begin = clock(), cpu_clock()
-            predictor.update(phase, y)
-            wall[repetition, i], cpu[repetition, i] = clock() - begin, cpu_clock() - cpu_begin
+    wall, cpu = _time_movements(predictor, predictor.update, phases, values, settings.repetitions)
     return {"checkpoints": {k: latency_stats(wall[:, _window(settings, k)].ravel(),
                                              cpu[:, _window(settings, k)].ravel())
                             for k in settings.checkpoints},
@@ -156,18 +146,26 @@ def time_library_live(library: ProMPLibrary, phases, values, settings: BenchSett
     timed after an untimed warm-up; the bins are of the true phase.
     """
     predictor = make_timed_predictor("library", library, kernel=kernel, horizon=settings.horizon, calibration=True)
-    times = np.asarray(phases) * library.duration
-    for t, y in zip(times[:100], values[:100]):
-        predictor.observe(t, y)
-    wall = np.empty((settings.repetitions, len(phases)), dtype=np.int64)
-    clock = time.perf_counter_ns
-    for repetition in range(settings.repetitions):
-        predictor.reset()
-        for i, (t, y) in enumerate(zip(times, values)):
-            begin = clock()
-            predictor.observe(t, y)
-            wall[repetition, i] = clock() - begin
+    wall, _ = _time_movements(predictor, predictor.observe, np.asarray(phases) * library.duration, values,
+                              settings.repetitions)
     return {"phase_bins": phase_bin_stats(wall, phases, settings.phase_bins)}
+
+
+def _time_movements(predictor, feed, arguments, values, repetitions: int) -> tuple[np.ndarray, np.ndarray]:
+    """Wall-clock and CPU ns, each (repetitions, n), of every ``feed(argument, y)`` of ``repetitions`` movements,
+    ``predictor`` reset before each, after an untimed warm-up on the first 100 samples."""
+    for argument, y in zip(arguments[:100], values[:100]):
+        feed(argument, y)
+    wall = np.empty((repetitions, len(arguments)), dtype=np.int64)
+    cpu = np.empty_like(wall)
+    clock, cpu_clock = time.perf_counter_ns, time.process_time_ns
+    for repetition in range(repetitions):
+        predictor.reset()
+        for i, (argument, y) in enumerate(zip(arguments, values)):
+            begin, cpu_begin = clock(), cpu_clock()
+            feed(argument, y)
+            wall[repetition, i], cpu[repetition, i] = clock() - begin, cpu_clock() - cpu_begin
+    return wall, cpu
 
 
 def phase_bin_stats(nanoseconds, phases, n_bins: int) -> list:
