@@ -123,12 +123,15 @@ class _OnlinePredictor:
         self._scale = library.data_scale()
         self._value_range = value_range(library)
         self._means = library.stacked_means()                      # (N, D, M)
+        self._names = library.names
+        self._n_dofs = library.n_dofs
+        self._no_time_prior = np.zeros(len(library))
         self._apply_parameters()
         self.reset()
 
     @property
     def n_dofs(self) -> int:
-        return self.library.n_dofs
+        return self._n_dofs
 
     def configure(self, **params) -> None:
         """Change parameters; all are checked first, and none changes if one is invalid.
@@ -170,7 +173,7 @@ class _OnlinePredictor:
     def _check_values(self, y) -> np.ndarray:
         """The observation ``y`` as a (D,) array, checked as :meth:`_check_sample` checks it."""
         y = np.asarray(y, dtype=float).reshape(-1)
-        if y.shape != (self.n_dofs,):
+        if y.size != self._n_dofs:
             raise ValueError(f"observation has {y.size} values, the library has {self.n_dofs} DoFs "
                              f"({', '.join(self.library.dof_names)})")
         if not ((y >= self._lowest_sample) & (y <= self._highest_sample)).all():   # also False for NaN
@@ -197,7 +200,7 @@ class _OnlinePredictor:
         return Prediction(
             phase=self.horizon_phase, mean=mean, variance=variance,
             observed_phase=self.last_phase, n_observations=self.n_observations,
-            primitive_names=self.library.names, contributions=contributions,
+            primitive_names=self._names, contributions=contributions,
             scale=scale, shift=shift, chosen=chosen, weight_mean=weight_mean,
             weight_covariance=weight_blocks, observation_variance=self._observation_variance,
             basis=self.basis)
@@ -265,6 +268,7 @@ class LibraryPredictor(_OnlinePredictor):
         """Forget the movement so far: the next update starts a new one."""
         self.last_phase = None
         self._last_phases = None
+        self._lowest_phases = np.full(len(self.library), -PHASE_LIMIT)     # each primitive's least next phase
         self.n_observations = 0
         self._state = self._arrays.new_state()
         self._state_fields = tuple(self._state)
@@ -311,24 +315,29 @@ class LibraryPredictor(_OnlinePredictor):
         """
         y = self._check_values(y)
         phases = np.array(phases, dtype=float).reshape(-1)
-        if phases.shape != (len(self.library),):
+        if phases.shape != self._no_time_prior.shape:
             raise ValueError(f"phases has {phases.size} values, the library has {len(self.library)} primitives")
-        if not (np.abs(phases) <= PHASE_LIMIT).all():                    # also False for NaN
-            raise ValueError(f"phases must be finite and within +-{PHASE_LIMIT:g}, got {phases.tolist()}")
-        if self._last_phases is not None and (phases < self._last_phases).any():
-            n = int(np.flatnonzero(phases < self._last_phases)[0])
-            raise ValueError(f"phase of primitive {self.library.names[n]!r} went backwards: {phases[n]:.6g} after "
-                             f"{self._last_phases[n]:.6g} (call reset() to start a new movement)")
-        time_prior = np.zeros(len(phases)) if time_prior is None else np.array(time_prior, dtype=float).reshape(-1)
-        if time_prior.shape != phases.shape or not np.isfinite(time_prior).all():
+        # Within +-PHASE_LIMIT and not behind the last phases, in one pass (NaN fails it)
+        if not ((phases >= self._lowest_phases) & (phases <= PHASE_LIMIT)).all():
+            self._raise_for_phases(phases)
+        time_prior = self._no_time_prior if time_prior is None else np.array(time_prior, dtype=float).reshape(-1)
+        if time_prior.shape != phases.shape or not math.isfinite(time_prior.sum()):
             raise ValueError(f"time_prior must be {len(phases)} finite values, got {time_prior.tolist()}")
         return self._update(phases, time_prior, y)
+
+    def _raise_for_phases(self, phases) -> None:
+        """The error for ``phases`` that are not finite, beyond +-PHASE_LIMIT or behind the last phases."""
+        if not (np.abs(phases) <= PHASE_LIMIT).all():                    # also False for NaN
+            raise ValueError(f"phases must be finite and within +-{PHASE_LIMIT:g}, got {phases.tolist()}")
+        n = int(np.flatnonzero(phases < self._last_phases)[0])
+        raise ValueError(f"phase of primitive {self._names[n]!r} went backwards: {phases[n]:.6g} after "
+                         f"{self._last_phases[n]:.6g} (call reset() to start a new movement)")
 
     def _update(self, phases, time_prior, y) -> Prediction:
         steps = np.zeros_like(phases) if self._last_phases is None else phases - self._last_phases
         output = self._run_update(phases, steps, time_prior, y)
         self.last_phase = float(output.phase[0])
-        self._last_phases = phases
+        self._last_phases = self._lowest_phases = phases
         self.n_observations += 1
         return self._prediction(output.horizon_mean, output.horizon_variance, output.weight_mean,
                                 output.weight_covariance, output.contributions, output.scale, output.shift, None)
