@@ -693,7 +693,7 @@ class PredictionSession:
             return self._drop(DropReason.DOF_MISMATCH,
                               f"sample has {values.size} values, the library has {self.library.n_dofs} DoFs "
                               f"({', '.join(self.library.dof_names)})")
-        if not (np.isfinite(stamp) and np.all(np.isfinite(values))):
+        if not (math.isfinite(stamp) and np.isfinite(values).all()):
             return self._drop(DropReason.NON_FINITE,
                               f"sample at stamp {stamp!r} contains NaN or Inf: {values.tolist()}")
         ended = None
