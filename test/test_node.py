@@ -231,6 +231,13 @@ def test_floating_point_parameters_take_integers_as_ros2_param_set_sends_them(ha
     assert not result.successful and "band_sigma" in result.reason
 
 
+def test_floating_point_parameters_take_integers_at_start_up_as_ros2_run_p_gives_them(harness_factory):
+    harness = harness_factory({"band_sigma": 3, "duration": 2})            # -p band_sigma:=3 is an INTEGER
+    assert harness.node.session.parameters["band_sigma"] == 3.0
+    assert isinstance(harness.node.session.parameters["duration"], float)
+    assert harness.node.session.duration == 2.0
+
+
 def test_good_parameter_values_apply_live(harness_factory):
     harness = harness_factory()
     assert harness.set_parameter("approach_decay", 3.5).successful
