@@ -586,3 +586,42 @@ def test_in_first_sample_mode_the_swap_restarts_the_movement_and_no_empty_moveme
     assert [(str(d.verdict), d.primitive) for d in learning.decisions] == [("added", "learned_1"),
                                                                            ("merged", "learned_1")]
     assert session.library is learning.library
+
+
+# ------------------------------------------------------------------ scripts/lasa_learning_diagnosis.py
+def test_the_diagnosis_variants_shrink_a_learnt_primitive_toward_the_library_as_documented():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    from lasa_learning_diagnosis import COVARIANCE_PRIOR_DEMOS, varied
+
+    rng = np.random.default_rng(7)
+    demos, stamps = reach_demos(4, rng)
+    waves = wave_demos(3, rng)
+    base = ProMPLibrary.train({"wave": waves, "reach": demos}, n_basis=10, dof_names=["x", "y"],
+                              timestamps={"wave": [np.linspace(0, 2.0 + 0.2 * k, len(PHASE)) for k in range(3)],
+                                          "reach": stamps})
+    durations, stds = base.durations()
+    pooled = np.sqrt(np.mean((stds / durations) ** 2))
+    one = base.add_demonstration("new", demos[0], stamps[0])["new"]
+    assert one.duration_std == 0.0
+    assert varied(base, one, "duration-shrink").duration_std == pytest.approx(pooled * one.duration)
+    assert varied(base, one, "covariance-shrink") is one and varied(base, one, "plain") is one
+    three = base.add_demonstration("new", demos[0], stamps[0])
+    for k in (1, 2):
+        three = three.add_demonstration("new", demos[k], stamps[k])
+    learnt = three["new"]
+    shrunk = varied(base, learnt, "duration-shrink").duration_std
+    assert min(learnt.duration_std, pooled * learnt.duration) < shrunk < max(learnt.duration_std,
+                                                                             pooled * learnt.duration)
+    covariance = varied(base, learnt, "covariance-shrink").covariance
+    prior = base.one_demo_covariance(learnt.mean) / 2.0
+    expected = (learnt.weight_scatter + COVARIANCE_PRIOR_DEMOS * prior) / (2 + COVARIANCE_PRIOR_DEMOS)
+    np.testing.assert_allclose(np.diag(covariance), np.diag(expected) * (1 + DEFAULT_COVARIANCE_REGULARIZATION),
+                               rtol=0.05)
+    # three demonstrations span 2 directions above the regularization; the prior adds others
+    def spanned(matrix):
+        eigenvalues = np.linalg.eigvalsh(matrix)
+        return int(np.sum(eigenvalues > 100 * eigenvalues.min()))
+    assert spanned(learnt.covariance) == 2 and spanned(covariance) > 2
