@@ -16,8 +16,10 @@ from promp_predictor_ros.core.calibration import (
     SPREAD_COVERAGE,
     SPREAD_GROWTH_RATES,
     SPREAD_ROW_PHASES,
+    SPREAD_TIMINGS,
     CalibratedPrediction,
     CalibratedPredictor,
+    leave_one_out_spread,
     spread_at,
     with_calibration_spreads,
 )
@@ -353,6 +355,27 @@ def test_the_spread_makes_the_raw_bands_hold_the_left_out_demos(spread_library):
     # Each row is the larger of the pooled factor and its own: its band holds at least about SPREAD_COVERAGE
     assert SPREAD_COVERAGE - 0.05 < np.concatenate(inside).mean() < 0.99
     assert np.concatenate(inside_raw).mean() < np.concatenate(inside).mean() - 0.1
+
+
+def test_with_time_stamps_the_library_methods_spread_also_holds_the_live_timings_errors():
+    """With stamped demos of varied durations the library method's spread is, per row, DoF and lead, the larger
+    of the true-phase one and the one learned with the duration estimated online (wider somewhere: the
+    estimate's error); the baseline's is the true phase's alone; live timing without stamps is refused."""
+    demos = spread_demos(n_demos=5)
+    rng = np.random.default_rng(3)
+    stamps = {name: [PHASE * 2.0 * (1.0 + rng.normal(0.0, 0.15)) for _ in group] for name, group in demos.items()}
+    assert SPREAD_TIMINGS == {"library": ("true", "live"), "baseline": ("true",)}
+    true, live, both = (leave_one_out_spread("library", demos, stamps, n_basis=15, timings=timings)
+                        for timings in (("true",), ("live",), None))
+    np.testing.assert_array_equal(both, np.maximum(true, live))
+    assert np.all(live >= 1.0) and (live > 1.5 * true).any() and (true > live).any()
+    baseline = leave_one_out_spread("baseline", demos, stamps, n_basis=15)
+    np.testing.assert_array_equal(baseline, leave_one_out_spread("baseline", demos, stamps, n_basis=15,
+                                                                 timings=("true",)))
+    np.testing.assert_array_equal(leave_one_out_spread("library", demos, n_basis=15),
+                                  leave_one_out_spread("library", demos, n_basis=15, timings=("true",)))
+    with pytest.raises(ValueError, match="time stamps"):
+        leave_one_out_spread("library", demos, n_basis=15, timings=("live",))
 
 
 def test_the_layer_starts_from_the_librarys_spread_and_never_moves_the_mean(spread_library, each_kernel):

@@ -68,6 +68,8 @@ from .library_method import Kernel
 from .library_method.twins import NUMBA_IMPORT_ERROR, compiled_twin
 from .parameters import METHODS, PHASE_UNIT, validate_parameters
 from .predictors import Prediction, make_predictor
+from .timed_evaluation import Timing
+from .timing import make_timed_predictor
 
 #: Phase between the predictions kept to test later samples against.
 SNAPSHOT_SPACING = 0.02
@@ -92,6 +94,10 @@ SPREAD_STEP = 0.02
 SPREAD_COVERAGE = 0.954
 #: Fewest errors at a lead for a row of the spread to have its own factor there (else the pooled one).
 SPREAD_ROW_ERRORS = 20
+#: The timings of the leave-one-demo-out predictions per method when the demos have time stamps: for the
+#: library method also live (the duration estimated online, as the node runs), so that the spread holds the
+#: timing's error too; the baseline the true phase alone.
+SPREAD_TIMINGS = {"library": (Timing.TRUE, Timing.LIVE), "baseline": (Timing.TRUE,)}
 
 _N_SNAPSHOTS = int(round(MAX_LEAD / SNAPSHOT_SPACING)) + 1
 
@@ -232,7 +238,7 @@ if NUMBA_IMPORT_ERROR is None:
                                                              compiled_twin(calibrate_compiled))
 
 
-def leave_one_out_spread(method: str, demos, timestamps=None, n_basis: int = 25, dof_names=None,
+def leave_one_out_spread(method: str, demos, timestamps=None, n_basis: int = 25, dof_names=None, timings=None,
                          **params) -> np.ndarray:
     """The variance factor (R, D, L), per range of the observed phase (:data:`SPREAD_ROW_PHASES`) and at the
     leads :data:`SPREAD_LEADS`, that makes the raw bands of ``method`` hold demonstrations the library was not
@@ -240,18 +246,26 @@ def leave_one_out_spread(method: str, demos, timestamps=None, n_basis: int = 25,
 
     For every demo of every primitive with at least 3 demos, the library is trained without it and the raw
     method (``params``) predicts it from every :data:`SPREAD_STEP` of phase observed in
-    :data:`SPREAD_OBSERVED`; at each lead node the pooled factor is the one whose ±2 sd band holds
-    :data:`SPREAD_COVERAGE` of the standardized errors within half a node's spacing (over all primitives,
-    demos and observed phases), at least 1: the first row. A later row r's factor is the larger of the pooled
-    one and the same quantile over the predictions observed in its range alone (at least
-    :data:`SPREAD_ROW_ERRORS` errors; the pooled one without). A node with no errors takes the previous
-    lead's. Without a primitive of 3 demos it is all ones (the raw band).
+    :data:`SPREAD_OBSERVED`, once per timing of ``timings`` (default the method's :data:`SPREAD_TIMINGS` with
+    ``timestamps``, the true phase alone without): ``true``, at the demo's own phase; ``live``, fed by its
+    time stamps through :class:`~.timing.TimedPredictor` with the duration estimated online (as the node
+    runs), the errors at its true remainder in time and their leads in the estimated phase. Per timing, at
+    each lead node the pooled factor is the one whose ±2 sd band holds :data:`SPREAD_COVERAGE` of the
+    standardized errors within half a node's spacing (over all primitives, demos and observed phases), at
+    least 1: the first row. A later row r's factor is the larger of the pooled one and the same quantile over
+    the predictions observed in its range alone (at least :data:`SPREAD_ROW_ERRORS` errors; the pooled one
+    without). A node with no errors takes the previous lead's. The spread is the largest of the timings'
+    factors. Without a primitive of 3 demos it is all ones (the raw band).
     """
+    if timings is None:
+        timings = (Timing.TRUE,) if timestamps is None else SPREAD_TIMINGS[method]
+    timings = tuple(Timing(t) for t in timings)
+    if Timing.LIVE in timings and timestamps is None:
+        raise ValueError("a spread with live timing needs the demos' time stamps")
     names = list(demos)
     first = np.asarray(demos[names[0]][0], dtype=float)
     n_dofs = 1 if first.ndim == 1 else first.shape[1]
-    errors = [[[] for _ in SPREAD_LEADS] for _ in SPREAD_ROW_PHASES]       # per observed-phase row and lead
-    spacing = SPREAD_LEADS[1] - SPREAD_LEADS[0]
+    errors = {timing: [[[] for _ in SPREAD_LEADS] for _ in SPREAD_ROW_PHASES] for timing in timings}
     for name in names:
         group = demos[name]
         if len(group) < 3:
@@ -260,26 +274,59 @@ def leave_one_out_spread(method: str, demos, timestamps=None, n_basis: int = 25,
             kept = {**demos, name: [d for j, d in enumerate(group) if j != i]}
             stamps = None if timestamps is None else {
                 **timestamps, name: [t for j, t in enumerate(timestamps[name]) if j != i]}
-            predictor = make_predictor(method, ProMPLibrary.train(kept, n_basis=n_basis, timestamps=stamps,
-                                                                  dof_names=dof_names), **params)
+            library = ProMPLibrary.train(kept, n_basis=n_basis, timestamps=stamps, dof_names=dof_names)
             values = np.asarray(group[i], dtype=float).reshape(len(group[i]), -1)
             if timestamps is None:
-                phase = np.linspace(0.0, 1.0, len(values))
+                times = np.linspace(0.0, 1.0, len(values))
             else:
-                t = np.asarray(timestamps[name][i], dtype=float)
-                phase = (t - t[0]) / (t[-1] - t[0])
+                times = np.asarray(timestamps[name][i], dtype=float)
+                times = times - times[0]
+            phase = times / times[-1]
             stops = np.searchsorted(phase, np.arange(SPREAD_OBSERVED[0], SPREAD_OBSERVED[1] + 1e-9, SPREAD_STEP))
-            for k, prediction in _predictions_at_stops(predictor, phase, values, stops):
-                mean, variance = prediction.evaluate(phase[k + 1:])
-                z = np.abs(values[k + 1:] - mean) / np.sqrt(variance)             # (T', D)
-                node = np.rint((phase[k + 1:] - phase[k]) / spacing).astype(int)
-                row = int(np.searchsorted(SPREAD_ROW_PHASES, phase[k], side="right")) - 1
-                for column in np.unique(node[node < len(SPREAD_LEADS)]):
-                    errors[row][column].append(z[node == column])
+            if Timing.TRUE in timings:
+                predictor = make_predictor(method, library, **params)
+                for k, prediction in _predictions_at_stops(predictor, phase, values, stops):
+                    mean, variance = prediction.evaluate(phase[k + 1:])
+                    _add_errors(errors[Timing.TRUE], values[k + 1:], mean, variance, phase[k + 1:] - phase[k],
+                                phase[k])
+            if Timing.LIVE in timings:
+                timed = make_timed_predictor(method, library, **params)
+                for k, prediction in _timed_predictions_at_stops(timed, times, values, stops):
+                    mean, variance = prediction.evaluate_time(times[k + 1:])
+                    _add_errors(errors[Timing.LIVE], values[k + 1:], mean, variance,
+                                (times[k + 1:] - times[k]) * prediction.phase_rate, prediction.source.observed_phase)
+    return np.max([_spread_rows(errors[timing], n_dofs) for timing in timings], axis=0)
+
+
+def _add_errors(errors, truth, mean, variance, lead, observed_phase) -> None:
+    """File the standardized errors |truth - mean| / sd (T', D) of one prediction, made at ``observed_phase``,
+    in ``errors`` (per row, per lead node) by their leads (T',)."""
+    z = np.abs(truth - mean) / np.sqrt(variance)
+    node = np.rint(lead / (SPREAD_LEADS[1] - SPREAD_LEADS[0])).astype(int)
+    row = max(int(np.searchsorted(SPREAD_ROW_PHASES, observed_phase, side="right")) - 1, 0)
+    for column in np.unique(node[(node >= 0) & (node < len(SPREAD_LEADS))]):
+        errors[row][column].append(z[node == column])
+
+
+def _spread_rows(errors, n_dofs: int) -> np.ndarray:
+    """The spread (R, D, L) of the errors per row and lead node: the pooled first row, each later row the
+    larger of it and its own (see :func:`leave_one_out_spread`)."""
     pooled = _spread_of([[e for row in errors for e in row[column]] for column in range(len(SPREAD_LEADS))],
                         np.ones((n_dofs, len(SPREAD_LEADS))))
     return np.stack([pooled] + [np.maximum(pooled, _spread_of(row, pooled, SPREAD_ROW_ERRORS))
                                 for row in errors[1:]])
+
+
+def _timed_predictions_at_stops(predictor, times, values, stops):
+    """(k, timed prediction after the samples up to k, fed by ``times``) for every k of ``stops`` below the last
+    sample; the duration estimated online from a reset."""
+    stops = sorted({int(k) for k in stops if k < len(times) - 1})
+    predictor.configure(duration=0.0)
+    predictor.reset()
+    for k in range(stops[-1] + 1 if stops else 0):
+        prediction = predictor.observe(times[k], values[k])
+        if k in stops:
+            yield k, prediction
 
 
 def _predictions_at_stops(predictor, phase, values, stops):
