@@ -9,7 +9,9 @@ library's own demonstrations when each is left out of training in turn
 :data:`~.library.SPREAD_LEADS`), with a row per range of the observed phase
 (:data:`~.library.SPREAD_ROW_PHASES`: before and after half the movement): the
 first row pooled over every observed phase, a later one the larger of that and
-the errors of the predictions observed in its range alone. The bands use the
+the errors of the predictions observed in its range alone; for the library
+method with time-stamped demos, the larger of that learned at the true phase and
+that learned with the duration estimated online (:data:`SPREAD_TIMINGS`). The bands use the
 row of the last sample's phase; the online level below is learned against the
 first row. It is a property of the library and the method, stored in the
 library file (``calibration_spreads``, optional); a library without it has s = 1.
