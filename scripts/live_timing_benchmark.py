@@ -187,6 +187,41 @@ def layer_cost(n_dofs: int = 7, n_primitives: int = 5, n_basis: int = 25, horizo
             for name, ns in elapsed.items()}
 
 
+def design_cost(designs, n_dofs: int = 7, n_primitives: int = 5, n_basis: int = 25, horizon: int = 100,
+                rate: float = 1000.0, seconds: float = 2.0, repeats: int = 5) -> dict:
+    """CPU time of this thread per ``observe`` (us, median, mean and p99) of the compiled library method with each
+    of ``designs`` (names of :data:`DESIGNS`), interleaved sample by sample over ``repeats`` movements of
+    ``seconds`` at ``rate`` Hz of the bench's synthetic library, so that load from other processes falls on all
+    alike (``time.thread_time_ns``: the time spent outside this thread is not counted)."""
+    import time
+
+    from promp_predictor_ros.bench.core_timing import synthetic_library
+
+    library, _, movement = synthetic_library(n_primitives, n_dofs, n_basis)
+    times = np.arange(int(seconds * rate)) / rate
+    values = np.ascontiguousarray(movement(times / library.duration))
+    predictors = {}
+    for design in designs:
+        predictor = make_timed_predictor("library", library, kernel="compiled", horizon=horizon)
+        estimator, layer = DESIGNS[design]
+        if layer is not None:
+            predictor = layer(predictor.predictor, **predictor.timing)
+        if estimator is not None:
+            predictor.estimator = estimator(library, predictor.timing)
+        predictors[design] = predictor
+    elapsed = {design: [] for design in designs}
+    for _ in range(repeats):
+        for predictor in predictors.values():
+            predictor.reset()
+        for k in range(len(times)):
+            for design, predictor in predictors.items():
+                start = time.thread_time_ns()
+                predictor.observe(times[k], values[k])
+                elapsed[design].append(time.thread_time_ns() - start)
+    return {design: {"median_us": float(np.median(ns)) / 1e3, "mean_us": float(np.mean(ns)) / 1e3,
+                     "p99_us": float(np.percentile(ns, 99)) / 1e3} for design, ns in elapsed.items()}
+
+
 def _column(rows, name):
     return np.array([row[name] for row in rows])          # (movements, fractions)
 
@@ -274,7 +309,14 @@ def main(argv=None) -> int:
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of library,baseline")
     parser.add_argument("--cost", action="store_true",
                         help="instead: the per-update cost of observe at D=7, N=5, M=25, T=100, 1 kHz")
+    parser.add_argument("--cost-designs", help="instead: comma-separated designs whose observe CPU time per sample "
+                        "is measured interleaved (e.g. bank,local_rate)")
     args = parser.parse_args(argv)
+    if args.cost_designs:
+        for name, stats in design_cost(args.cost_designs.split(",")).items():
+            print(f"{name:<20} CPU median {stats['median_us']:7.1f} us   mean {stats['mean_us']:7.1f} us   "
+                  f"p99 {stats['p99_us']:7.1f} us")
+        return 0
     if args.cost:
         for name, stats in layer_cost().items():
             print(f"{name:<32} median {stats['median_us']:7.1f} us   p99 {stats['p99_us']:7.1f} us")

@@ -31,6 +31,24 @@ Used by ``scripts/live_timing_benchmark.py --design``; the kept design lives in
   every DoF (2 + 2D states), observing y = a * mu_n(z) + b; the rate drifts as
   a random walk. The primitives are weighed by their filters' innovation
   likelihoods; a primitive's duration is t + (1 - z) / r.
+* ``local_rate``: non-uniform time warping. The library method is fed as the
+  kept design (each primitive at ``max(z_(k-1), t / T_n)``), but the remainder
+  runs from the current phase at each primitive's *local* phase rate: the
+  advance of the bank's phase now ``t / T_n`` over the time it took, both summed
+  with weights fading as ``exp(-age / (LOCAL_RATE_MEMORY x the library's mean
+  duration))`` (from the start, phase 0 at time 0), instead of the uniform
+  ``1 / T_n``.
+* ``local_rate_prior``: the same, the local rate an exponential average (over
+  ``PRIOR_RATE_MEMORY``) of the phase-now increments that starts at the first
+  sample's ``1 / T_n`` (the prior's rate), trusted by ``1 - exp(-t / memory)``.
+* ``local_slope``: the local rate the slope of a least-squares line through
+  the bank's phase now at the scored samples (phase 0 at time 0 among them),
+  weights fading over ``LOCAL_RATE_MEMORY``.
+* ``phase_rate_filter``: per primitive a Kalman filter on (phase, phase rate)
+  that observes the bank's phase now ``t / T_n`` (its std from the bank's
+  duration spread), the rate a random walk of ``FILTER_RATE_DRIFT`` relative
+  change per square-root second; the library method is fed the filter's phase
+  (never going back) and the remainder runs at the filter's rate.
 """
 
 from __future__ import annotations
@@ -48,6 +66,12 @@ from promp_predictor_ros.core.timing import TimedPredictor
 PINNED_STD = 0.003
 #: Random-walk intensity of the filter's phase rate, relative to the rate, per second.
 RATE_DRIFT = 0.05
+#: ``local_rate``, ``local_slope``: time constant over which the local phase rate forgets, in library mean
+#: durations; ``local_rate_prior``: its average's.
+LOCAL_RATE_MEMORY = 0.3
+PRIOR_RATE_MEMORY = 1.0
+#: ``phase_rate_filter``: random-walk intensity of the phase rate, relative change per square-root second.
+FILTER_RATE_DRIFT = 0.1
 #: ``regressed_remainder``: correlation of the log speed of a movement's remainder with its log speed so far.
 REMAINDER_CORRELATION = 0.5
 
@@ -147,6 +171,154 @@ class RegressedRemainderPredictor(TimedPredictor):
             prior = float(prediction.contributions @ self.library.durations()[0])
             rate *= (self._feed.duration / prior) ** (1.0 - REMAINDER_CORRELATION)
         return super()._timed(prediction, t, rate, std, speed)
+
+
+class LocalRatePredictor(TimedPredictor):
+    """The TimedPredictor whose remainder runs at each primitive's local phase rate (see the module's description):
+    the bank's phase now t / T_n, its advance over the time since the start, both fading with
+    exp(-age / (LOCAL_RATE_MEMORY x the library's mean duration))."""
+
+    def reset(self):
+        super().reset()
+        self._local = None                 # (time, the bank's phase now (N,), faded advance (N,), faded time)
+
+    def _new_feed(self, step, fixed):
+        feed = super()._new_feed(step, fixed)
+        if fixed > 0 or not feed.own:
+            return feed
+        if step is None:
+            return feed if self._local is None else feed._replace(inverse_durations=self._local_rate)
+        t = step.last_scored
+        phase_now = t / feed.durations
+        last_time, last_phase, advance, elapsed = (0.0, 0.0, 0.0, 0.0) if self._local is None else self._local
+        fade = math.exp(-(t - last_time) / (LOCAL_RATE_MEMORY * self.library.duration))
+        advance = advance * fade + (phase_now - last_phase)
+        elapsed = elapsed * fade + (t - last_time)
+        self._local = (t, phase_now, advance, elapsed)
+        rate = advance / elapsed if elapsed > 0 else 1.0 / feed.durations
+        self._local_rate = np.clip(rate, self._rate_bounds[0], self._rate_bounds[1])
+        return feed._replace(inverse_durations=self._local_rate)
+
+    @property
+    def _rate_bounds(self):
+        durations = self.library.durations()[0]
+        return self.timing["speed_min"] / durations, self.timing["speed_max"] / durations
+
+
+class PriorRatePredictor(LocalRatePredictor):
+    """``local_rate_prior``: the local rate an exponential average of the bank's phase-now increments started at the
+    prior's rate 1 / T_n of the first sample, trusted by 1 - exp(-t / PRIOR_RATE_MEMORY)."""
+
+    def _new_feed(self, step, fixed):
+        feed = TimedPredictor._new_feed(self, step, fixed)
+        if fixed > 0 or not feed.own:
+            return feed
+        if step is None:
+            return feed if self._local is None else feed._replace(inverse_durations=self._local_rate)
+        t = step.last_scored
+        memory = PRIOR_RATE_MEMORY * self.library.duration
+        phase_now = t / feed.durations
+        if self._local is None:
+            rate = 1.0 / feed.durations
+        else:
+            last_time, last_phase, rate = self._local
+            measured = (phase_now - last_phase) / (t - last_time)
+            rate = rate + (1.0 - math.exp(-(t - last_time) / memory)) * (measured - rate)
+        rate = np.clip(rate, self._rate_bounds[0], self._rate_bounds[1])
+        self._local = (t, phase_now, rate)
+        weight = 1.0 - math.exp(-t / memory)
+        self._local_rate = np.exp(weight * np.log(rate) + (1.0 - weight) * np.log(1.0 / feed.durations))
+        return feed._replace(inverse_durations=self._local_rate)
+
+
+class LocalSlopePredictor(LocalRatePredictor):
+    """The remainder at each primitive's local phase rate: the slope of a weighted least-squares line through the
+    bank's phase now at the scored samples (the start, phase 0 at time 0, among them), weights fading with
+    ``exp(-age / (LOCAL_RATE_MEMORY x the library's mean duration))``."""
+
+    def reset(self):
+        super().reset()
+        self._sums = None                  # per primitive: weighted sums of 1, t, z, t^2, t z (5, N)
+        self._slope_time = 0.0
+
+    def _new_feed(self, step, fixed):
+        feed = TimedPredictor._new_feed(self, step, fixed)
+        if fixed > 0 or not feed.own or step is None:
+            return feed if self._sums is None else feed._replace(inverse_durations=self._slope_rate)
+        t = step.last_scored
+        phase_now = t / feed.durations
+        interval = self.timing["timing_interval"] * self.library.duration
+        if self._sums is None:                                   # the start: phase 0 at time 0
+            self._sums = np.zeros((5, len(phase_now)))
+            self._sums[0] = interval
+        covered = max(t - self._slope_time, interval)
+        self._sums *= math.exp(-covered / (LOCAL_RATE_MEMORY * self.library.duration))
+        self._sums += covered * np.stack([np.ones_like(phase_now), np.full_like(phase_now, t), phase_now,
+                                          np.full_like(phase_now, t * t), t * phase_now])
+        self._slope_time = t
+        w, st, sz, stt, stz = self._sums
+        spread = stt * w - st * st
+        rate = np.where(spread > 0, (stz * w - st * sz) / np.maximum(spread, 1e-300), 1.0 / feed.durations)
+        self._slope_rate = np.clip(rate, self._rate_bounds[0], self._rate_bounds[1])
+        return feed._replace(inverse_durations=self._slope_rate)
+
+
+class PhaseRateFilterPredictor(TimedPredictor):
+    """The TimedPredictor with a (phase, phase rate) Kalman filter per primitive on the bank's phase now."""
+
+    def reset(self):
+        super().reset()
+        self._filter = None                # (time, state (N, 2), covariance (N, 2, 2))
+
+    def _new_feed(self, step, fixed):
+        feed = super()._new_feed(step, fixed)
+        if fixed > 0 or not feed.own:
+            return feed
+        t = step.last_scored if step is not None else (0.0 if self._filter is None else self._filter[0])
+        measured = t / feed.durations                                       # the bank's phase now
+        relative = max(feed.std / feed.duration, 1e-3)
+        noise = (np.maximum(measured, 1e-3) * relative) ** 2
+        if self._filter is None:
+            state = np.stack([measured, 1.0 / feed.durations], axis=1)
+            covariance = np.zeros((len(measured), 2, 2))
+            covariance[:, 0, 0] = noise
+            covariance[:, 1, 1] = (relative / feed.durations) ** 2
+        else:
+            last, state, covariance = self._filter
+            dt = t - last
+            state = state.copy()
+            state[:, 0] += dt * state[:, 1]
+            drift = (FILTER_RATE_DRIFT * state[:, 1]) ** 2
+            covariance = covariance.copy()
+            c00, c01, c11 = covariance[:, 0, 0], covariance[:, 0, 1], covariance[:, 1, 1]
+            covariance[:, 0, 0] = c00 + 2 * dt * c01 + dt * dt * c11 + drift * dt ** 3 / 3
+            covariance[:, 0, 1] = covariance[:, 1, 0] = c01 + dt * c11 + drift * dt ** 2 / 2
+            covariance[:, 1, 1] = c11 + drift * dt
+            innovation = measured - state[:, 0]
+            total = covariance[:, 0, 0] + noise
+            gain = covariance[:, :, 0] / total[:, None]                      # (N, 2)
+            state += gain * innovation[:, None]
+            covariance = covariance - gain[:, :, None] * covariance[:, None, 0, :]
+        low, high = self.timing["speed_min"] / self.library.durations()[0], \
+            self.timing["speed_max"] / self.library.durations()[0]
+        state[:, 1] = np.clip(state[:, 1], low, high)
+        self._filter = (t, state, covariance)
+        return feed._replace(inverse_durations=state[:, 1].copy())
+
+    def _observe_library(self, t, y, fixed):
+        if fixed > 0:
+            return super()._observe_library(t, y, fixed)
+        step = self.estimator.propose(t, y)
+        feed = self._feed if step is None and self._feed is not None else self._new_feed(step, fixed)
+        last, state, _ = self._filter
+        target = state[:, 0] + (t - last) * state[:, 1]
+        phases = target if self._phase is None else np.maximum(self._phase, target)
+        prediction = self.predictor.update_phases(phases, y, feed.time_prior)
+        self.estimator.commit(step)
+        self._phase = phases
+        self._feed = feed
+        rate = float(prediction.contributions @ feed.inverse_durations)
+        return prediction, feed.duration, feed.std, feed.speed, rate
 
 
 class PhaseFilter:
@@ -251,4 +423,6 @@ DESIGNS = {"bank": (None, None), "one_phase": (None, OnePhasePredictor), "own_du
            "shared_scale": (SharedScaleBank, OnePhasePredictor), "integrated": (None, IntegratedPhasePredictor),
            "raw": (RawValueBank, OnePhasePredictor), "filter": (PhaseFilter, OnePhasePredictor),
            "end_at_estimate": (None, EndAtEstimatePredictor),
-           "regressed_remainder": (None, RegressedRemainderPredictor)}
+           "regressed_remainder": (None, RegressedRemainderPredictor),
+           "local_rate": (None, LocalRatePredictor), "local_rate_prior": (None, PriorRatePredictor),
+           "local_slope": (None, LocalSlopePredictor), "phase_rate_filter": (None, PhaseRateFilterPredictor)}

@@ -31,3 +31,53 @@ def test_summary_gives_geomean_ratio_of_means_and_the_worst_movements_own_errors
     assert entry["worst_duration_error"] == pytest.approx([-0.25, 0.1])
     text = table(report)
     assert "worst 4 / 1 (y, y)" in text and "duration error -25.0 / +10.0 %" in text
+
+
+# ------------------------------------------------------------ the non-uniform designs of timing_designs.py
+@pytest.fixture(scope="module")
+def timing_library():
+    from test_timing import make_library
+    return make_library()
+
+
+def replay_two_speeds(primitive, basis, first, second, rate=100.0):
+    """The primitive's mean with its first half of phase at ``first`` x and its second at ``second`` x its mean
+    speed: stamps (T,), values (T, D), the true phase rate x duration (T,)."""
+    half = 0.5 * primitive.duration / first
+    end = half + 0.5 * primitive.duration / second
+    times = np.arange(0.0, end, 1.0 / rate)
+    phases = np.where(times < half, times * first, 0.5 * primitive.duration + (times - half) * second)
+    values, _ = primitive.trajectory(basis, phases / primitive.duration)
+    return times, values, np.where(times < half, first, second)
+
+
+def phase_rates(library, design, times, values):
+    """The horizon's phase rate x the primitive's duration at each sample, fed by time with ``design``."""
+    from timing_designs import DESIGNS
+
+    from promp_predictor_ros.core.timing import make_timed_predictor
+
+    predictor = make_timed_predictor("library", library)
+    layer = DESIGNS[design][1]
+    if layer is not None:
+        predictor = layer(predictor.predictor, **predictor.timing)
+    return np.array([predictor.observe(t, y).phase_rate for t, y in zip(times, values)])
+
+
+@pytest.mark.parametrize("name", ["reach", "wave"])
+def test_local_rate_follows_a_slow_down_the_uniform_bank_does_not(timing_library, name):
+    primitive = timing_library[name]
+    times, values, true_speed = replay_two_speeds(primitive, timing_library.basis, 1.25, 0.8)
+    late = slice(int(0.85 * len(times)), int(0.9 * len(times)))
+    uniform = phase_rates(timing_library, "bank", times, values)[late] * primitive.duration
+    local = phase_rates(timing_library, "local_rate", times, values)[late] * primitive.duration
+    assert np.all(np.abs(local - true_speed[late]) < np.abs(uniform - true_speed[late]))
+
+
+def test_local_rate_at_a_constant_speed_is_the_uniform_one(timing_library):
+    primitive = timing_library["reach"]
+    times, values, _ = replay_two_speeds(primitive, timing_library.basis, 0.8, 0.8)
+    middle = slice(int(0.25 * len(times)), int(0.75 * len(times)))
+    uniform = phase_rates(timing_library, "bank", times, values)[middle]
+    local = phase_rates(timing_library, "local_rate", times, values)[middle]
+    np.testing.assert_allclose(local, uniform, rtol=0.1)
