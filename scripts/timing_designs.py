@@ -49,17 +49,26 @@ Used by ``scripts/live_timing_benchmark.py --design``; the kept design lives in
   duration spread), the rate a random walk of ``FILTER_RATE_DRIFT`` relative
   change per square-root second; the library method is fed the filter's phase
   (never going back) and the remainder runs at the filter's rate.
+* ``affine_bank``: affine time maps as hypotheses. Each candidate of the bank
+  is also scored at changes eps of its phase rate pivoting at the present,
+  ``z(t') = t' / T + eps (t' - t) / T`` (``AFFINE_RATE_CHANGES``, prior std
+  ``AFFINE_RATE_PRIOR_STD``), by a second first-order direction
+  ``mu ~ m + d g - eps (g + t u)``, ``u = mu' / T`` (five more sums per
+  candidate and DoF); the remainder runs at ``E[1 + eps | n] ** AFFINE_LOCAL_REMAINDER / T_n``.
+  Numpy only.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from scipy.special import logsumexp
 
 import promp_predictor_ros.core.speed_bank as bank
-from promp_predictor_ros.core.speed_bank import SpeedBank, accumulate, summarize
+from promp_predictor_ros.core.basis import normalized_gaussians
+from promp_predictor_ros.core.speed_bank import BankState, SpeedBank, accumulate, primitive_log_posterior, summarize
 from promp_predictor_ros.core.timing import TimedPredictor
 
 #: Prior std of the raw-value bank's affine map: pinned.
@@ -72,6 +81,11 @@ LOCAL_RATE_MEMORY = 0.3
 PRIOR_RATE_MEMORY = 1.0
 #: ``phase_rate_filter``: random-walk intensity of the phase rate, relative change per square-root second.
 FILTER_RATE_DRIFT = 0.1
+#: ``affine_bank``: the relative changes of the phase rate at the present each candidate is scored at, and
+#: their prior's std.
+AFFINE_RATE_CHANGES = (-0.3, -0.15, 0.0, 0.15, 0.3)
+AFFINE_RATE_PRIOR_STD = 0.15
+AFFINE_LOCAL_REMAINDER = 1.0
 #: ``regressed_remainder``: correlation of the log speed of a movement's remainder with its log speed so far.
 REMAINDER_CORRELATION = 0.5
 
@@ -321,6 +335,116 @@ class PhaseRateFilterPredictor(TimedPredictor):
         return prediction, feed.duration, feed.std, feed.speed, rate
 
 
+class AffineStep(NamedTuple):
+    state: BankState
+    last_scored: float
+    log_posterior: np.ndarray
+    summary: np.ndarray
+    time_prior: np.ndarray
+    rate_factors: np.ndarray          # E[1 + eps | n] (N,): the phase rate now relative to the candidate's
+
+
+def affine_step(model, state, t, y, weight, changes, change_log_prior):
+    """The SpeedBank's step with a second first-order direction per candidate: a change eps of the phase rate
+    pivoting at the present t, z(t') = t' / T + eps (t' - t) / T, mu ~ m + d g - eps e, e = g + t u."""
+    y = y * model.inverse_scale
+    phase = t / model.candidate_durations
+    running = phase < 1.0
+    phase = np.minimum(phase, 1.0)
+    psi = normalized_gaussians(phase.reshape(-1), model.centers, model.basis_variance).reshape(
+        phase.shape + model.centers.shape)
+    q = (model.centers - phase[..., None]) / model.basis_variance
+    dpsi = psi * (q - np.sum(psi * q, axis=2, keepdims=True))
+    m = psi @ model.means_by_basis
+    slope = (running / model.candidate_durations)[..., None] * (dpsi @ model.means_by_basis)   # u = mu' / T
+    g = -t * slope
+    wm, wg, wu = weight * m, weight * g, weight * slope
+    total = state.total[0] + weight
+    y_sums = state.y_sums + weight * np.stack([y, y * y])
+    sums = state.candidate_sums + np.stack([wm, wm * m, wm * y, wg, wg * g, wg * m, wg * y,
+                                            wu, wu * slope, wu * m, wu * y, wu * g])
+    next_state = BankState(np.array([total]), y_sums, sums)
+    sm, smm, smy, sg, sgg, sgm, sgy, su, suu, sum_, suy, sug = sums[:, :, :, None, None]     # (N, K, 1, 1, D)
+    d = model.offsets[::-1][None, None, :, None, None]
+    rho = -np.asarray(changes)[None, None, None, :, None]                                   # mu ~ m + a g + b t u
+    a, b = d + rho, rho * t
+    r = sm + a * sg + b * su
+    rr = smm + 2 * a * sgm + 2 * b * sum_ + a * a * sgg + 2 * a * b * sug + b * b * suu
+    ry = smy + a * sgy + b * suy
+    sy, syy = y_sums
+    rho_a, beta = model.scale_penalty, total + model.shift_penalty
+    cyy = syy - sy * sy / beta + rho_a
+    cry = ry - r * sy / beta + rho_a
+    crr = rr - r * r / beta + rho_a
+    residual = np.maximum(cyy - cry * cry / crr, 0.0)
+    log_likelihood = (-0.5 * (model.prior_weight + total) * np.log(model.noise_floor + residual)
+                      - 0.5 * np.log(np.maximum(crr, 1e-300) / rho_a)).sum(axis=4)         # (N, K, J, I)
+    n, k, j, i = log_likelihood.shape
+    full = model.log_prior.reshape(n, k, j)[..., None] + change_log_prior[None, None, None, :] + log_likelihood
+    full = full.reshape(n, k * j, i)
+    top = np.max(full, axis=2, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):                  # the sub-offsets outside the speed range: log 0
+        log_posterior = np.log(np.exp(full - top).sum(axis=2)) + top[..., 0]
+    summary = np.empty(3 + 2 * n)
+    summarize(model, log_posterior, summary)
+    flat = full.reshape(n, -1)
+    flat_top = flat.max(axis=1, keepdims=True)
+    within = np.exp(flat - flat_top).reshape(n, k * j, i)
+    within /= within.sum(axis=(1, 2), keepdims=True)
+    rate_factors = 1.0 + within.sum(axis=1) @ np.asarray(changes)
+    return next_state, log_posterior, summary, rate_factors
+
+
+class AffineTimeBank(SpeedBank):
+    """``affine_bank``: the SpeedBank whose candidates are also scored at changes of the phase rate at the
+    present (affine time maps), numpy only."""
+
+    def __init__(self, library, params):
+        super().__init__(library, params, kernel="numpy")
+
+    def reset(self):
+        super().reset()
+        n, k = self.model.candidate_durations.shape
+        self._state = BankState(np.zeros(1), np.zeros((2, self.model.inverse_scale.shape[0])),
+                                np.zeros((12, n, k, self.model.inverse_scale.shape[0])))
+        self.rate_factors = np.ones(n)
+        changes = np.asarray(AFFINE_RATE_CHANGES)
+        log_prior = -0.5 * (changes / AFFINE_RATE_PRIOR_STD) ** 2
+        self._change_log_prior = log_prior - logsumexp(log_prior)
+
+    def propose(self, t, y):
+        if self._last_scored is not None and t - self._last_scored < self._interval:
+            return None
+        covered = self._interval if self._last_scored is None else t - self._last_scored
+        weight = max(covered, 1e-9 * self._unit) / self._unit
+        state = self._state
+        if self._memory > 0:
+            state = BankState(*(array * math.exp(-covered / self._memory) for array in state))
+        next_state, log_posterior, summary, factors = affine_step(
+            self.model, state, float(t), np.asarray(y, dtype=float), weight, AFFINE_RATE_CHANGES,
+            self._change_log_prior)
+        return AffineStep(next_state, float(t), log_posterior, summary, primitive_log_posterior(log_posterior),
+                          factors)
+
+    def commit(self, step):
+        if step is not None:
+            self._state, self._last_scored, self.log_posterior, self._summary, self._time_prior, \
+                self.rate_factors = step
+
+
+class AffineRatePredictor(TimedPredictor):
+    """``affine_bank``'s layer: the remainder at each primitive's rate now, E[1 + eps | n] / T_n."""
+
+    def _new_feed(self, step, fixed):
+        feed = super()._new_feed(step, fixed)
+        if fixed > 0 or not feed.own:
+            return feed
+        factors = self.estimator.rate_factors if step is None else step.rate_factors
+        factors = factors ** AFFINE_LOCAL_REMAINDER
+        return feed._replace(inverse_durations=factors / feed.durations)
+
+
 class PhaseFilter:
     """Per primitive an EKF on (phase, phase rate, a_d, b_d); see the module's description."""
 
@@ -425,4 +549,5 @@ DESIGNS = {"bank": (None, None), "one_phase": (None, OnePhasePredictor), "own_du
            "end_at_estimate": (None, EndAtEstimatePredictor),
            "regressed_remainder": (None, RegressedRemainderPredictor),
            "local_rate": (None, LocalRatePredictor), "local_rate_prior": (None, PriorRatePredictor),
-           "local_slope": (None, LocalSlopePredictor), "phase_rate_filter": (None, PhaseRateFilterPredictor)}
+           "local_slope": (None, LocalSlopePredictor), "phase_rate_filter": (None, PhaseRateFilterPredictor),
+           "affine_bank": (AffineTimeBank, AffineRatePredictor)}

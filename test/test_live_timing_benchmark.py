@@ -51,17 +51,25 @@ def replay_two_speeds(primitive, basis, first, second, rate=100.0):
     return times, values, np.where(times < half, first, second)
 
 
-def phase_rates(library, design, times, values):
-    """The horizon's phase rate x the primitive's duration at each sample, fed by time with ``design``."""
+def fed_by_time(library, design, times, values):
+    """Each sample's (observed phase, phase rate, duration), fed by time with ``design``, (T, 3)."""
     from timing_designs import DESIGNS
 
     from promp_predictor_ros.core.timing import make_timed_predictor
 
     predictor = make_timed_predictor("library", library)
-    layer = DESIGNS[design][1]
+    estimator, layer = DESIGNS[design]
     if layer is not None:
         predictor = layer(predictor.predictor, **predictor.timing)
-    return np.array([predictor.observe(t, y).phase_rate for t, y in zip(times, values)])
+    if estimator is not None:
+        predictor.estimator = estimator(library, predictor.timing)
+    predictions = [predictor.observe(t, y) for t, y in zip(times, values)]
+    return np.array([[p.observed_phase, p.phase_rate, p.duration] for p in predictions])
+
+
+def phase_rates(library, design, times, values):
+    """The horizon's phase rate at each sample, fed by time with ``design``."""
+    return fed_by_time(library, design, times, values)[:, 1]
 
 
 @pytest.mark.parametrize("name", ["reach", "wave"])
@@ -81,3 +89,18 @@ def test_local_rate_at_a_constant_speed_is_the_uniform_one(timing_library):
     uniform = phase_rates(timing_library, "bank", times, values)[middle]
     local = phase_rates(timing_library, "local_rate", times, values)[middle]
     np.testing.assert_allclose(local, uniform, rtol=0.1)
+
+
+@pytest.mark.parametrize("name", ["reach", "wave"])
+@pytest.mark.parametrize("speeds", [(1.25, 0.8), (0.8, 1.25)])
+def test_affine_bank_follows_a_change_of_speed_in_the_phase_and_the_duration(timing_library, name, speeds):
+    primitive = timing_library[name]
+    times, values, _ = replay_two_speeds(primitive, timing_library.basis, *speeds)
+    half = 0.5 * primitive.duration / speeds[0]
+    true_phase = np.where(times < half, times * speeds[0], 0.5 * primitive.duration + (times - half) * speeds[1])
+    true_phase /= primitive.duration
+    late = int(0.9 * len(times))
+    uniform = fed_by_time(timing_library, "bank", times, values)[late]
+    affine = fed_by_time(timing_library, "affine_bank", times, values)[late]
+    assert abs(affine[0] - true_phase[late]) < abs(uniform[0] - true_phase[late])
+    assert abs(affine[2] - times[-1]) < abs(uniform[2] - times[-1])
