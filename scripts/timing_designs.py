@@ -31,23 +31,61 @@ Used by ``scripts/live_timing_benchmark.py --design``; the kept design lives in
   every DoF (2 + 2D states), observing y = a * mu_n(z) + b; the rate drifts as
   a random walk. The primitives are weighed by their filters' innovation
   likelihoods; a primitive's duration is t + (1 - z) / r.
+* ``local_rate``: non-uniform time warping. The library method is fed as the
+  kept design (each primitive at ``max(z_(k-1), t / T_n)``), but the remainder
+  runs from the current phase at each primitive's *local* phase rate: the
+  advance of the bank's phase now ``t / T_n`` over the time it took, both summed
+  with weights fading as ``exp(-age / (LOCAL_RATE_MEMORY x the library's mean
+  duration))`` (from the start, phase 0 at time 0), instead of the uniform
+  ``1 / T_n``.
+* ``local_rate_prior``: the same, the local rate an exponential average (over
+  ``PRIOR_RATE_MEMORY``) of the phase-now increments that starts at the first
+  sample's ``1 / T_n`` (the prior's rate), trusted by ``1 - exp(-t / memory)``.
+* ``local_slope``: the local rate the slope of a least-squares line through
+  the bank's phase now at the scored samples (phase 0 at time 0 among them),
+  weights fading over ``LOCAL_RATE_MEMORY``.
+* ``phase_rate_filter``: per primitive a Kalman filter on (phase, phase rate)
+  that observes the bank's phase now ``t / T_n`` (its std from the bank's
+  duration spread), the rate a random walk of ``FILTER_RATE_DRIFT`` relative
+  change per square-root second; the library method is fed the filter's phase
+  (never going back) and the remainder runs at the filter's rate.
+* ``affine_bank``: affine time maps as hypotheses. Each candidate of the bank
+  is also scored at changes eps of its phase rate pivoting at the present,
+  ``z(t') = t' / T + eps (t' - t) / T`` (``AFFINE_RATE_CHANGES``, prior std
+  ``AFFINE_RATE_PRIOR_STD``), by a second first-order direction
+  ``mu ~ m + d g - eps (g + t u)``, ``u = mu' / T`` (five more sums per
+  candidate and DoF); the remainder runs at ``E[1 + eps | n] ** AFFINE_LOCAL_REMAINDER / T_n``.
+  Numpy only.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from scipy.special import logsumexp
 
 import promp_predictor_ros.core.speed_bank as bank
-from promp_predictor_ros.core.speed_bank import SpeedBank, accumulate, summarize
+from promp_predictor_ros.core.basis import normalized_gaussians
+from promp_predictor_ros.core.speed_bank import BankState, SpeedBank, accumulate, primitive_log_posterior, summarize
 from promp_predictor_ros.core.timing import TimedPredictor
 
 #: Prior std of the raw-value bank's affine map: pinned.
 PINNED_STD = 0.003
 #: Random-walk intensity of the filter's phase rate, relative to the rate, per second.
 RATE_DRIFT = 0.05
+#: ``local_rate``, ``local_slope``: time constant over which the local phase rate forgets, in library mean
+#: durations; ``local_rate_prior``: its average's.
+LOCAL_RATE_MEMORY = 0.3
+PRIOR_RATE_MEMORY = 1.0
+#: ``phase_rate_filter``: random-walk intensity of the phase rate, relative change per square-root second.
+FILTER_RATE_DRIFT = 0.1
+#: ``affine_bank``: the relative changes of the phase rate at the present each candidate is scored at, and
+#: their prior's std.
+AFFINE_RATE_CHANGES = (-0.3, -0.15, 0.0, 0.15, 0.3)
+AFFINE_RATE_PRIOR_STD = 0.15
+AFFINE_LOCAL_REMAINDER = 1.0
 #: ``regressed_remainder``: correlation of the log speed of a movement's remainder with its log speed so far.
 REMAINDER_CORRELATION = 0.5
 
@@ -147,6 +185,264 @@ class RegressedRemainderPredictor(TimedPredictor):
             prior = float(prediction.contributions @ self.library.durations()[0])
             rate *= (self._feed.duration / prior) ** (1.0 - REMAINDER_CORRELATION)
         return super()._timed(prediction, t, rate, std, speed)
+
+
+class LocalRatePredictor(TimedPredictor):
+    """The TimedPredictor whose remainder runs at each primitive's local phase rate (see the module's description):
+    the bank's phase now t / T_n, its advance over the time since the start, both fading with
+    exp(-age / (LOCAL_RATE_MEMORY x the library's mean duration))."""
+
+    def reset(self):
+        super().reset()
+        self._local = None                 # (time, the bank's phase now (N,), faded advance (N,), faded time)
+
+    def _new_feed(self, step, fixed):
+        feed = super()._new_feed(step, fixed)
+        if fixed > 0 or not feed.own:
+            return feed
+        if step is None:
+            return feed if self._local is None else feed._replace(inverse_durations=self._local_rate)
+        t = step.last_scored
+        phase_now = t / feed.durations
+        last_time, last_phase, advance, elapsed = (0.0, 0.0, 0.0, 0.0) if self._local is None else self._local
+        fade = math.exp(-(t - last_time) / (LOCAL_RATE_MEMORY * self.library.duration))
+        advance = advance * fade + (phase_now - last_phase)
+        elapsed = elapsed * fade + (t - last_time)
+        self._local = (t, phase_now, advance, elapsed)
+        rate = advance / elapsed if elapsed > 0 else 1.0 / feed.durations
+        self._local_rate = np.clip(rate, self._rate_bounds[0], self._rate_bounds[1])
+        return feed._replace(inverse_durations=self._local_rate)
+
+    @property
+    def _rate_bounds(self):
+        durations = self.library.durations()[0]
+        return self.timing["speed_min"] / durations, self.timing["speed_max"] / durations
+
+
+class PriorRatePredictor(LocalRatePredictor):
+    """``local_rate_prior``: the local rate an exponential average of the bank's phase-now increments started at the
+    prior's rate 1 / T_n of the first sample, trusted by 1 - exp(-t / PRIOR_RATE_MEMORY)."""
+
+    def _new_feed(self, step, fixed):
+        feed = TimedPredictor._new_feed(self, step, fixed)
+        if fixed > 0 or not feed.own:
+            return feed
+        if step is None:
+            return feed if self._local is None else feed._replace(inverse_durations=self._local_rate)
+        t = step.last_scored
+        memory = PRIOR_RATE_MEMORY * self.library.duration
+        phase_now = t / feed.durations
+        if self._local is None:
+            rate = 1.0 / feed.durations
+        else:
+            last_time, last_phase, rate = self._local
+            measured = (phase_now - last_phase) / (t - last_time)
+            rate = rate + (1.0 - math.exp(-(t - last_time) / memory)) * (measured - rate)
+        rate = np.clip(rate, self._rate_bounds[0], self._rate_bounds[1])
+        self._local = (t, phase_now, rate)
+        weight = 1.0 - math.exp(-t / memory)
+        self._local_rate = np.exp(weight * np.log(rate) + (1.0 - weight) * np.log(1.0 / feed.durations))
+        return feed._replace(inverse_durations=self._local_rate)
+
+
+class LocalSlopePredictor(LocalRatePredictor):
+    """The remainder at each primitive's local phase rate: the slope of a weighted least-squares line through the
+    bank's phase now at the scored samples (the start, phase 0 at time 0, among them), weights fading with
+    ``exp(-age / (LOCAL_RATE_MEMORY x the library's mean duration))``."""
+
+    def reset(self):
+        super().reset()
+        self._sums = None                  # per primitive: weighted sums of 1, t, z, t^2, t z (5, N)
+        self._slope_time = 0.0
+
+    def _new_feed(self, step, fixed):
+        feed = TimedPredictor._new_feed(self, step, fixed)
+        if fixed > 0 or not feed.own or step is None:
+            return feed if self._sums is None else feed._replace(inverse_durations=self._slope_rate)
+        t = step.last_scored
+        phase_now = t / feed.durations
+        interval = self.timing["timing_interval"] * self.library.duration
+        if self._sums is None:                                   # the start: phase 0 at time 0
+            self._sums = np.zeros((5, len(phase_now)))
+            self._sums[0] = interval
+        covered = max(t - self._slope_time, interval)
+        self._sums *= math.exp(-covered / (LOCAL_RATE_MEMORY * self.library.duration))
+        self._sums += covered * np.stack([np.ones_like(phase_now), np.full_like(phase_now, t), phase_now,
+                                          np.full_like(phase_now, t * t), t * phase_now])
+        self._slope_time = t
+        w, st, sz, stt, stz = self._sums
+        spread = stt * w - st * st
+        rate = np.where(spread > 0, (stz * w - st * sz) / np.maximum(spread, 1e-300), 1.0 / feed.durations)
+        self._slope_rate = np.clip(rate, self._rate_bounds[0], self._rate_bounds[1])
+        return feed._replace(inverse_durations=self._slope_rate)
+
+
+class PhaseRateFilterPredictor(TimedPredictor):
+    """The TimedPredictor with a (phase, phase rate) Kalman filter per primitive on the bank's phase now."""
+
+    def reset(self):
+        super().reset()
+        self._filter = None                # (time, state (N, 2), covariance (N, 2, 2))
+
+    def _new_feed(self, step, fixed):
+        feed = super()._new_feed(step, fixed)
+        if fixed > 0 or not feed.own:
+            return feed
+        t = step.last_scored if step is not None else (0.0 if self._filter is None else self._filter[0])
+        measured = t / feed.durations                                       # the bank's phase now
+        relative = max(feed.std / feed.duration, 1e-3)
+        noise = (np.maximum(measured, 1e-3) * relative) ** 2
+        if self._filter is None:
+            state = np.stack([measured, 1.0 / feed.durations], axis=1)
+            covariance = np.zeros((len(measured), 2, 2))
+            covariance[:, 0, 0] = noise
+            covariance[:, 1, 1] = (relative / feed.durations) ** 2
+        else:
+            last, state, covariance = self._filter
+            dt = t - last
+            state = state.copy()
+            state[:, 0] += dt * state[:, 1]
+            drift = (FILTER_RATE_DRIFT * state[:, 1]) ** 2
+            covariance = covariance.copy()
+            c00, c01, c11 = covariance[:, 0, 0], covariance[:, 0, 1], covariance[:, 1, 1]
+            covariance[:, 0, 0] = c00 + 2 * dt * c01 + dt * dt * c11 + drift * dt ** 3 / 3
+            covariance[:, 0, 1] = covariance[:, 1, 0] = c01 + dt * c11 + drift * dt ** 2 / 2
+            covariance[:, 1, 1] = c11 + drift * dt
+            innovation = measured - state[:, 0]
+            total = covariance[:, 0, 0] + noise
+            gain = covariance[:, :, 0] / total[:, None]                      # (N, 2)
+            state += gain * innovation[:, None]
+            covariance = covariance - gain[:, :, None] * covariance[:, None, 0, :]
+        low, high = self.timing["speed_min"] / self.library.durations()[0], \
+            self.timing["speed_max"] / self.library.durations()[0]
+        state[:, 1] = np.clip(state[:, 1], low, high)
+        self._filter = (t, state, covariance)
+        return feed._replace(inverse_durations=state[:, 1].copy())
+
+    def _observe_library(self, t, y, fixed):
+        if fixed > 0:
+            return super()._observe_library(t, y, fixed)
+        step = self.estimator.propose(t, y)
+        feed = self._feed if step is None and self._feed is not None else self._new_feed(step, fixed)
+        last, state, _ = self._filter
+        target = state[:, 0] + (t - last) * state[:, 1]
+        phases = target if self._phase is None else np.maximum(self._phase, target)
+        prediction = self.predictor.update_phases(phases, y, feed.time_prior)
+        self.estimator.commit(step)
+        self._phase = phases
+        self._feed = feed
+        rate = float(prediction.contributions @ feed.inverse_durations)
+        return prediction, feed.duration, feed.std, feed.speed, rate
+
+
+class AffineStep(NamedTuple):
+    state: BankState
+    last_scored: float
+    log_posterior: np.ndarray
+    summary: np.ndarray
+    time_prior: np.ndarray
+    rate_factors: np.ndarray          # E[1 + eps | n] (N,): the phase rate now relative to the candidate's
+
+
+def affine_step(model, state, t, y, weight, changes, change_log_prior):
+    """The SpeedBank's step with a second first-order direction per candidate: a change eps of the phase rate
+    pivoting at the present t, z(t') = t' / T + eps (t' - t) / T, mu ~ m + d g - eps e, e = g + t u."""
+    y = y * model.inverse_scale
+    phase = t / model.candidate_durations
+    running = phase < 1.0
+    phase = np.minimum(phase, 1.0)
+    psi = normalized_gaussians(phase.reshape(-1), model.centers, model.basis_variance).reshape(
+        phase.shape + model.centers.shape)
+    q = (model.centers - phase[..., None]) / model.basis_variance
+    dpsi = psi * (q - np.sum(psi * q, axis=2, keepdims=True))
+    m = psi @ model.means_by_basis
+    slope = (running / model.candidate_durations)[..., None] * (dpsi @ model.means_by_basis)   # u = mu' / T
+    g = -t * slope
+    wm, wg, wu = weight * m, weight * g, weight * slope
+    total = state.total[0] + weight
+    y_sums = state.y_sums + weight * np.stack([y, y * y])
+    sums = state.candidate_sums + np.stack([wm, wm * m, wm * y, wg, wg * g, wg * m, wg * y,
+                                            wu, wu * slope, wu * m, wu * y, wu * g])
+    next_state = BankState(np.array([total]), y_sums, sums)
+    sm, smm, smy, sg, sgg, sgm, sgy, su, suu, sum_, suy, sug = sums[:, :, :, None, None]     # (N, K, 1, 1, D)
+    d = model.offsets[::-1][None, None, :, None, None]
+    rho = -np.asarray(changes)[None, None, None, :, None]                                   # mu ~ m + a g + b t u
+    a, b = d + rho, rho * t
+    r = sm + a * sg + b * su
+    rr = smm + 2 * a * sgm + 2 * b * sum_ + a * a * sgg + 2 * a * b * sug + b * b * suu
+    ry = smy + a * sgy + b * suy
+    sy, syy = y_sums
+    rho_a, beta = model.scale_penalty, total + model.shift_penalty
+    cyy = syy - sy * sy / beta + rho_a
+    cry = ry - r * sy / beta + rho_a
+    crr = rr - r * r / beta + rho_a
+    residual = np.maximum(cyy - cry * cry / crr, 0.0)
+    log_likelihood = (-0.5 * (model.prior_weight + total) * np.log(model.noise_floor + residual)
+                      - 0.5 * np.log(np.maximum(crr, 1e-300) / rho_a)).sum(axis=4)         # (N, K, J, I)
+    n, k, j, i = log_likelihood.shape
+    full = model.log_prior.reshape(n, k, j)[..., None] + change_log_prior[None, None, None, :] + log_likelihood
+    full = full.reshape(n, k * j, i)
+    top = np.max(full, axis=2, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):                  # the sub-offsets outside the speed range: log 0
+        log_posterior = np.log(np.exp(full - top).sum(axis=2)) + top[..., 0]
+    summary = np.empty(3 + 2 * n)
+    summarize(model, log_posterior, summary)
+    flat = full.reshape(n, -1)
+    flat_top = flat.max(axis=1, keepdims=True)
+    within = np.exp(flat - flat_top).reshape(n, k * j, i)
+    within /= within.sum(axis=(1, 2), keepdims=True)
+    rate_factors = 1.0 + within.sum(axis=1) @ np.asarray(changes)
+    return next_state, log_posterior, summary, rate_factors
+
+
+class AffineTimeBank(SpeedBank):
+    """``affine_bank``: the SpeedBank whose candidates are also scored at changes of the phase rate at the
+    present (affine time maps), numpy only."""
+
+    def __init__(self, library, params):
+        super().__init__(library, params, kernel="numpy")
+
+    def reset(self):
+        super().reset()
+        n, k = self.model.candidate_durations.shape
+        self._state = BankState(np.zeros(1), np.zeros((2, self.model.inverse_scale.shape[0])),
+                                np.zeros((12, n, k, self.model.inverse_scale.shape[0])))
+        self.rate_factors = np.ones(n)
+        changes = np.asarray(AFFINE_RATE_CHANGES)
+        log_prior = -0.5 * (changes / AFFINE_RATE_PRIOR_STD) ** 2
+        self._change_log_prior = log_prior - logsumexp(log_prior)
+
+    def propose(self, t, y):
+        if self._last_scored is not None and t - self._last_scored < self._interval:
+            return None
+        covered = self._interval if self._last_scored is None else t - self._last_scored
+        weight = max(covered, 1e-9 * self._unit) / self._unit
+        state = self._state
+        if self._memory > 0:
+            state = BankState(*(array * math.exp(-covered / self._memory) for array in state))
+        next_state, log_posterior, summary, factors = affine_step(
+            self.model, state, float(t), np.asarray(y, dtype=float), weight, AFFINE_RATE_CHANGES,
+            self._change_log_prior)
+        return AffineStep(next_state, float(t), log_posterior, summary, primitive_log_posterior(log_posterior),
+                          factors)
+
+    def commit(self, step):
+        if step is not None:
+            self._state, self._last_scored, self.log_posterior, self._summary, self._time_prior, \
+                self.rate_factors = step
+
+
+class AffineRatePredictor(TimedPredictor):
+    """``affine_bank``'s layer: the remainder at each primitive's rate now, E[1 + eps | n] / T_n."""
+
+    def _new_feed(self, step, fixed):
+        feed = super()._new_feed(step, fixed)
+        if fixed > 0 or not feed.own:
+            return feed
+        factors = self.estimator.rate_factors if step is None else step.rate_factors
+        factors = factors ** AFFINE_LOCAL_REMAINDER
+        return feed._replace(inverse_durations=factors / feed.durations)
 
 
 class PhaseFilter:
@@ -251,4 +547,7 @@ DESIGNS = {"bank": (None, None), "one_phase": (None, OnePhasePredictor), "own_du
            "shared_scale": (SharedScaleBank, OnePhasePredictor), "integrated": (None, IntegratedPhasePredictor),
            "raw": (RawValueBank, OnePhasePredictor), "filter": (PhaseFilter, OnePhasePredictor),
            "end_at_estimate": (None, EndAtEstimatePredictor),
-           "regressed_remainder": (None, RegressedRemainderPredictor)}
+           "regressed_remainder": (None, RegressedRemainderPredictor),
+           "local_rate": (None, LocalRatePredictor), "local_rate_prior": (None, PriorRatePredictor),
+           "local_slope": (None, LocalSlopePredictor), "phase_rate_filter": (None, PhaseRateFilterPredictor),
+           "affine_bank": (AffineTimeBank, AffineRatePredictor)}
