@@ -73,6 +73,8 @@
     fit_shift_prior_std: 0.56
     # degrees of freedom nu of the Student-t prior of the fit on log u_n and v_n (Eq. 8): small, a movement far outside the prior's width overrules it; the upper end is the Gaussian prior; range [0.1, 1e+06]
     fit_prior_dof: 1000000.0
+    # standard deviations c beyond which the cost of the prior of the fit (Eq. 8) grows linearly, not quadratically (pseudo-Huber, convex: with the Gaussian fit_prior_dof one minimum); small, the evidence overrules a narrow prior smoothly; the upper end is the quadratic cost; range [0.01, 1e+06]
+    fit_prior_linear_beyond: 1000000.0
     # standard deviation of the most recent via-point, as a fraction of each DoF's range (sqrt of r1 in Eq. 15); range [0.0001, 10]
     noise_base: 0.08
     # growth rate r2 of the via-point variance with age in phase (Eq. 15); range [0, 1000]

@@ -167,10 +167,13 @@ def test_eq8_with_singular_information_falls_back_to_the_prior_in_both_twins(n_d
        seed=st.integers(0, 2**16), fit_forgetting_factor=st.floats(0.5, 1.0),
        fit_prior_weight=st.one_of(st.just(0.0), st.floats(1e-4, 1e3)), fit_scale_prior_std=st.floats(1e-3, 1e3),
        fit_shift_prior_std=st.floats(1e-3, 1e3), scale_penalty=st.floats(1e-6, 10.0),
-       fit_prior_dof=st.sampled_from([0.3, 1.0, 10.0, 1e6]), magnitude=st.sampled_from([0.0, 1e-3, 1.0, 1e3]))
+       fit_prior_dof=st.sampled_from([0.3, 1.0, 10.0, 1e6]),
+       fit_prior_linear_beyond=st.sampled_from([0.01, 0.3, 1.0, 10.0, 1e6]),
+       magnitude=st.sampled_from([0.0, 1e-3, 1.0, 1e3]))
 def test_eq8_prior_not_forgotten_agrees_in_both_twins(n_dofs, n_primitives, n_basis, seed, magnitude, **params):
-    """The Student-t prior on log u and on v added at the solve (Newton steps from two starts), on data rows
-    R, q from nothing (a movement's first sample) to large, heavy-tailed to Gaussian, and with the prior off."""
+    """The prior on log u and on v added at the solve (reweighted solves from two starts), on data rows
+    R, q from nothing (a movement's first sample) to large, Student-t to Gaussian, its cost linear beyond
+    0.01 to 1e6 standard deviations (pseudo-Huber to quadratic), and with the prior off."""
     rng = np.random.default_rng(seed)
     arguments = random_arguments(rng, n_dofs, n_primitives, n_basis, 5, validate_parameters(Method.LIBRARY, params))
     arguments["state"].fit_information[:] *= magnitude

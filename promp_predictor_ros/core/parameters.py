@@ -10,6 +10,8 @@ from enum import StrEnum
 #: that a predictor behaves the same at 100 Hz and at 1 kHz: over a phase step
 #: dz the forgetting applied is ``factor ** (dz / PHASE_UNIT)``.
 PHASE_UNIT = 0.01
+#: ``fit_prior_linear_beyond`` at this value (its upper end) is the quadratic cost of the Eq. 8 prior.
+FIT_PRIOR_QUADRATIC = 1e6
 
 
 class Method(StrEnum):
@@ -103,6 +105,10 @@ _LIBRARY = (
     ParameterSpec("fit_prior_dof", 1e6, 0.1, 1e6,
                   "degrees of freedom nu of the Student-t prior of the fit on log u_n and v_n (Eq. 8): small, a "
                   "movement far outside the prior's width overrules it; the upper end is the Gaussian prior"),
+    ParameterSpec("fit_prior_linear_beyond", FIT_PRIOR_QUADRATIC, 1e-2, FIT_PRIOR_QUADRATIC,
+                  "standard deviations c beyond which the cost of the prior of the fit (Eq. 8) grows linearly, not "
+                  "quadratically (pseudo-Huber, convex: with the Gaussian fit_prior_dof one minimum); small, the "
+                  "evidence overrules a narrow prior smoothly; the upper end is the quadratic cost"),
     ParameterSpec("noise_base", 0.08, 1e-4, 10.0,
                   "standard deviation of the most recent via-point, as a fraction of each DoF's range "
                   "(sqrt of r1 in Eq. 15)"),

@@ -47,6 +47,7 @@ import math
 
 import numpy as np
 
+from ..parameters import FIT_PRIOR_QUADRATIC
 from .twins import compiled_twin
 
 #: R of the fit is singular where det R <= SINGULAR_FIT R_uu R_vv, i.e. where 1 - rho^2 <= SINGULAR_FIT for the
@@ -116,14 +117,14 @@ def solve_with_prior(model, settings, a, b, d, scale_vector, shift_vector, prior
     # sigma_u^2 = K / P_u on log u, (sigma_v range)^2 = K / P_v on v: one standard deviation costs K
     scale_variance = prior_cost / np.maximum(scale_prior, NO_PRIOR)
     shift_variance = prior_cost / np.maximum(shift_prior, NO_PRIOR)
-    dof = settings.fit_prior_dof
+    dof, linear_beyond = settings.fit_prior_dof, settings.fit_prior_linear_beyond
     low, high = FIT_PRIOR_SCALE_BOUNDS
     linearized_at, shift_at = np.clip(scale_start, low, high), shift_start
     for _ in range(FIT_PRIOR_ITERATIONS):
-        # Student-t weights w = (nu + 1) / (nu + x^2) at the last solution
+        # the weights w(x) at the last solution
         log_scale = np.log(linearized_at)
-        scale_weight = (dof + 1.0) / (dof + log_scale * log_scale / scale_variance)
-        shift_weight = (dof + 1.0) / (dof + shift_at * shift_at / shift_variance)
+        scale_weight = prior_weight(log_scale * log_scale / scale_variance, dof, linear_beyond)
+        shift_weight = prior_weight(shift_at * shift_at / shift_variance, dof, linear_beyond)
         # log u ~ t linearized at u-bar: R_uu += w P_u / u-bar^2, q_u += w P_u / u-bar^2 u-bar (1 - log u-bar);
         # v ~ t: R_vv += w P_v
         prior_information = scale_weight * scale_prior / linearized_at ** 2
@@ -134,9 +135,33 @@ def solve_with_prior(model, settings, a, b, d, scale_vector, shift_vector, prior
     log_scale = np.log(linearized_at)
     objective = (a * scale * scale + 2.0 * b * scale * shift + d * shift * shift
                  - 2.0 * (scale_vector * scale + shift_vector * shift)
-                 + prior_cost * (dof + 1.0) * (np.log1p(log_scale * log_scale / (dof * scale_variance))
-                                               + np.log1p(shift * shift / (dof * shift_variance))))
+                 + prior_cost * (prior_penalty(log_scale * log_scale / scale_variance, dof, linear_beyond)
+                                 + prior_penalty(shift * shift / shift_variance, dof, linear_beyond)))
     return scale, shift, objective
+
+
+def huber_distance(squared, linear_beyond):
+    """eta(x) = 2 x^2 / (sqrt(1 + x^2 / c^2) + 1) and sqrt(1 + x^2 / c^2) from x^2; x^2 and 1 where c is at its
+    upper end (the quadratic cost).
+
+    eta is the pseudo-Huber distance 2 c^2 (sqrt(1 + x^2 / c^2) - 1), written so that it keeps its precision
+    for c far above x.
+    """
+    if linear_beyond >= FIT_PRIOR_QUADRATIC:
+        return squared, 1.0
+    root = np.sqrt(1.0 + squared / (linear_beyond * linear_beyond))
+    return 2.0 * squared / (root + 1.0), root
+
+
+def prior_weight(squared, dof, linear_beyond):
+    """The weight w(x) = (nu + 1) / (nu + eta(x)) / sqrt(1 + x^2 / c^2) of the prior's term, from x^2."""
+    distance, root = huber_distance(squared, linear_beyond)
+    return (dof + 1.0) / ((dof + distance) * root)
+
+
+def prior_penalty(squared, dof, linear_beyond):
+    """The prior's cost (nu + 1) log(1 + eta(x) / nu) of one term, in units of K, from x^2."""
+    return (dof + 1.0) * np.log1p(huber_distance(squared, linear_beyond)[0] / dof)
 
 
 def solve_scale_shift(model, a, b, c, d, scale_vector, shift_vector):
@@ -197,10 +222,11 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, steps, y, sc
             prior_cost = max(settings.fit_prior_weight, NO_PRIOR) * squared_range
             scale_prior, shift_prior = model.fit_prior[n, d, 0], model.fit_prior[n, d, 1]
             centered = solve_with_prior_compiled(a, b, e, vector[0], vector[1], scale_prior, shift_prior, prior_cost,
-                                                 settings.fit_prior_dof, 1.0, 0.0, squared_range)
+                                                 settings.fit_prior_dof, settings.fit_prior_linear_beyond, 1.0, 0.0,
+                                                 squared_range)
             from_data = solve_with_prior_compiled(a, b, e, vector[0], vector[1], scale_prior, shift_prior,
-                                                  prior_cost, settings.fit_prior_dof, data_scale, data_shift,
-                                                  squared_range)
+                                                  prior_cost, settings.fit_prior_dof, settings.fit_prior_linear_beyond,
+                                                  data_scale, data_shift, squared_range)
             margin = FIT_START_MARGIN * (abs(centered[2]) + prior_cost)
             best = from_data if from_data[2] < centered[2] - margin else centered
             scale[n, d], shift[n, d] = best[0], best[1]
@@ -208,7 +234,7 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, steps, y, sc
 
 @compiled_twin
 def solve_with_prior_compiled(a, b, e, scale_vector, shift_vector, scale_prior, shift_prior, prior_cost, dof,
-                              scale_start, shift_start, squared_range):
+                              linear_beyond, scale_start, shift_start, squared_range):
     """(u, v, objective) of one DoF and primitive by FIT_PRIOR_ITERATIONS reweighted solves from a start."""
     low, high = FIT_PRIOR_SCALE_BOUNDS
     # sigma_u^2 = K / P_u on log u, (sigma_v range)^2 = K / P_v on v: one standard deviation costs K
@@ -218,10 +244,12 @@ def solve_with_prior_compiled(a, b, e, scale_vector, shift_vector, scale_prior, 
     shift_at = shift_start
     scale, shift = scale_start, shift_start
     for _ in range(FIT_PRIOR_ITERATIONS):
-        # Student-t weights w = (nu + 1) / (nu + x^2) at the last solution
+        # the weights w(x) = (nu + 1) / (nu + eta(x)) / sqrt(1 + x^2 / c^2) at the last solution
         log_scale = np.log(linearized_at)
-        scale_weight = (dof + 1.0) / (dof + log_scale * log_scale / scale_variance)
-        shift_weight = (dof + 1.0) / (dof + shift_at * shift_at / shift_variance)
+        distance, root = huber_distance_compiled(log_scale * log_scale / scale_variance, linear_beyond)
+        scale_weight = (dof + 1.0) / ((dof + distance) * root)
+        distance, root = huber_distance_compiled(shift_at * shift_at / shift_variance, linear_beyond)
+        shift_weight = (dof + 1.0) / ((dof + distance) * root)
         # log u ~ t linearized at u-bar: R_uu += w P_u / u-bar^2, q_u += w P_u / u-bar^2 u-bar (1 - log u-bar);
         # v ~ t: R_vv += w P_v
         prior_information = scale_weight * scale_prior / (linearized_at * linearized_at)
@@ -231,12 +259,23 @@ def solve_with_prior_compiled(a, b, e, scale_vector, shift_vector, scale_prior, 
         linearized_at = min(max(scale, low), high)
         shift_at = shift
     log_scale = np.log(linearized_at)
-    # theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + x_u^2 / nu) + log(1 + x_v^2 / nu)]
+    # theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + eta(x_u) / nu) + log(1 + eta(x_v) / nu)]
+    scale_distance = huber_distance_compiled(log_scale * log_scale / scale_variance, linear_beyond)[0]
+    shift_distance = huber_distance_compiled(shift * shift / shift_variance, linear_beyond)[0]
     objective = (a * scale * scale + 2.0 * b * scale * shift + e * shift * shift
                  - 2.0 * (scale_vector * scale + shift_vector * shift)
-                 + prior_cost * (dof + 1.0) * (math.log1p(log_scale * log_scale / (dof * scale_variance))
-                                               + math.log1p(shift * shift / (dof * shift_variance))))
+                 + prior_cost * (dof + 1.0) * (math.log1p(scale_distance / dof) + math.log1p(shift_distance / dof)))
     return scale, shift, objective
+
+
+@compiled_twin
+def huber_distance_compiled(squared, linear_beyond):
+    """eta(x) = 2 x^2 / (sqrt(1 + x^2 / c^2) + 1) and sqrt(1 + x^2 / c^2) from x^2; x^2 and 1 where c is at its
+    upper end (the quadratic cost)."""
+    if linear_beyond >= FIT_PRIOR_QUADRATIC:
+        return squared, 1.0
+    root = math.sqrt(1.0 + squared / (linear_beyond * linear_beyond))
+    return 2.0 * squared / (root + 1.0), root
 
 
 @compiled_twin
