@@ -198,20 +198,27 @@ def test_scale_and_shift_fit_recovers_an_affine_copy_of_the_only_primitive():
 
 
 @pytest.mark.parametrize("fit_forgetting_factor", [0.7, 0.99])
-@pytest.mark.parametrize("dof", [1.0, 1e6])
-def test_eq8_solution_minimizes_the_data_rows_plus_the_student_t_prior(fit_forgetting_factor, dof):
-    """(u, v) minimizes theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + x_u^2 / nu) + log(1 + x_v^2 / nu)],
+@pytest.mark.parametrize("dof, linear_beyond", [(1.0, 1e6), (1e6, 1e6), (1e6, 0.5)])
+def test_eq8_solution_minimizes_the_data_rows_plus_the_student_t_prior(fit_forgetting_factor, dof, linear_beyond):
+    """(u, v) minimizes theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + eta(x_u) / nu) + log(1 + eta(x_v) / nu)],
     x_u = log u / sigma_u, x_v = v / (sigma_v range), K = weight range^2, R and q the (forgotten) data rows only
-    (the prior is not forgotten), sigma_u widened by the spread of the demonstrations' scale; nu = 1e6 is the
-    Gaussian prior. Found here by a generic minimizer from the prior's center and from the data's solution
-    instead of reweighted least squares."""
+    (the prior is not forgotten), sigma_u widened by the spread of the demonstrations' scale, eta(x) = 2 c^2
+    (sqrt(1 + x^2 / c^2) - 1) the pseudo-Huber distance (x^2 at c = 1e6); nu = c = 1e6 is the Gaussian prior.
+    Found here by a generic minimizer from the prior's center and from the data's solution instead of
+    reweighted least squares."""
     from scipy.optimize import minimize
 
     library = two_primitive_library(n_dofs=2)
     truth = 1.6 * library.primitives[0].trajectory(library.basis, PHASE)[0] + 0.3
     params = dict(fit_forgetting_factor=fit_forgetting_factor, fit_prior_weight=0.3, fit_scale_prior_std=0.4,
-                  fit_shift_prior_std=0.2, fit_prior_dof=dof, scale_penalty=1.0)
+                  fit_shift_prior_std=0.2, fit_prior_dof=dof, fit_prior_linear_beyond=linear_beyond,
+                  scale_penalty=1.0)
     predictor = make_predictor("library", library, **params)
+
+    def huber(squared):
+        return squared if linear_beyond >= 1e6 else 2 * linear_beyond ** 2 * (
+            np.sqrt(1 + squared / linear_beyond ** 2) - 1)
+
     for k in range(40):
         prediction = predictor.update(PHASE[k], truth[k])
     information, vector = predictor.state.fit_information, predictor.state.fit_vector
@@ -231,16 +238,17 @@ def test_eq8_solution_minimizes_the_data_rows_plus_the_student_t_prior(fit_forge
                 u, v = np.exp(theta[0]), theta[1]
                 point = np.array([u, v])
                 return (point @ information[n, d] @ point - 2 * vector[n, d] @ point
-                        + cost * (dof + 1) * (np.log1p(theta[0] ** 2 / (dof * scale_variance))
-                                              + np.log1p(v ** 2 / (dof * shift_variance))))
+                        + cost * (dof + 1) * (np.log1p(huber(theta[0] ** 2 / scale_variance) / dof)
+                                              + np.log1p(huber(v ** 2 / shift_variance) / dof)))
 
             data_solution = np.linalg.solve(information[n, d], vector[n, d])
             starts = [[0.0, 0.0], [np.log(max(data_solution[0], 0.05)), data_solution[1]]]
             best = min((minimize(objective, start, method="Nelder-Mead",
                                  options=dict(xatol=1e-10, fatol=1e-14, maxiter=20000)) for start in starts),
                        key=lambda result: result.fun)
-            # The reweighted solves converge linearly, slower with the heavy tail (FIT_PRIOR_ITERATIONS)
-            tolerance = 1e-5 if dof > 1e3 else 1e-2
+            # The reweighted solves converge linearly, slower with the linear and the heavy tail
+            # (FIT_PRIOR_ITERATIONS)
+            tolerance = 1e-5 if dof > 1e3 and linear_beyond >= 1e6 else 1e-2
             assert prediction.scale[n, d] == pytest.approx(np.exp(best.x[0]), rel=tolerance)
             assert prediction.shift[n, d] == pytest.approx(best.x[1], abs=tolerance * data_range[d])
 
