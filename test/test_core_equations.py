@@ -198,12 +198,12 @@ def test_scale_and_shift_fit_recovers_an_affine_copy_of_the_only_primitive():
 
 
 @pytest.mark.parametrize("fit_forgetting_factor", [0.7, 0.99])
-@pytest.mark.parametrize("dof, linear_beyond", [(1.0, 1e6), (1e6, 1e6), (1e6, 0.5)])
+@pytest.mark.parametrize("dof, linear_beyond", [(1.0, 1e6), (1e6, 1e6), (1e6, 1.0)])
 def test_eq8_solution_minimizes_the_data_rows_plus_the_student_t_prior(fit_forgetting_factor, dof, linear_beyond):
     """(u, v) minimizes theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + eta(x_u) / nu) + log(1 + eta(x_v) / nu)],
     x_u = log u / sigma_u, x_v = v / (sigma_v range), K = weight range^2, R and q the (forgotten) data rows only
     (the prior is not forgotten), sigma_u widened by the spread of the demonstrations' scale, eta(x) = 2 c^2
-    (sqrt(1 + x^2 / c^2) - 1) the pseudo-Huber distance (x^2 at c = 1e6); nu = c = 1e6 is the Gaussian prior.
+    (sqrt(1 + x^2 / c^2) - 1) the pseudo-Huber distance (x^2 at c = 1e6; c = 1: quadratic within one sd); nu = c = 1e6 is the Gaussian prior.
     Found here by a generic minimizer from the prior's center and from the data's solution instead of
     reweighted least squares."""
     from scipy.optimize import minimize
