@@ -17,6 +17,7 @@ PHASE = np.linspace(0.0, 1.0, 100)
 #: The parameters re-tuned for an Eq. 8 fit that follows the movement (issue 13).
 ADAPTIVE = load_params_file(Path(__file__).resolve().parent.parent / "config" / "adaptive.yaml")
 HEAVY_TAILED = load_params_file(Path(__file__).resolve().parent.parent / "config" / "heavy_tailed_prior.yaml")
+CONVEX = load_params_file(Path(__file__).resolve().parent.parent / "config" / "convex_prior.yaml")
 
 
 def bump(center, width, height):
@@ -203,9 +204,9 @@ def test_eq8_solution_minimizes_the_data_rows_plus_the_student_t_prior(fit_forge
     """(u, v) minimizes theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + eta(x_u) / nu) + log(1 + eta(x_v) / nu)],
     x_u = log u / sigma_u, x_v = v / (sigma_v range), K = weight range^2, R and q the (forgotten) data rows only
     (the prior is not forgotten), sigma_u widened by the spread of the demonstrations' scale, eta(x) = 2 c^2
-    (sqrt(1 + x^2 / c^2) - 1) the pseudo-Huber distance (x^2 at c = 1e6; c = 1: quadratic within one sd); nu = c = 1e6 is the Gaussian prior.
-    Found here by a generic minimizer from the prior's center and from the data's solution instead of
-    reweighted least squares."""
+    (sqrt(1 + x^2 / c^2) - 1) the pseudo-Huber distance (x^2 at c = 1e6; c = 1: quadratic within one sd);
+    nu = c = 1e6 is the Gaussian prior. Found here by a generic minimizer from the prior's center and from the
+    data's solution instead of reweighted least squares."""
     from scipy.optimize import minimize
 
     library = two_primitive_library(n_dofs=2)
@@ -309,15 +310,20 @@ def test_library_method_beats_baseline_on_shifted_primitive_and_matches_in_libra
     assert errors["in_library"]["baseline"] < 0.1
 
 
-@pytest.mark.parametrize(("scale", "shift"), [(1.0, 1.5), (1.6, 0.0)])
-def test_with_the_heavy_tailed_prior_eq8_follows_a_copy_far_outside_the_librarys_spread(scale, shift):
+@pytest.mark.parametrize(("params", "scale", "shift"),
+                         [(HEAVY_TAILED, 1.0, 1.5), (HEAVY_TAILED, 1.6, 0.0), (CONVEX, 1.0, 1.5)],
+                         ids=["heavy_tailed-shifted", "heavy_tailed-scaled", "convex-shifted"])
+def test_with_the_heavy_tailed_prior_eq8_follows_a_copy_far_outside_the_librarys_spread(params, scale, shift):
     """The bump shifted by 1.5 ranges or scaled by 1.6, far outside the width of the Student-t prior of
-    config/heavy_tailed_prior.yaml (0.05 of a range, 0.05 in log u): by 50 % observed the data have overruled
-    it, u and v within 10 % of the truth, and the bump (not the ramp) explains the movement (with
-    config/adaptive.yaml the shifted bump goes to the ramp: Eq. 10's shift prior favours the ramp's smaller v)."""
+    config/heavy_tailed_prior.yaml (0.05 of a range, 0.05 in log u), or shifted, far outside the pseudo-Huber
+    prior of config/convex_prior.yaml (0.06 of a range, linear beyond 0.8 sd): by 50 % observed the data have
+    overruled it, u and v within 10 % of the truth, and the bump (not the ramp) explains the movement (with
+    config/adaptive.yaml the shifted bump goes to the ramp: Eq. 10's shift prior favours the ramp's smaller v).
+    The convex prior's u of the scaled bump stays short (1.35 at 50 %, 1.40 at 75 %: its linear tail still
+    pulls where the Student-t's has let go)."""
     library = two_primitive_library()
     truth = scale * library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0] + shift
-    predictor = make_predictor("library", library, **HEAVY_TAILED)
+    predictor = make_predictor("library", library, **params)
     for k in range(50):
         prediction = predictor.update(PHASE[k], [truth[k]])
     assert prediction.scale[0, 0] == pytest.approx(scale, rel=0.1)

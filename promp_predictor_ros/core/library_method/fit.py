@@ -12,9 +12,11 @@ The prior on (u, v) is a pair of pseudo-observations that are not forgotten:
 they are added to R and q when (u, v) is solved and never enter the state,
 so their weight relative to the data falls as the movement is seen. They are
 Student-t with ``fit_prior_dof`` degrees of freedom nu (the Gaussian prior at
-the upper end): x_u = log u / sigma_u (0.5x and 2x equally plausible) and
-x_v = v / (sigma_v range), each costing K (nu + 1) log(1 + x^2 / nu) against
-the data's squared residuals, K = ``fit_prior_weight`` range^2 (one standard
+the upper end) of the pseudo-Huber distance eta(x) = 2 c^2 (sqrt(1 + x^2 / c^2) - 1),
+c = ``fit_prior_linear_beyond`` (x^2 within c standard deviations, linear beyond;
+x^2 itself at the upper end): x_u = log u / sigma_u (0.5x and 2x equally
+plausible) and x_v = v / (sigma_v range), each costing K (nu + 1) log(1 + eta(x) / nu)
+against the data's squared residuals, K = ``fit_prior_weight`` range^2 (one standard
 deviation costs as much as that many units of phase of data rows a range
 off). The information ``model.fit_prior`` (N, D, 2) is P_u = K / sigma_u^2 on
 log u and P_v = K / (sigma_v range)^2 on v (:mod:`.model`). A heavy tail
@@ -22,15 +24,18 @@ holds (u, v) near (1, 0) while the movement stays within the library's own
 spread and lets the data take over when they say it is far out.
 
 The minimum is found by iteratively reweighted least squares: at the last
-solution (u-bar, v-bar) the prior's terms are weighted by the Student-t
-weights (nu + 1) / (nu + x^2), and log u ~ log u-bar + (u - u-bar) / u-bar is
+solution (u-bar, v-bar) the prior's terms are weighted by
+w(x) = (nu + 1) / (nu + eta(x)) / sqrt(1 + x^2 / c^2) (the Student-t weight
+(nu + 1) / (nu + x^2) at the quadratic end), and log u ~ log u-bar + (u - u-bar) / u-bar is
 the row sqrt(w P_u) / u-bar (u - u-bar (1 - log u-bar)) (Gauss-Newton);
 FIT_PRIOR_ITERATIONS solves, each next one at the last solution (u-bar kept
 within FIT_PRIOR_SCALE_BOUNDS, the log-normal density being 0 at u <= 0).
-With a heavy tail the objective can have two minima, one near the prior's
+With a heavy (Student-t) tail the objective can have two minima, one near the prior's
 center and one near the data's own solution: the solves run twice, from
 (1, 0) and from the data's solution R^-1 q, and the lower objective
 theta^T R theta - 2 q^T theta + the prior's cost wins (by more than FIT_START_MARGIN).
+With the pseudo-Huber tail and the Gaussian nu the prior's cost is convex in
+(log u, v): the two runs differ only as far as the solves have not converged.
 
 Where R + prior has become numerically singular, det <= SINGULAR_FIT a d
 (forgetting has worn away every row that informs v and the prior is off or
@@ -58,7 +63,8 @@ FIT_PRIOR_FLOOR = 1e-9
 #: Reweighted solves of the prior per start (two starts per sample). Each one lowers the objective (a
 #: majorize-minimize step) and they converge linearly: on the test of test_core_equations.py (scale_penalty 1)
 #: the 4th leaves (u, v) within 1e-5 of the minimum with the Gaussian prior (nu = 1e6) and within 1 % of a
-#: range with nu = 1; with the defaults' scale_penalty 0.01, which informs u less, within 7e-5 and 1.2 %.
+#: range with nu = 1 or with the pseudo-Huber c = 1 (1.7 % with c = 0.5); with the defaults' scale_penalty 0.01,
+#: which informs u less, within 7e-5 and 1.2 % (nu = 1).
 FIT_PRIOR_ITERATIONS = 4
 #: The run from the data's solution wins only where its objective is lower by more than this fraction of the
 #: objective's size: two runs that reached one minimum differ by rounding, which must not choose between them.
@@ -110,8 +116,8 @@ def fit_scale_shift(model, settings, state, psi, approach, steps, y, scale, shif
 def solve_with_prior(model, settings, a, b, d, scale_vector, shift_vector, prior_cost, scale_start, shift_start):
     """(u, v) from FIT_PRIOR_ITERATIONS reweighted solves of R, q and the prior from a start, and the objective.
 
-    The objective is theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + x_u^2 / nu) + log(1 + x_v^2 / nu)]
-    (the data's squared residuals up to a constant, plus the Student-t prior), K = ``prior_cost``.
+    The objective is theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + eta(x_u) / nu) + log(1 + eta(x_v) / nu)]
+    (the data's squared residuals up to a constant, plus the prior), K = ``prior_cost``.
     """
     scale_prior, shift_prior = model.fit_prior[..., 0], model.fit_prior[..., 1]
     # sigma_u^2 = K / P_u on log u, (sigma_v range)^2 = K / P_v on v: one standard deviation costs K
