@@ -169,11 +169,13 @@ def test_eq8_with_singular_information_falls_back_to_the_prior_in_both_twins(n_d
        fit_shift_prior_std=st.floats(1e-3, 1e3), scale_penalty=st.floats(1e-6, 10.0),
        fit_prior_dof=st.sampled_from([0.3, 1.0, 10.0, 1e6]),
        fit_prior_linear_beyond=st.sampled_from([0.01, 0.3, 1.0, 10.0, 1e6]),
+       fit_scale_prior_range_floor=st.sampled_from([0.0, 0.2, 1.0]),
        magnitude=st.sampled_from([0.0, 1e-3, 1.0, 1e3]))
 def test_eq8_prior_not_forgotten_agrees_in_both_twins(n_dofs, n_primitives, n_basis, seed, magnitude, **params):
     """The prior on log u and on v added at the solve (reweighted solves from two starts), on data rows
     R, q from nothing (a movement's first sample) to large, Student-t to Gaussian, its cost linear beyond
-    0.01 to 1e6 standard deviations (pseudo-Huber to quadratic), and with the prior off."""
+    0.01 to 1e6 standard deviations (pseudo-Huber to quadratic), the scale prior narrowed on DoFs of a small
+    range or not, and with the prior off."""
     rng = np.random.default_rng(seed)
     arguments = random_arguments(rng, n_dofs, n_primitives, n_basis, 5, validate_parameters(Method.LIBRARY, params))
     arguments["state"].fit_information[:] *= magnitude

@@ -105,6 +105,10 @@ _LIBRARY = (
     ParameterSpec("fit_prior_dof", 1e6, 0.1, 1e6,
                   "degrees of freedom nu of the Student-t prior of the fit on log u_n and v_n (Eq. 8): small, a "
                   "movement far outside the prior's width overrules it; the upper end is the Gaussian prior"),
+    ParameterSpec("fit_scale_prior_range_floor", 0.0, 0.0, 1.0,
+                  "on a DoF whose range is below this fraction of the largest DoF's range, the standard deviation "
+                  "of log u_n in the prior of the fit (Eq. 8) is narrowed by range / (fraction x largest range), "
+                  "so that a joint that hardly moves next to the others keeps its scale near 1 (0: off)"),
     ParameterSpec("fit_prior_linear_beyond", FIT_PRIOR_QUADRATIC, 1e-2, FIT_PRIOR_QUADRATIC,
                   "standard deviations c beyond which the cost of the prior of the fit (Eq. 8) grows linearly, not "
                   "quadratically (pseudo-Huber, convex: with the Gaussian fit_prior_dof one minimum); small, the "

@@ -19,7 +19,10 @@ plausible) and x_v = v / (sigma_v range), each costing K (nu + 1) log(1 + eta(x)
 against the data's squared residuals, K = ``fit_prior_weight`` range^2 (one standard
 deviation costs as much as that many units of phase of data rows a range
 off). The information ``model.fit_prior`` (N, D, 2) is P_u = K / sigma_u^2 on
-log u and P_v = K / (sigma_v range)^2 on v (:mod:`.model`). A heavy tail
+log u and P_v = K / (sigma_v range)^2 on v (:mod:`.model`); on a DoF whose range
+is below ``fit_scale_prior_range_floor`` F times the largest DoF's, P_u is
+multiplied by (F largest / range)^2 (sigma_u narrowed by range / (F largest)),
+so that a joint that hardly moves next to the others keeps u near 1. A heavy tail
 holds (u, v) near (1, 0) while the movement stays within the library's own
 spread and lets the data take over when they say it is far out.
 
@@ -120,6 +123,8 @@ def solve_with_prior(model, settings, a, b, d, scale_vector, shift_vector, prior
     (the data's squared residuals up to a constant, plus the prior), K = ``prior_cost``.
     """
     scale_prior, shift_prior = model.fit_prior[..., 0], model.fit_prior[..., 1]
+    if settings.fit_scale_prior_range_floor > 0.0:
+        scale_prior = scale_prior * small_range_narrowing(model.data_scale, settings.fit_scale_prior_range_floor)
     # sigma_u^2 = K / P_u on log u, (sigma_v range)^2 = K / P_v on v: one standard deviation costs K
     scale_variance = prior_cost / np.maximum(scale_prior, NO_PRIOR)
     shift_variance = prior_cost / np.maximum(shift_prior, NO_PRIOR)
@@ -144,6 +149,12 @@ def solve_with_prior(model, settings, a, b, d, scale_vector, shift_vector, prior
                  + prior_cost * (prior_penalty(log_scale * log_scale / scale_variance, dof, linear_beyond)
                                  + prior_penalty(shift * shift / shift_variance, dof, linear_beyond)))
     return scale, shift, objective
+
+
+def small_range_narrowing(data_scale, range_floor):
+    """(max(range, range_floor x the largest range) / range)^2 per DoF, (D,): the factor on P_u that narrows
+    sigma_u of a DoF whose range is below range_floor x the largest one by range / (range_floor x largest)."""
+    return (np.maximum(data_scale, range_floor * data_scale.max()) / data_scale) ** 2
 
 
 def huber_distance(squared, linear_beyond):
@@ -192,9 +203,14 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, steps, y, sc
     """
     n_prims, n_dofs = scale.shape
     h1 = settings.continuity_weight ** 2
+    range_floor = settings.fit_scale_prior_range_floor * model.data_scale.max()
     for d in range(n_dofs):
         h2 = (settings.scale_penalty * model.data_scale[d]) ** 2
         squared_range = model.data_scale[d] ** 2
+        # P_u narrowed where the DoF's range is below fit_scale_prior_range_floor x the largest (1 at 0)
+        narrowing = 1.0
+        if range_floor > model.data_scale[d]:
+            narrowing = (range_floor / model.data_scale[d]) ** 2
         for n in range(n_prims):
             squared_approach = approach[n] * approach[n]
             # mu = fit_forgetting_factor^(dz / phase_unit); the rows weigh dz / phase_unit
@@ -226,7 +242,7 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, steps, y, sc
             a, b, e = information[0, 0], information[0, 1], information[1, 1]
             data_scale, data_shift = solve_floored(a, b, e, vector[0], vector[1], squared_range)
             prior_cost = max(settings.fit_prior_weight, NO_PRIOR) * squared_range
-            scale_prior, shift_prior = model.fit_prior[n, d, 0], model.fit_prior[n, d, 1]
+            scale_prior, shift_prior = narrowing * model.fit_prior[n, d, 0], model.fit_prior[n, d, 1]
             centered = solve_with_prior_compiled(a, b, e, vector[0], vector[1], scale_prior, shift_prior, prior_cost,
                                                  settings.fit_prior_dof, settings.fit_prior_linear_beyond, 1.0, 0.0,
                                                  squared_range)
