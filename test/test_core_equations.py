@@ -362,3 +362,25 @@ def test_prediction_grid_and_shapes():
         mean, variance = prediction.evaluate(prediction.phase)
         np.testing.assert_allclose(mean, prediction.mean)
         np.testing.assert_allclose(variance, prediction.variance)
+
+
+def test_the_range_floor_holds_the_scale_of_a_dof_that_hardly_moves_next_to_the_others():
+    """config/convex_prior.yaml on a bump whose second DoF spans 2 % of the first's (as the arm's joint3): the
+    movement is the bump with that DoF 3x. Without the floor u follows it (2.9); with
+    fit_scale_prior_range_floor 0.2 (its sigma_u narrowed 10x) u stays at 1 and the shift takes the rest."""
+    rng = np.random.default_rng(3)
+    demos = {"bump": [np.stack([bump(0.5 + rng.normal(0, 0.02), 0.15, 1 + rng.normal(0, 0.05)),
+                                0.02 * bump(0.5 + rng.normal(0, 0.02), 0.15, 1 + rng.normal(0, 0.05))], axis=1)
+                      for _ in range(12)],
+             "ramp": [np.stack([PHASE, 0.02 * PHASE], axis=1) * (1 + rng.normal(0, 0.05)) for _ in range(12)]}
+    library = ProMPLibrary.train(demos, n_basis=20)
+    truth = library.primitives[0].trajectory(library.basis, PHASE)[0] * np.array([1.0, 3.0])
+    scales = {}
+    for floor in (0.0, 0.2):
+        predictor = make_predictor("library", library, **{**CONVEX, "fit_scale_prior_range_floor": floor})
+        for k in range(50):
+            prediction = predictor.update(PHASE[k], truth[k])
+        assert prediction.contributions[0] > 0.99
+        scales[floor] = prediction.scale[0]
+    assert scales[0.0][1] == pytest.approx(3.0, rel=0.1) and scales[0.2][1] == pytest.approx(1.0, abs=0.02)
+    np.testing.assert_allclose([scales[0.0][0], scales[0.2][0]], 1.0, atol=0.02)     # the large DoF untouched
