@@ -17,6 +17,7 @@ PHASE = np.linspace(0.0, 1.0, 100)
 #: The parameters re-tuned for an Eq. 8 fit that follows the movement (issue 13).
 ADAPTIVE = load_params_file(Path(__file__).resolve().parent.parent / "config" / "adaptive.yaml")
 HEAVY_TAILED = load_params_file(Path(__file__).resolve().parent.parent / "config" / "heavy_tailed_prior.yaml")
+CONVEX = load_params_file(Path(__file__).resolve().parent.parent / "config" / "convex_prior.yaml")
 
 
 def bump(center, width, height):
@@ -198,20 +199,27 @@ def test_scale_and_shift_fit_recovers_an_affine_copy_of_the_only_primitive():
 
 
 @pytest.mark.parametrize("fit_forgetting_factor", [0.7, 0.99])
-@pytest.mark.parametrize("dof", [1.0, 1e6])
-def test_eq8_solution_minimizes_the_data_rows_plus_the_student_t_prior(fit_forgetting_factor, dof):
-    """(u, v) minimizes theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + x_u^2 / nu) + log(1 + x_v^2 / nu)],
+@pytest.mark.parametrize("dof, linear_beyond", [(1.0, 1e6), (1e6, 1e6), (1e6, 1.0)])
+def test_eq8_solution_minimizes_the_data_rows_plus_the_student_t_prior(fit_forgetting_factor, dof, linear_beyond):
+    """(u, v) minimizes theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + eta(x_u) / nu) + log(1 + eta(x_v) / nu)],
     x_u = log u / sigma_u, x_v = v / (sigma_v range), K = weight range^2, R and q the (forgotten) data rows only
-    (the prior is not forgotten), sigma_u widened by the spread of the demonstrations' scale; nu = 1e6 is the
-    Gaussian prior. Found here by a generic minimizer from the prior's center and from the data's solution
-    instead of reweighted least squares."""
+    (the prior is not forgotten), sigma_u widened by the spread of the demonstrations' scale, eta(x) = 2 c^2
+    (sqrt(1 + x^2 / c^2) - 1) the pseudo-Huber distance (x^2 at c = 1e6; c = 1: quadratic within one sd);
+    nu = c = 1e6 is the Gaussian prior. Found here by a generic minimizer from the prior's center and from the
+    data's solution instead of reweighted least squares."""
     from scipy.optimize import minimize
 
     library = two_primitive_library(n_dofs=2)
     truth = 1.6 * library.primitives[0].trajectory(library.basis, PHASE)[0] + 0.3
     params = dict(fit_forgetting_factor=fit_forgetting_factor, fit_prior_weight=0.3, fit_scale_prior_std=0.4,
-                  fit_shift_prior_std=0.2, fit_prior_dof=dof, scale_penalty=1.0)
+                  fit_shift_prior_std=0.2, fit_prior_dof=dof, fit_prior_linear_beyond=linear_beyond,
+                  scale_penalty=1.0)
     predictor = make_predictor("library", library, **params)
+
+    def huber(squared):
+        return squared if linear_beyond >= 1e6 else 2 * linear_beyond ** 2 * (
+            np.sqrt(1 + squared / linear_beyond ** 2) - 1)
+
     for k in range(40):
         prediction = predictor.update(PHASE[k], truth[k])
     information, vector = predictor.state.fit_information, predictor.state.fit_vector
@@ -231,16 +239,17 @@ def test_eq8_solution_minimizes_the_data_rows_plus_the_student_t_prior(fit_forge
                 u, v = np.exp(theta[0]), theta[1]
                 point = np.array([u, v])
                 return (point @ information[n, d] @ point - 2 * vector[n, d] @ point
-                        + cost * (dof + 1) * (np.log1p(theta[0] ** 2 / (dof * scale_variance))
-                                              + np.log1p(v ** 2 / (dof * shift_variance))))
+                        + cost * (dof + 1) * (np.log1p(huber(theta[0] ** 2 / scale_variance) / dof)
+                                              + np.log1p(huber(v ** 2 / shift_variance) / dof)))
 
             data_solution = np.linalg.solve(information[n, d], vector[n, d])
             starts = [[0.0, 0.0], [np.log(max(data_solution[0], 0.05)), data_solution[1]]]
             best = min((minimize(objective, start, method="Nelder-Mead",
                                  options=dict(xatol=1e-10, fatol=1e-14, maxiter=20000)) for start in starts),
                        key=lambda result: result.fun)
-            # The reweighted solves converge linearly, slower with the heavy tail (FIT_PRIOR_ITERATIONS)
-            tolerance = 1e-5 if dof > 1e3 else 1e-2
+            # The reweighted solves converge linearly, slower with the linear and the heavy tail
+            # (FIT_PRIOR_ITERATIONS)
+            tolerance = 1e-5 if dof > 1e3 and linear_beyond >= 1e6 else 1e-2
             assert prediction.scale[n, d] == pytest.approx(np.exp(best.x[0]), rel=tolerance)
             assert prediction.shift[n, d] == pytest.approx(best.x[1], abs=tolerance * data_range[d])
 
@@ -301,15 +310,20 @@ def test_library_method_beats_baseline_on_shifted_primitive_and_matches_in_libra
     assert errors["in_library"]["baseline"] < 0.1
 
 
-@pytest.mark.parametrize(("scale", "shift"), [(1.0, 1.5), (1.6, 0.0)])
-def test_with_the_heavy_tailed_prior_eq8_follows_a_copy_far_outside_the_librarys_spread(scale, shift):
+@pytest.mark.parametrize(("params", "scale", "shift"),
+                         [(HEAVY_TAILED, 1.0, 1.5), (HEAVY_TAILED, 1.6, 0.0), (CONVEX, 1.0, 1.5)],
+                         ids=["heavy_tailed-shifted", "heavy_tailed-scaled", "convex-shifted"])
+def test_with_the_heavy_tailed_prior_eq8_follows_a_copy_far_outside_the_librarys_spread(params, scale, shift):
     """The bump shifted by 1.5 ranges or scaled by 1.6, far outside the width of the Student-t prior of
-    config/heavy_tailed_prior.yaml (0.05 of a range, 0.05 in log u): by 50 % observed the data have overruled
-    it, u and v within 10 % of the truth, and the bump (not the ramp) explains the movement (with
-    config/adaptive.yaml the shifted bump goes to the ramp: Eq. 10's shift prior favours the ramp's smaller v)."""
+    config/heavy_tailed_prior.yaml (0.05 of a range, 0.05 in log u), or shifted, far outside the pseudo-Huber
+    prior of config/convex_prior.yaml (0.06 of a range, linear beyond 0.8 sd): by 50 % observed the data have
+    overruled it, u and v within 10 % of the truth, and the bump (not the ramp) explains the movement (with
+    config/adaptive.yaml the shifted bump goes to the ramp: Eq. 10's shift prior favours the ramp's smaller v).
+    The convex prior's u of the scaled bump stays short (1.35 at 50 %, 1.40 at 75 %: its linear tail still
+    pulls where the Student-t's has let go)."""
     library = two_primitive_library()
     truth = scale * library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0] + shift
-    predictor = make_predictor("library", library, **HEAVY_TAILED)
+    predictor = make_predictor("library", library, **params)
     for k in range(50):
         prediction = predictor.update(PHASE[k], [truth[k]])
     assert prediction.scale[0, 0] == pytest.approx(scale, rel=0.1)
@@ -348,3 +362,25 @@ def test_prediction_grid_and_shapes():
         mean, variance = prediction.evaluate(prediction.phase)
         np.testing.assert_allclose(mean, prediction.mean)
         np.testing.assert_allclose(variance, prediction.variance)
+
+
+def test_the_range_floor_holds_the_scale_of_a_dof_that_hardly_moves_next_to_the_others():
+    """config/convex_prior.yaml on a bump whose second DoF spans 2 % of the first's (as the arm's joint3): the
+    movement is the bump with that DoF 3x. Without the floor u follows it (2.9); with
+    fit_scale_prior_range_floor 0.2 (its sigma_u narrowed 10x) u stays at 1 and the shift takes the rest."""
+    rng = np.random.default_rng(3)
+    demos = {"bump": [np.stack([bump(0.5 + rng.normal(0, 0.02), 0.15, 1 + rng.normal(0, 0.05)),
+                                0.02 * bump(0.5 + rng.normal(0, 0.02), 0.15, 1 + rng.normal(0, 0.05))], axis=1)
+                      for _ in range(12)],
+             "ramp": [np.stack([PHASE, 0.02 * PHASE], axis=1) * (1 + rng.normal(0, 0.05)) for _ in range(12)]}
+    library = ProMPLibrary.train(demos, n_basis=20)
+    truth = library.primitives[0].trajectory(library.basis, PHASE)[0] * np.array([1.0, 3.0])
+    scales = {}
+    for floor in (0.0, 0.2):
+        predictor = make_predictor("library", library, **{**CONVEX, "fit_scale_prior_range_floor": floor})
+        for k in range(50):
+            prediction = predictor.update(PHASE[k], truth[k])
+        assert prediction.contributions[0] > 0.99
+        scales[floor] = prediction.scale[0]
+    assert scales[0.0][1] == pytest.approx(3.0, rel=0.1) and scales[0.2][1] == pytest.approx(1.0, abs=0.02)
+    np.testing.assert_allclose([scales[0.0][0], scales[0.2][0]], 1.0, atol=0.02)     # the large DoF untouched

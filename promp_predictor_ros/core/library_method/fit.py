@@ -12,25 +12,33 @@ The prior on (u, v) is a pair of pseudo-observations that are not forgotten:
 they are added to R and q when (u, v) is solved and never enter the state,
 so their weight relative to the data falls as the movement is seen. They are
 Student-t with ``fit_prior_dof`` degrees of freedom nu (the Gaussian prior at
-the upper end): x_u = log u / sigma_u (0.5x and 2x equally plausible) and
-x_v = v / (sigma_v range), each costing K (nu + 1) log(1 + x^2 / nu) against
-the data's squared residuals, K = ``fit_prior_weight`` range^2 (one standard
+the upper end) of the pseudo-Huber distance eta(x) = 2 c^2 (sqrt(1 + x^2 / c^2) - 1),
+c = ``fit_prior_linear_beyond`` (x^2 within c standard deviations, linear beyond;
+x^2 itself at the upper end): x_u = log u / sigma_u (0.5x and 2x equally
+plausible) and x_v = v / (sigma_v range), each costing K (nu + 1) log(1 + eta(x) / nu)
+against the data's squared residuals, K = ``fit_prior_weight`` range^2 (one standard
 deviation costs as much as that many units of phase of data rows a range
 off). The information ``model.fit_prior`` (N, D, 2) is P_u = K / sigma_u^2 on
-log u and P_v = K / (sigma_v range)^2 on v (:mod:`.model`). A heavy tail
+log u and P_v = K / (sigma_v range)^2 on v (:mod:`.model`); on a DoF whose range
+is below ``fit_scale_prior_range_floor`` F times the largest DoF's, P_u is
+multiplied by (F largest / range)^2 (sigma_u narrowed by range / (F largest)),
+so that a joint that hardly moves next to the others keeps u near 1. A heavy tail
 holds (u, v) near (1, 0) while the movement stays within the library's own
 spread and lets the data take over when they say it is far out.
 
 The minimum is found by iteratively reweighted least squares: at the last
-solution (u-bar, v-bar) the prior's terms are weighted by the Student-t
-weights (nu + 1) / (nu + x^2), and log u ~ log u-bar + (u - u-bar) / u-bar is
+solution (u-bar, v-bar) the prior's terms are weighted by
+w(x) = (nu + 1) / (nu + eta(x)) / sqrt(1 + x^2 / c^2) (the Student-t weight
+(nu + 1) / (nu + x^2) at the quadratic end), and log u ~ log u-bar + (u - u-bar) / u-bar is
 the row sqrt(w P_u) / u-bar (u - u-bar (1 - log u-bar)) (Gauss-Newton);
 FIT_PRIOR_ITERATIONS solves, each next one at the last solution (u-bar kept
 within FIT_PRIOR_SCALE_BOUNDS, the log-normal density being 0 at u <= 0).
-With a heavy tail the objective can have two minima, one near the prior's
+With a heavy (Student-t) tail the objective can have two minima, one near the prior's
 center and one near the data's own solution: the solves run twice, from
 (1, 0) and from the data's solution R^-1 q, and the lower objective
 theta^T R theta - 2 q^T theta + the prior's cost wins (by more than FIT_START_MARGIN).
+With the pseudo-Huber tail and the Gaussian nu the prior's cost is convex in
+(log u, v): the two runs differ only as far as the solves have not converged.
 
 Where R + prior has become numerically singular, det <= SINGULAR_FIT a d
 (forgetting has worn away every row that informs v and the prior is off or
@@ -47,6 +55,7 @@ import math
 
 import numpy as np
 
+from ..parameters import FIT_PRIOR_QUADRATIC
 from .twins import compiled_twin
 
 #: R of the fit is singular where det R <= SINGULAR_FIT R_uu R_vv, i.e. where 1 - rho^2 <= SINGULAR_FIT for the
@@ -57,7 +66,8 @@ FIT_PRIOR_FLOOR = 1e-9
 #: Reweighted solves of the prior per start (two starts per sample). Each one lowers the objective (a
 #: majorize-minimize step) and they converge linearly: on the test of test_core_equations.py (scale_penalty 1)
 #: the 4th leaves (u, v) within 1e-5 of the minimum with the Gaussian prior (nu = 1e6) and within 1 % of a
-#: range with nu = 1; with the defaults' scale_penalty 0.01, which informs u less, within 7e-5 and 1.2 %.
+#: range with nu = 1 or with the pseudo-Huber c = 1 (1.7 % with c = 0.5); with the defaults' scale_penalty 0.01,
+#: which informs u less, within 7e-5 and 1.2 % (nu = 1).
 FIT_PRIOR_ITERATIONS = 4
 #: The run from the data's solution wins only where its objective is lower by more than this fraction of the
 #: objective's size: two runs that reached one minimum differ by rounding, which must not choose between them.
@@ -109,21 +119,23 @@ def fit_scale_shift(model, settings, state, psi, approach, steps, y, scale, shif
 def solve_with_prior(model, settings, a, b, d, scale_vector, shift_vector, prior_cost, scale_start, shift_start):
     """(u, v) from FIT_PRIOR_ITERATIONS reweighted solves of R, q and the prior from a start, and the objective.
 
-    The objective is theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + x_u^2 / nu) + log(1 + x_v^2 / nu)]
-    (the data's squared residuals up to a constant, plus the Student-t prior), K = ``prior_cost``.
+    The objective is theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + eta(x_u) / nu) + log(1 + eta(x_v) / nu)]
+    (the data's squared residuals up to a constant, plus the prior), K = ``prior_cost``.
     """
     scale_prior, shift_prior = model.fit_prior[..., 0], model.fit_prior[..., 1]
+    if settings.fit_scale_prior_range_floor > 0.0:
+        scale_prior = scale_prior * small_range_narrowing(model.data_scale, settings.fit_scale_prior_range_floor)
     # sigma_u^2 = K / P_u on log u, (sigma_v range)^2 = K / P_v on v: one standard deviation costs K
     scale_variance = prior_cost / np.maximum(scale_prior, NO_PRIOR)
     shift_variance = prior_cost / np.maximum(shift_prior, NO_PRIOR)
-    dof = settings.fit_prior_dof
+    dof, linear_beyond = settings.fit_prior_dof, settings.fit_prior_linear_beyond
     low, high = FIT_PRIOR_SCALE_BOUNDS
     linearized_at, shift_at = np.clip(scale_start, low, high), shift_start
     for _ in range(FIT_PRIOR_ITERATIONS):
-        # Student-t weights w = (nu + 1) / (nu + x^2) at the last solution
+        # the weights w(x) at the last solution
         log_scale = np.log(linearized_at)
-        scale_weight = (dof + 1.0) / (dof + log_scale * log_scale / scale_variance)
-        shift_weight = (dof + 1.0) / (dof + shift_at * shift_at / shift_variance)
+        scale_weight = prior_weight(log_scale * log_scale / scale_variance, dof, linear_beyond)
+        shift_weight = prior_weight(shift_at * shift_at / shift_variance, dof, linear_beyond)
         # log u ~ t linearized at u-bar: R_uu += w P_u / u-bar^2, q_u += w P_u / u-bar^2 u-bar (1 - log u-bar);
         # v ~ t: R_vv += w P_v
         prior_information = scale_weight * scale_prior / linearized_at ** 2
@@ -134,9 +146,39 @@ def solve_with_prior(model, settings, a, b, d, scale_vector, shift_vector, prior
     log_scale = np.log(linearized_at)
     objective = (a * scale * scale + 2.0 * b * scale * shift + d * shift * shift
                  - 2.0 * (scale_vector * scale + shift_vector * shift)
-                 + prior_cost * (dof + 1.0) * (np.log1p(log_scale * log_scale / (dof * scale_variance))
-                                               + np.log1p(shift * shift / (dof * shift_variance))))
+                 + prior_cost * (prior_penalty(log_scale * log_scale / scale_variance, dof, linear_beyond)
+                                 + prior_penalty(shift * shift / shift_variance, dof, linear_beyond)))
     return scale, shift, objective
+
+
+def small_range_narrowing(data_scale, range_floor):
+    """(max(range, range_floor x the largest range) / range)^2 per DoF, (D,): the factor on P_u that narrows
+    sigma_u of a DoF whose range is below range_floor x the largest one by range / (range_floor x largest)."""
+    return (np.maximum(data_scale, range_floor * data_scale.max()) / data_scale) ** 2
+
+
+def huber_distance(squared, linear_beyond):
+    """eta(x) = 2 x^2 / (sqrt(1 + x^2 / c^2) + 1) and sqrt(1 + x^2 / c^2) from x^2; x^2 and 1 where c is at its
+    upper end (the quadratic cost).
+
+    eta is the pseudo-Huber distance 2 c^2 (sqrt(1 + x^2 / c^2) - 1), written so that it keeps its precision
+    for c far above x.
+    """
+    if linear_beyond >= FIT_PRIOR_QUADRATIC:
+        return squared, 1.0
+    root = np.sqrt(1.0 + squared / (linear_beyond * linear_beyond))
+    return 2.0 * squared / (root + 1.0), root
+
+
+def prior_weight(squared, dof, linear_beyond):
+    """The weight w(x) = (nu + 1) / (nu + eta(x)) / sqrt(1 + x^2 / c^2) of the prior's term, from x^2."""
+    distance, root = huber_distance(squared, linear_beyond)
+    return (dof + 1.0) / ((dof + distance) * root)
+
+
+def prior_penalty(squared, dof, linear_beyond):
+    """The prior's cost (nu + 1) log(1 + eta(x) / nu) of one term, in units of K, from x^2."""
+    return (dof + 1.0) * np.log1p(huber_distance(squared, linear_beyond)[0] / dof)
 
 
 def solve_scale_shift(model, a, b, c, d, scale_vector, shift_vector):
@@ -161,9 +203,14 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, steps, y, sc
     """
     n_prims, n_dofs = scale.shape
     h1 = settings.continuity_weight ** 2
+    range_floor = settings.fit_scale_prior_range_floor * model.data_scale.max()
     for d in range(n_dofs):
         h2 = (settings.scale_penalty * model.data_scale[d]) ** 2
         squared_range = model.data_scale[d] ** 2
+        # P_u narrowed where the DoF's range is below fit_scale_prior_range_floor x the largest (1 at 0)
+        narrowing = 1.0
+        if range_floor > model.data_scale[d]:
+            narrowing = (range_floor / model.data_scale[d]) ** 2
         for n in range(n_prims):
             squared_approach = approach[n] * approach[n]
             # mu = fit_forgetting_factor^(dz / phase_unit); the rows weigh dz / phase_unit
@@ -195,12 +242,13 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, steps, y, sc
             a, b, e = information[0, 0], information[0, 1], information[1, 1]
             data_scale, data_shift = solve_floored(a, b, e, vector[0], vector[1], squared_range)
             prior_cost = max(settings.fit_prior_weight, NO_PRIOR) * squared_range
-            scale_prior, shift_prior = model.fit_prior[n, d, 0], model.fit_prior[n, d, 1]
+            scale_prior, shift_prior = narrowing * model.fit_prior[n, d, 0], model.fit_prior[n, d, 1]
             centered = solve_with_prior_compiled(a, b, e, vector[0], vector[1], scale_prior, shift_prior, prior_cost,
-                                                 settings.fit_prior_dof, 1.0, 0.0, squared_range)
+                                                 settings.fit_prior_dof, settings.fit_prior_linear_beyond, 1.0, 0.0,
+                                                 squared_range)
             from_data = solve_with_prior_compiled(a, b, e, vector[0], vector[1], scale_prior, shift_prior,
-                                                  prior_cost, settings.fit_prior_dof, data_scale, data_shift,
-                                                  squared_range)
+                                                  prior_cost, settings.fit_prior_dof, settings.fit_prior_linear_beyond,
+                                                  data_scale, data_shift, squared_range)
             margin = FIT_START_MARGIN * (abs(centered[2]) + prior_cost)
             best = from_data if from_data[2] < centered[2] - margin else centered
             scale[n, d], shift[n, d] = best[0], best[1]
@@ -208,7 +256,7 @@ def fit_scale_shift_compiled(model, settings, state, psi, approach, steps, y, sc
 
 @compiled_twin
 def solve_with_prior_compiled(a, b, e, scale_vector, shift_vector, scale_prior, shift_prior, prior_cost, dof,
-                              scale_start, shift_start, squared_range):
+                              linear_beyond, scale_start, shift_start, squared_range):
     """(u, v, objective) of one DoF and primitive by FIT_PRIOR_ITERATIONS reweighted solves from a start."""
     low, high = FIT_PRIOR_SCALE_BOUNDS
     # sigma_u^2 = K / P_u on log u, (sigma_v range)^2 = K / P_v on v: one standard deviation costs K
@@ -218,10 +266,12 @@ def solve_with_prior_compiled(a, b, e, scale_vector, shift_vector, scale_prior, 
     shift_at = shift_start
     scale, shift = scale_start, shift_start
     for _ in range(FIT_PRIOR_ITERATIONS):
-        # Student-t weights w = (nu + 1) / (nu + x^2) at the last solution
+        # the weights w(x) = (nu + 1) / (nu + eta(x)) / sqrt(1 + x^2 / c^2) at the last solution
         log_scale = np.log(linearized_at)
-        scale_weight = (dof + 1.0) / (dof + log_scale * log_scale / scale_variance)
-        shift_weight = (dof + 1.0) / (dof + shift_at * shift_at / shift_variance)
+        distance, root = huber_distance_compiled(log_scale * log_scale / scale_variance, linear_beyond)
+        scale_weight = (dof + 1.0) / ((dof + distance) * root)
+        distance, root = huber_distance_compiled(shift_at * shift_at / shift_variance, linear_beyond)
+        shift_weight = (dof + 1.0) / ((dof + distance) * root)
         # log u ~ t linearized at u-bar: R_uu += w P_u / u-bar^2, q_u += w P_u / u-bar^2 u-bar (1 - log u-bar);
         # v ~ t: R_vv += w P_v
         prior_information = scale_weight * scale_prior / (linearized_at * linearized_at)
@@ -231,12 +281,23 @@ def solve_with_prior_compiled(a, b, e, scale_vector, shift_vector, scale_prior, 
         linearized_at = min(max(scale, low), high)
         shift_at = shift
     log_scale = np.log(linearized_at)
-    # theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + x_u^2 / nu) + log(1 + x_v^2 / nu)]
+    # theta^T R theta - 2 q^T theta + K (nu + 1) [log(1 + eta(x_u) / nu) + log(1 + eta(x_v) / nu)]
+    scale_distance = huber_distance_compiled(log_scale * log_scale / scale_variance, linear_beyond)[0]
+    shift_distance = huber_distance_compiled(shift * shift / shift_variance, linear_beyond)[0]
     objective = (a * scale * scale + 2.0 * b * scale * shift + e * shift * shift
                  - 2.0 * (scale_vector * scale + shift_vector * shift)
-                 + prior_cost * (dof + 1.0) * (math.log1p(log_scale * log_scale / (dof * scale_variance))
-                                               + math.log1p(shift * shift / (dof * shift_variance))))
+                 + prior_cost * (dof + 1.0) * (math.log1p(scale_distance / dof) + math.log1p(shift_distance / dof)))
     return scale, shift, objective
+
+
+@compiled_twin
+def huber_distance_compiled(squared, linear_beyond):
+    """eta(x) = 2 x^2 / (sqrt(1 + x^2 / c^2) + 1) and sqrt(1 + x^2 / c^2) from x^2; x^2 and 1 where c is at its
+    upper end (the quadratic cost)."""
+    if linear_beyond >= FIT_PRIOR_QUADRATIC:
+        return squared, 1.0
+    root = math.sqrt(1.0 + squared / (linear_beyond * linear_beyond))
+    return 2.0 * squared / (root + 1.0), root
 
 
 @compiled_twin
