@@ -68,7 +68,7 @@ from scipy.special import logsumexp
 
 import promp_predictor_ros.core.speed_bank as bank
 from promp_predictor_ros.core.basis import normalized_gaussians
-from promp_predictor_ros.core.speed_bank import BankState, SpeedBank, accumulate, primitive_log_posterior, summarize
+from promp_predictor_ros.core.speed_bank import BankState, SpeedBank, accumulate, summarize
 from promp_predictor_ros.core.timing import TimedPredictor
 
 #: Prior std of the raw-value bank's affine map: pinned.
@@ -340,7 +340,6 @@ class AffineStep(NamedTuple):
     last_scored: float
     log_posterior: np.ndarray
     summary: np.ndarray
-    time_prior: np.ndarray
     rate_factors: np.ndarray          # E[1 + eps | n] (N,): the phase rate now relative to the candidate's
 
 
@@ -386,7 +385,7 @@ def affine_step(model, state, t, y, weight, changes, change_log_prior):
     top = np.where(np.isfinite(top), top, 0.0)
     with np.errstate(divide="ignore"):                  # the sub-offsets outside the speed range: log 0
         log_posterior = np.log(np.exp(full - top).sum(axis=2)) + top[..., 0]
-    summary = np.empty(3 + 2 * n)
+    summary = np.empty(3 + 3 * n)
     summarize(model, log_posterior, summary)
     flat = full.reshape(n, -1)
     flat_top = flat.max(axis=1, keepdims=True)
@@ -424,13 +423,11 @@ class AffineTimeBank(SpeedBank):
         next_state, log_posterior, summary, factors = affine_step(
             self.model, state, float(t), np.asarray(y, dtype=float), weight, AFFINE_RATE_CHANGES,
             self._change_log_prior)
-        return AffineStep(next_state, float(t), log_posterior, summary, primitive_log_posterior(log_posterior),
-                          factors)
+        return AffineStep(next_state, float(t), log_posterior, summary, factors)
 
     def commit(self, step):
         if step is not None:
-            self._state, self._last_scored, self.log_posterior, self._summary, self._time_prior, \
-                self.rate_factors = step
+            self._state, self._last_scored, self.log_posterior, self._summary, self.rate_factors = step
 
 
 class AffineRatePredictor(TimedPredictor):

@@ -7,6 +7,7 @@ import pytest
 import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.special import logsumexp
 
 from promp_predictor_ros.core import LibraryFormatError, ProMPLibrary, make_predictor
 from promp_predictor_ros.core.evaluation import evaluate_trajectory
@@ -163,7 +164,7 @@ def test_the_two_kernels_take_the_same_bank_steps(library):
         outputs = {}
         for kernel, step in BANK_STEPS.items():
             next_state = new_state(bank.model)
-            log_posterior, summary = np.empty_like(bank.log_posterior), np.empty(3 + 2 * len(library))
+            log_posterior, summary = np.empty_like(bank.log_posterior), np.empty(3 + 3 * len(library))
             step(bank.model, state, next_state, t, y, weight, log_posterior, summary)
             outputs[kernel] = (next_state, log_posterior, summary)
         (a_state, a_post, a_sum), (b_state, b_post, b_sum) = outputs.values()
@@ -171,6 +172,10 @@ def test_the_two_kernels_take_the_same_bank_steps(library):
             np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(b_post, a_post, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(b_sum, a_sum, rtol=1e-9, atol=1e-12)
+        # the primitives' log posteriors, log sum_s p(n, s) normalized over n, against scipy's logsumexp
+        primitive = logsumexp(a_post, axis=1)
+        np.testing.assert_allclose(a_sum[3 + 2 * len(library):], primitive - logsumexp(primitive), rtol=1e-9,
+                                   atol=1e-9)
         state = a_state
 
 

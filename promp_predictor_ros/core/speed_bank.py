@@ -184,15 +184,16 @@ def shape_log_likelihood(model, state) -> np.ndarray:
 
 
 def summarize(model, log_posterior, summary) -> None:
-    """Write ``summary`` (3 + 2 N,) of the log-posterior (N, K J): duration, its std, speed, the primitives'
-    weights and their durations D_n exp(-E[log s | n])."""
+    """Write ``summary`` (3 + 3 N,) of the log-posterior (N, K J): duration, its std, speed, the primitives'
+    weights, their durations D_n exp(-E[log s | n]) and their log posteriors log p(n | samples)."""
     top = log_posterior.max(axis=1)
     within = np.exp(log_posterior - top[:, None])
     mass = within.sum(axis=1)
     within /= mass[:, None]                                                # p(s | n)
     primitive_log = np.log(mass) + top
     weights = np.exp(primitive_log - primitive_log.max())
-    weights /= weights.sum()
+    total = weights.sum()
+    weights /= total
     mean_log = within @ model.log_speeds
     var_log = np.maximum(within @ model.log_speeds ** 2 - mean_log ** 2, model.spacing ** 2 / 12.0)
     durations = model.mean_durations * np.exp(-mean_log)
@@ -201,8 +202,11 @@ def summarize(model, log_posterior, summary) -> None:
     summary[0] = duration
     summary[1] = math.sqrt(max(variance, 0.0))
     summary[2] = weights @ np.exp(mean_log)
-    summary[3:3 + len(weights)] = weights
-    summary[3 + len(weights):] = durations
+    n_prims = len(weights)
+    summary[3:3 + n_prims] = weights
+    summary[3 + n_prims:3 + 2 * n_prims] = durations
+    # log p(n | samples) = log p_n - log sum_j p_j, finite where the weight underflows
+    summary[3 + 2 * n_prims:] = primitive_log - (primitive_log.max() + math.log(total))
 
 
 # ------------------------------------------------------------------ one step, compiled
@@ -307,8 +311,13 @@ def bank_step_compiled(model, state, next_state, t, y, weight, log_posterior, su
     top = weights.max()
     norm = 0.0
     for n in range(n_prims):
+        summary[3 + 2 * n_prims + n] = weights[n]
         weights[n] = math.exp(weights[n] - top)
         norm += weights[n]
+    # log p(n | samples) = log p_n - log sum_j p_j
+    log_norm = top + math.log(norm)
+    for n in range(n_prims):
+        summary[3 + 2 * n_prims + n] -= log_norm
     duration = 0.0
     speed = 0.0
     for n in range(n_prims):
@@ -322,7 +331,7 @@ def bank_step_compiled(model, state, next_state, t, y, weight, log_posterior, su
     summary[1] = math.sqrt(max(variance, 0.0))
     summary[2] = speed
     summary[3:3 + n_prims] = weights
-    summary[3 + n_prims:] = durations
+    summary[3 + n_prims:3 + 2 * n_prims] = durations
 
 
 #: One scored sample per kernel of the library method.
@@ -332,14 +341,12 @@ if NUMBA_IMPORT_ERROR is None:
 
 
 class BankStep(NamedTuple):
-    """A scored sample's state, log-posterior, summary and primitives' log posterior, before
-    :meth:`SpeedBank.commit` takes them."""
+    """A scored sample's state, log-posterior and summary, before :meth:`SpeedBank.commit` takes them."""
 
     state: BankState
     last_scored: float
     log_posterior: np.ndarray
     summary: np.ndarray
-    time_prior: np.ndarray
 
 
 class SpeedBank:
@@ -431,7 +438,6 @@ class SpeedBank:
         self._last_scored = None
         self.log_posterior = self.model.log_prior.copy()
         self._summary = _prior_summary(self.model)
-        self._time_prior = primitive_log_posterior(self.log_posterior)
 
     def propose(self, t: float, y: np.ndarray) -> BankStep | None:
         """The estimate with the sample ``y`` (D,) at ``t`` s scored, not yet taken (:meth:`commit`).
@@ -449,12 +455,12 @@ class SpeedBank:
             state = BankState(*(array * math.exp(-covered / self._memory) for array in state))
         self._step(self.model, state, next_state, float(t), np.asarray(y, dtype=float), weight,
                    log_posterior, summary)
-        return BankStep(next_state, float(t), log_posterior, summary, primitive_log_posterior(log_posterior))
+        return BankStep(next_state, float(t), log_posterior, summary)
 
     def commit(self, step: BankStep | None) -> None:
         """Take a proposed step (None: nothing to take)."""
         if step is not None:
-            self._state, self._last_scored, self.log_posterior, self._summary, self._time_prior = step
+            self._state, self._last_scored, self.log_posterior, self._summary = step
 
     def observe(self, t: float, y: np.ndarray) -> bool:
         """Score the sample now if ``timing_interval`` has passed; True if it was scored."""
@@ -470,7 +476,8 @@ class SpeedBank:
     def time_prior(self, step: BankStep | None = None) -> np.ndarray:
         """log p(n | samples) (N,): each primitive's log posterior, its time scaling marginalized, now or after
         ``step``."""
-        return self._time_prior if step is None else step.time_prior
+        summary = self._summary if step is None else step.summary
+        return summary[3 + 2 * len(self.library):].copy()
 
     @property
     def primitive_weights(self) -> np.ndarray:
@@ -480,18 +487,11 @@ class SpeedBank:
     def primitive_durations(self, step: BankStep | None = None) -> np.ndarray:
         """Each primitive's own duration estimate D_n exp(-E[log s | n]), s, (N,), now or after ``step``."""
         summary = self._summary if step is None else step.summary
-        return summary[3 + len(self.library):].copy()
-
-
-def primitive_log_posterior(log_posterior: np.ndarray) -> np.ndarray:
-    """log p(n | samples) (N,) of the log-posterior (N, K J): each primitive's, normalized over the primitives."""
-    top = log_posterior.max(axis=1)
-    primitive = np.log(np.exp(log_posterior - top[:, None]).sum(axis=1)) + top
-    return primitive - logsumexp(primitive, axis=0)
+        return summary[3 + len(self.library):3 + 2 * len(self.library)].copy()
 
 
 def _prior_summary(model: BankModel) -> np.ndarray:
     """The summary of the prior alone (no sample scored)."""
-    summary = np.empty(3 + 2 * model.log_prior.shape[0])
+    summary = np.empty(3 + 3 * model.log_prior.shape[0])
     summarize(model, model.log_prior, summary)
     return summary
