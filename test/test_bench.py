@@ -112,6 +112,8 @@ def test_quick_report_has_every_section_with_finite_positive_numbers(quick_repor
     for phase_bin in live["phase_bins"]:
         _check_stats(phase_bin)
         assert phase_bin["updates"] == 20 * settings.repetitions
+        # the process's CPU time of the same calls: positive, its p99 at least its median
+        assert 0 < phase_bin["cpu_median_us"] <= phase_bin["cpu_p99_us"]
 
     names = [t["target"] for t in report["targets"]]
     assert len(names) == 9, names

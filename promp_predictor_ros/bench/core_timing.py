@@ -99,14 +99,16 @@ def latency_stats(nanoseconds, cpu_nanoseconds=None) -> dict:
     """Median and p99 in microseconds of wall-clock durations in nanoseconds.
 
     With ``cpu_nanoseconds`` (the process CPU time of the same calls) also
-    their median: where it is well below the wall-clock median, other
-    processes took the core.
+    their median and p99: where they are well below the wall-clock ones,
+    other processes took the core.
     """
     microseconds = np.asarray(nanoseconds, dtype=float) / 1e3
     stats = {"median_us": float(np.median(microseconds)), "p99_us": float(np.percentile(microseconds, 99)),
              "updates": int(microseconds.size)}
     if cpu_nanoseconds is not None:
-        stats["cpu_median_us"] = float(np.median(np.asarray(cpu_nanoseconds, dtype=float) / 1e3))
+        cpu_microseconds = np.asarray(cpu_nanoseconds, dtype=float) / 1e3
+        stats["cpu_median_us"] = float(np.median(cpu_microseconds))
+        stats["cpu_p99_us"] = float(np.percentile(cpu_microseconds, 99))
     return stats
 
 
@@ -146,9 +148,9 @@ def time_library_live(library: ProMPLibrary, phases, values, settings: BenchSett
     timed after an untimed warm-up; the bins are of the true phase.
     """
     predictor = make_timed_predictor("library", library, kernel=kernel, horizon=settings.horizon, calibration=True)
-    wall, _ = _time_movements(predictor, predictor.observe, np.asarray(phases) * library.duration, values,
-                              settings.repetitions)
-    return {"phase_bins": phase_bin_stats(wall, phases, settings.phase_bins)}
+    wall, cpu = _time_movements(predictor, predictor.observe, np.asarray(phases) * library.duration, values,
+                                settings.repetitions)
+    return {"phase_bins": phase_bin_stats(wall, phases, settings.phase_bins, np.asarray(cpu))}
 
 
 def _time_movements(predictor, feed, arguments, values, repetitions: int) -> tuple[np.ndarray, np.ndarray]:
@@ -168,13 +170,15 @@ def _time_movements(predictor, feed, arguments, values, repetitions: int) -> tup
     return wall, cpu
 
 
-def phase_bin_stats(nanoseconds, phases, n_bins: int) -> list:
+def phase_bin_stats(nanoseconds, phases, n_bins: int, cpu_nanoseconds=None) -> list:
     """Latency stats of the updates of whole movements in ``n_bins`` consecutive phase bins.
 
     Parameters
     ----------
     nanoseconds : ndarray, shape (movements, n)
         The duration of every update of each movement.
+    cpu_nanoseconds : ndarray, shape (movements, n), optional
+        Their process CPU time, for :func:`latency_stats`.
     phases : ndarray, shape (n,)
         Their phases, increasing.
     n_bins : int
@@ -196,7 +200,8 @@ def phase_bin_stats(nanoseconds, phases, n_bins: int) -> list:
             continue
         bins.append({"phase_from": float(phases[indices[0] - 1]) if indices[0] else 0.0,
                      "phase_to": float(phases[indices[-1]]),
-                     **latency_stats(nanoseconds[:, indices].ravel())})
+                     **latency_stats(nanoseconds[:, indices].ravel(),
+                                     None if cpu_nanoseconds is None else cpu_nanoseconds[:, indices].ravel())})
     return bins
 
 

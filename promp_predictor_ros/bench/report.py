@@ -269,8 +269,11 @@ def format_report(results: dict, settings: BenchSettings) -> str:
     if live:
         lines += ["", f"library ({live['kernel']}) fed by time as the node feeds it (observe: duration estimated, a "
                       f"phase per primitive, calibrated bands; D={live['n_dofs']} N={live['n_primitives']} "
-                      f"M={live['n_basis']}), median / p99 in us per phase bin:"]
+                      f"M={live['n_basis']}), median / p99 in us per phase bin, wall clock and the process's CPU "
+                      "time (well below the wall clock: other processes took the core):",
+                  f"{'phase':<18}{'wall':>18}{'CPU':>18}"]
         lines += [f"{_bin_label(phase_bin):<18}{cell(phase_bin['median_us'], phase_bin['p99_us'])}"
+                  f"{cell(phase_bin['cpu_median_us'], phase_bin['cpu_p99_us'])}"
                   for phase_bin in live["phase_bins"]]
     at_phase = results.get("library_at_phase")
     if at_phase:
