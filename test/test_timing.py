@@ -132,7 +132,7 @@ def test_bank_recovers_the_speed_of_a_replayed_primitive(library, kernel, speed,
             estimate, std, estimated_speed = bank.estimate()
             assert estimate == pytest.approx(duration, rel=checks[k])
             assert estimated_speed == pytest.approx(speed, rel=checks[k])
-            assert library.names[int(np.argmax(bank.primitive_weights))] == name
+            assert library.names[int(np.argmax(bank.primitive_weights()))] == name
             assert bank.primitive_durations()[library.names.index(name)] == pytest.approx(duration, rel=checks[k])
             assert 0 < std < 0.2 * duration
 

@@ -470,24 +470,29 @@ class SpeedBank:
 
     def estimate(self, step: BankStep | None = None) -> tuple[float, float, float]:
         """(duration, its std, speed relative to the demonstrations) now, or after ``step``."""
-        summary = self._summary if step is None else step.summary
+        summary = self._summary_of(step)
         return float(summary[0]), float(summary[1]), float(summary[2])
+
+    def primitive_weights(self, step: BankStep | None = None) -> np.ndarray:
+        """Posterior probability of each primitive, (N,), now or after ``step``."""
+        return self._summary_part(step, 0)
+
+    def primitive_durations(self, step: BankStep | None = None) -> np.ndarray:
+        """Each primitive's own duration estimate D_n exp(-E[log s | n]), s, (N,), now or after ``step``."""
+        return self._summary_part(step, 1)
 
     def time_prior(self, step: BankStep | None = None) -> np.ndarray:
         """log p(n | samples) (N,): each primitive's log posterior, its time scaling marginalized, now or after
         ``step``."""
-        summary = self._summary if step is None else step.summary
-        return summary[3 + 2 * len(self.library):].copy()
+        return self._summary_part(step, 2)
 
-    @property
-    def primitive_weights(self) -> np.ndarray:
-        """Posterior probability of each primitive, (N,)."""
-        return self._summary[3:3 + len(self.library)].copy()
+    def _summary_of(self, step: BankStep | None) -> np.ndarray:
+        return self._summary if step is None else step.summary
 
-    def primitive_durations(self, step: BankStep | None = None) -> np.ndarray:
-        """Each primitive's own duration estimate D_n exp(-E[log s | n]), s, (N,), now or after ``step``."""
-        summary = self._summary if step is None else step.summary
-        return summary[3 + len(self.library):3 + 2 * len(self.library)].copy()
+    def _summary_part(self, step: BankStep | None, part: int) -> np.ndarray:
+        """Part ``part`` (N,) of the summary's per-primitive parts (see :func:`summarize`), now or after ``step``."""
+        n_prims = len(self.library)
+        return self._summary_of(step)[3 + part * n_prims:3 + (part + 1) * n_prims].copy()
 
 
 def _prior_summary(model: BankModel) -> np.ndarray:

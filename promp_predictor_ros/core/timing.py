@@ -438,7 +438,7 @@ class TimedPredictor:
     def _primitive_durations(self, step, duration) -> np.ndarray:
         """The duration each primitive is fed at (N,): its own estimate T_n as far as the estimate believes in
         it, the overall one T otherwise, exp(w_n log T_n + (1 - w_n) log T), w_n its posterior weight."""
-        weights = self.estimator.primitive_weights if step is None else step.summary[3:3 + len(self.library)]
+        weights = self.estimator.primitive_weights(step)
         return np.exp(weights * np.log(self.estimator.primitive_durations(step)) + (1.0 - weights) * math.log(duration))
 
     def _time_prior(self, step) -> np.ndarray:
