@@ -125,6 +125,7 @@ class _OnlinePredictor:
         self._means = library.stacked_means()                      # (N, D, M)
         self._names = library.names
         self._n_dofs = library.n_dofs
+        self._phases_shape = (len(library),)
         self._no_time_prior = np.zeros(len(library))
         self._apply_parameters()
         self.reset()
@@ -268,7 +269,6 @@ class LibraryPredictor(_OnlinePredictor):
         """Forget the movement so far: the next update starts a new one."""
         self.last_phase = None
         self._last_phases = None
-        self._lowest_phases = np.full(len(self.library), -PHASE_LIMIT)     # each primitive's least next phase
         self.n_observations = 0
         self._state = self._arrays.new_state()
         self._state_fields = tuple(self._state)
@@ -315,10 +315,11 @@ class LibraryPredictor(_OnlinePredictor):
         """
         y = self._check_values(y)
         phases = np.array(phases, dtype=float).reshape(-1)
-        if phases.shape != self._no_time_prior.shape:
+        if phases.shape != self._phases_shape:
             raise ValueError(f"phases has {phases.size} values, the library has {len(self.library)} primitives")
-        # Within +-PHASE_LIMIT and not behind the last phases, in one pass (NaN fails it)
-        if not ((phases >= self._lowest_phases) & (phases <= PHASE_LIMIT)).all():
+        # Within +-PHASE_LIMIT and not behind the last phases (themselves within it), in one pass (NaN fails it)
+        lowest = -PHASE_LIMIT if self._last_phases is None else self._last_phases
+        if not ((phases >= lowest) & (phases <= PHASE_LIMIT)).all():
             self._raise_for_phases(phases)
         time_prior = self._no_time_prior if time_prior is None else np.array(time_prior, dtype=float).reshape(-1)
         if time_prior.shape != phases.shape or not math.isfinite(time_prior.sum()):
@@ -337,7 +338,7 @@ class LibraryPredictor(_OnlinePredictor):
         steps = np.zeros_like(phases) if self._last_phases is None else phases - self._last_phases
         output = self._run_update(phases, steps, time_prior, y)
         self.last_phase = float(output.phase[0])
-        self._last_phases = self._lowest_phases = phases
+        self._last_phases = phases
         self.n_observations += 1
         return self._prediction(output.horizon_mean, output.horizon_variance, output.weight_mean,
                                 output.weight_covariance, output.contributions, output.scale, output.shift, None)
