@@ -322,13 +322,9 @@ def _spread_rows(errors, n_dofs: int) -> np.ndarray:
 def _timed_predictions_at_stops(predictor, times, values, stops):
     """(k, timed prediction after the samples up to k, fed by ``times``) for every k of ``stops`` below the last
     sample; the duration estimated online from a reset."""
-    stops = sorted({int(k) for k in stops if k < len(times) - 1})
     predictor.configure(duration=0.0)
     predictor.reset()
-    for k in range(stops[-1] + 1 if stops else 0):
-        prediction = predictor.observe(times[k], values[k])
-        if k in stops:
-            yield k, prediction
+    yield from _fed_at_stops(predictor.observe, times, values, stops)
 
 
 def _predictions_at_stops(predictor, phase, values, stops):
@@ -338,13 +334,19 @@ def _predictions_at_stops(predictor, phase, values, stops):
     (:meth:`BaselinePredictor.condition_history`, the same prediction as feeding every sample in turn, in O(k)
     instead of O(k^2)); the library method is fed every sample up to the last stop.
     """
-    stops = sorted({int(k) for k in stops if k < len(phase) - 1})
     if hasattr(predictor, "condition_history"):
-        for k in stops:
+        for k in sorted({int(k) for k in stops if k < len(phase) - 1}):
             yield k, predictor.condition_history(phase[:k + 1], values[:k + 1])
         return
-    for k in range(stops[-1] + 1 if stops else 0):
-        prediction = predictor.update(phase[k], values[k])
+    yield from _fed_at_stops(predictor.update, phase, values, stops)
+
+
+def _fed_at_stops(feed, arguments, values, stops):
+    """(k, ``feed(arguments[k], values[k])``) for every k of ``stops`` below the last sample, every sample up to
+    the last stop fed in turn."""
+    stops = {int(k) for k in stops if k < len(arguments) - 1}
+    for k in range(max(stops) + 1 if stops else 0):
+        prediction = feed(arguments[k], values[k])
         if k in stops:
             yield k, prediction
 
