@@ -19,12 +19,12 @@ from promp_predictor_ros.core.calibration import (
     SPREAD_TIMINGS,
     CalibratedPrediction,
     CalibratedPredictor,
-    leave_one_out_spread,
+    leave_one_out_spreads,
     spread_at,
     with_calibration_spreads,
 )
 from promp_predictor_ros.core.evaluation import evaluate_trajectory, summarize_scores
-from promp_predictor_ros.core.library import SPREAD_LEADS, LibraryFormatError
+from promp_predictor_ros.core.library import FORMAT_VERSION, SPREAD_LEADS, LibraryFormatError
 from promp_predictor_ros.core.library_method import Kernel
 from promp_predictor_ros.core.metrics import (
     COVERAGE_SIGMAS,
@@ -37,6 +37,8 @@ from promp_predictor_ros.core.metrics import (
     nominal_coverage,
 )
 from promp_predictor_ros.core.parameters import TOOL_DEFAULTS
+from promp_predictor_ros.core.timed_evaluation import Timing
+from promp_predictor_ros.core.timing import make_timed_predictor
 
 PHASE = np.linspace(0.0, 1.0, 100)
 FRACTIONS = (0.25, 0.5, 0.75)
@@ -357,25 +359,78 @@ def test_the_spread_makes_the_raw_bands_hold_the_left_out_demos(spread_library):
     assert np.concatenate(inside_raw).mean() < np.concatenate(inside).mean() - 0.1
 
 
-def test_with_time_stamps_the_library_methods_spread_also_holds_the_live_timings_errors():
-    """With stamped demos of varied durations the library method's spread is, per row, DoF and lead, the larger
-    of the true-phase one and the one learned with the duration estimated online (wider somewhere: the
-    estimate's error); the baseline's is the true phase's alone; live timing without stamps is refused."""
+def stamped_spread_demos():
+    """``spread_demos`` with time stamps of durations varied by 15 %: {name: demos}, {name: stamps}."""
     demos = spread_demos(n_demos=5)
     rng = np.random.default_rng(3)
     stamps = {name: [PHASE * 2.0 * (1.0 + rng.normal(0.0, 0.15)) for _ in group] for name, group in demos.items()}
+    return demos, stamps
+
+
+@pytest.fixture(scope="module")
+def stamped_library():
+    """A library of stamped demos with the library method's spreads, learned with the true phase and live."""
+    demos, stamps = stamped_spread_demos()
+    library = ProMPLibrary.train(demos, n_basis=15, timestamps=stamps)
+    return with_calibration_spreads(library, demos, stamps, methods=("library",)), demos, stamps
+
+
+def test_with_time_stamps_the_library_method_learns_a_true_phase_and_a_live_spread(stamped_library):
+    """With stamped demos of varied durations the library method's spread is learned twice, with the true phase
+    and with the duration estimated online (wider somewhere: the estimate's error), and the library keeps both;
+    the baseline's is the true phase's alone, and so is every spread of demos without stamps; live timing
+    without stamps is refused."""
+    library, demos, stamps = stamped_library
     assert SPREAD_TIMINGS == {"library": ("true", "live"), "baseline": ("true",)}
-    true, live, both = (leave_one_out_spread("library", demos, stamps, n_basis=15, timings=timings)
-                        for timings in (("true",), ("live",), None))
-    np.testing.assert_array_equal(both, np.maximum(true, live))
+    both = leave_one_out_spreads("library", demos, stamps, n_basis=15)
+    assert set(both) == {Timing.TRUE, Timing.LIVE}
+    true, live = both[Timing.TRUE], both[Timing.LIVE]
+    np.testing.assert_array_equal(true, leave_one_out_spreads("library", demos, stamps, n_basis=15,
+                                                              timings=("true",))[Timing.TRUE])
     assert np.all(live >= 1.0) and (live > 1.5 * true).any() and (true > live).any()
-    baseline = leave_one_out_spread("baseline", demos, stamps, n_basis=15)
-    np.testing.assert_array_equal(baseline, leave_one_out_spread("baseline", demos, stamps, n_basis=15,
-                                                                 timings=("true",)))
-    np.testing.assert_array_equal(leave_one_out_spread("library", demos, n_basis=15),
-                                  leave_one_out_spread("library", demos, n_basis=15, timings=("true",)))
+    np.testing.assert_array_equal(library.calibration_spreads["library"], true)
+    np.testing.assert_array_equal(library.live_calibration_spreads["library"], live)
+    np.testing.assert_array_equal(library.calibration_spread("library", live=True), live)
+    np.testing.assert_array_equal(library.calibration_spread("library"), true)
+    assert library.calibration_spread("baseline") is None
+    assert set(leave_one_out_spreads("baseline", demos, stamps, n_basis=15)) == {Timing.TRUE}
+    assert set(leave_one_out_spreads("library", demos, n_basis=15)) == {Timing.TRUE}
     with pytest.raises(ValueError, match="time stamps"):
-        leave_one_out_spread("library", demos, n_basis=15, timings=("live",))
+        leave_one_out_spreads("library", demos, n_basis=15, timings=("live",))
+
+
+def test_the_bands_use_the_spread_of_how_the_predictor_is_fed(stamped_library):
+    """update(phase, y) and observe(t, y) with a fixed duration band with the true phase's spread; observe with
+    the duration estimated online with the live one; the mean is the raw one either way."""
+    library, demos, stamps = stamped_library
+    true, live = library.calibration_spread("library"), library.calibration_spread("library", live=True)
+    values, times = demos["a"][0], stamps["a"][0]
+    known = make_predictor("library", library, calibration=True)
+    assert known.spread_timing == Timing.TRUE
+    timed = make_timed_predictor("library", library, calibration=True)
+    for duration, expected in ((0.0, live), (float(times[-1]), true)):
+        timed.configure(duration=duration)
+        timed.reset()
+        for k in range(70):
+            prediction = timed.observe(times[k], values[k]).source
+            if k in (30, 69):
+                row = int(np.searchsorted(SPREAD_ROW_PHASES, prediction.observed_phase, side="right")) - 1
+                np.testing.assert_array_equal(prediction.spread, expected[row])
+                np.testing.assert_array_equal(prediction.mean, prediction.raw.mean)
+        assert timed.predictor.spread_timing == (Timing.LIVE if duration == 0.0 else Timing.TRUE)
+    timed.configure(duration=0.0)                                  # live, then switched mid-movement: fixed
+    timed.reset()
+    timed.observe(times[0], values[0])
+    assert timed.predictor.spread_timing == Timing.LIVE
+    timed.configure(duration=float(times[-1]))
+    assert timed.predictor.spread_timing == Timing.TRUE
+    timed.configure(duration=0.0)
+    timed.reset()
+    for k in range(70):                                            # known phase through the timing layer
+        prediction = timed.update(PHASE[k], values[k])
+    np.testing.assert_array_equal(prediction.spread, true[1])
+    with pytest.raises(ValueError):
+        known.use_spread("guessed")
 
 
 def test_the_layer_starts_from_the_librarys_spread_and_never_moves_the_mean(spread_library, each_kernel):
@@ -463,6 +518,38 @@ def test_a_spread_without_rows_as_written_before_loads_and_applies_to_every_obse
     assert np.all(rows[1:] >= rows[0]) and np.any(rows[1] > rows[0])
 
 
+@pytest.mark.parametrize("suffix", [".npz", ".yaml"])
+def test_the_live_spread_is_stored_from_version_4_and_older_files_use_their_one_spread_for_both(
+        stamped_library, tmp_path, suffix):
+    """A version 4 file keeps both spreads; a version 3 file has one spread (the larger of the two, as session 6
+    wrote it), which serves both feeds; a live spread in a version 3 file is not read."""
+    library, _, _ = stamped_library
+    assert FORMAT_VERSION == 4
+    loaded = ProMPLibrary.load(library.save(tmp_path / f"both{suffix}"))
+    for live in (False, True):
+        np.testing.assert_allclose(loaded.calibration_spread("library", live=live),
+                                   library.calibration_spread("library", live=live), rtol=1e-15)
+    one = np.maximum(library.calibration_spread("library"), library.calibration_spread("library", live=True))
+    if suffix == ".npz":
+        with np.load(tmp_path / "both.npz") as archive:
+            arrays = dict(archive)
+        arrays.update(format_version=np.asarray(3), calibration_spread_library=one)
+        np.savez(tmp_path / "version3.npz", **arrays)
+    else:
+        document = yaml.safe_load((tmp_path / "both.yaml").read_text())
+        document.update(format_version=3, calibration_spreads={"library": one.tolist()})
+        (tmp_path / "version3.yaml").write_text(yaml.safe_dump(document))
+    old = ProMPLibrary.load(tmp_path / f"version3{suffix}")
+    assert old.live_calibration_spreads == {}
+    for live in (False, True):
+        np.testing.assert_allclose(old.calibration_spread("library", live=live), one, rtol=1e-15)
+    timed = make_timed_predictor("library", old, calibration=True)
+    values, times = stamped_library[1]["a"][0], stamped_library[2]["a"][0]
+    for k in range(30):
+        prediction = timed.observe(times[k], values[k]).source
+    np.testing.assert_allclose(prediction.spread, one[0], rtol=1e-15)
+
+
 def test_a_bad_spread_is_refused_with_its_field_named(spread_library, tmp_path):
     library, _ = spread_library
     path = library.save(tmp_path / "library.npz")
@@ -478,6 +565,13 @@ def test_a_bad_spread_is_refused_with_its_field_named(spread_library, tmp_path):
         ProMPLibrary.load(tmp_path / "shape.npz")
     with pytest.raises(ValueError, match="unknown method"):
         ProMPLibrary(library.primitives, library.basis, calibration_spreads={"other": np.ones((2, 11))})
+    arrays["calibration_spread_library"] = np.ones((2, 2, len(SPREAD_LEADS)))
+    arrays["live_calibration_spread_library"] = np.zeros((2, 2, len(SPREAD_LEADS)))
+    np.savez(tmp_path / "live.npz", **arrays)
+    with pytest.raises(LibraryFormatError, match="live_calibration_spread_library"):
+        ProMPLibrary.load(tmp_path / "live.npz")
+    with pytest.raises(ValueError, match="live calibration spread of 'library' has shape"):
+        ProMPLibrary(library.primitives, library.basis, live_calibration_spreads={"library": np.ones((3, 11))})
 
 
 def test_the_baselines_leave_one_out_spread_conditioned_once_per_stop_equals_feeding_every_sample(monkeypatch):
@@ -487,7 +581,7 @@ def test_the_baselines_leave_one_out_spread_conditioned_once_per_stop_equals_fee
     from promp_predictor_ros.core import calibration
 
     demos, stamps, _ = synthetic_demos(2, 2, np.random.default_rng(3), n_demos=4)
-    once_per_stop = calibration.leave_one_out_spread("baseline", demos, stamps, n_basis=10)
+    once_per_stop = calibration.leave_one_out_spreads("baseline", demos, stamps, n_basis=10)[Timing.TRUE]
 
     def every_sample(predictor, phase, values, stops):
         stops = sorted({int(k) for k in stops if k < len(phase) - 1})
@@ -497,6 +591,6 @@ def test_the_baselines_leave_one_out_spread_conditioned_once_per_stop_equals_fee
                 yield k, prediction
 
     monkeypatch.setattr(calibration, "_predictions_at_stops", every_sample)
-    fed = calibration.leave_one_out_spread("baseline", demos, stamps, n_basis=10)
+    fed = calibration.leave_one_out_spreads("baseline", demos, stamps, n_basis=10)[Timing.TRUE]
     assert (once_per_stop > 1.0).any()
     np.testing.assert_allclose(once_per_stop, fed, rtol=1e-12)

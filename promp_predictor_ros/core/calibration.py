@@ -5,16 +5,20 @@ Two parts, one learned at training time and one online.
 **The spread** s_d(l): by how much the raw variance of DoF d must grow, at the
 lead l (phase ahead of the last sample), for the raw bands to hold the
 library's own demonstrations when each is left out of training in turn
-(:func:`leave_one_out_spread`; linear between the leads
+(:func:`leave_one_out_spreads`; linear between the leads
 :data:`~.library.SPREAD_LEADS`), with a row per range of the observed phase
 (:data:`~.library.SPREAD_ROW_PHASES`: before and after half the movement): the
 first row pooled over every observed phase, a later one the larger of that and
-the errors of the predictions observed in its range alone; for the library
-method with time-stamped demos, the larger of that learned at the true phase and
-that learned with the duration estimated online (:data:`SPREAD_TIMINGS`). The bands use the
-row of the last sample's phase; the online level below is learned against the
-first row. It is a property of the library and the method, stored in the
-library file (``calibration_spreads``, optional); a library without it has s = 1.
+the errors of the predictions observed in its range alone. For the library
+method with time-stamped demos there are two: one learned at the true phase and
+one with the duration estimated online (:data:`SPREAD_TIMINGS`); the bands use
+the one of how the predictor is fed (:meth:`CalibratedPredictor.use_spread`: the
+true phase's for ``update(phase, y)`` and for a fixed duration, the live one for
+``observe(t, y)`` with the duration estimated). The bands use the row of the last
+sample's phase; the online level below is learned against the first row. It is a
+property of the library and the method, stored in the library file
+(``calibration_spreads``, ``live_calibration_spreads``, optional); a library
+without it has s = 1.
 
 **The online level.** Every new sample tests what earlier predictions of the
 same movement said about it. :class:`CalibratedPredictor` keeps the predictions
@@ -240,11 +244,11 @@ if NUMBA_IMPORT_ERROR is None:
                                                              compiled_twin(calibrate_compiled))
 
 
-def leave_one_out_spread(method: str, demos, timestamps=None, n_basis: int = 25, dof_names=None, timings=None,
-                         **params) -> np.ndarray:
-    """The variance factor (R, D, L), per range of the observed phase (:data:`SPREAD_ROW_PHASES`) and at the
-    leads :data:`SPREAD_LEADS`, that makes the raw bands of ``method`` hold demonstrations the library was not
-    trained on.
+def leave_one_out_spreads(method: str, demos, timestamps=None, n_basis: int = 25, dof_names=None, timings=None,
+                          **params) -> dict:
+    """Per timing, the variance factor (R, D, L), per range of the observed phase (:data:`SPREAD_ROW_PHASES`)
+    and at the leads :data:`SPREAD_LEADS`, that makes the raw bands of ``method`` hold demonstrations the
+    library was not trained on: ``{Timing: spread}``.
 
     For every demo of every primitive with at least 3 demos, the library is trained without it and the raw
     method (``params``) predicts it from every :data:`SPREAD_STEP` of phase observed in
@@ -256,8 +260,8 @@ def leave_one_out_spread(method: str, demos, timestamps=None, n_basis: int = 25,
     standardized errors within half a node's spacing (over all primitives, demos and observed phases), at
     least 1: the first row. A later row r's factor is the larger of the pooled one and the same quantile over
     the predictions observed in its range alone (at least :data:`SPREAD_ROW_ERRORS` errors; the pooled one
-    without). A node with no errors takes the previous lead's. The spread is the largest of the timings'
-    factors. Without a primitive of 3 demos it is all ones (the raw band).
+    without). A node with no errors takes the previous lead's. Without a primitive of 3 demos it is all ones
+    (the raw band).
     """
     if timings is None:
         timings = (Timing.TRUE,) if timestamps is None else SPREAD_TIMINGS[method]
@@ -297,7 +301,7 @@ def leave_one_out_spread(method: str, demos, timestamps=None, n_basis: int = 25,
                     mean, variance = prediction.evaluate_time(times[k + 1:])
                     _add_errors(errors[Timing.LIVE], values[k + 1:], mean, variance,
                                 (times[k + 1:] - times[k]) * prediction.phase_rate, prediction.source.observed_phase)
-    return np.max([_spread_rows(errors[timing], n_dofs) for timing in timings], axis=0)
+    return {timing: _spread_rows(errors[timing], n_dofs) for timing in timings}
 
 
 def _add_errors(errors, truth, mean, variance, lead, observed_phase) -> None:
@@ -312,7 +316,7 @@ def _add_errors(errors, truth, mean, variance, lead, observed_phase) -> None:
 
 def _spread_rows(errors, n_dofs: int) -> np.ndarray:
     """The spread (R, D, L) of the errors per row and lead node: the pooled first row, each later row the
-    larger of it and its own (see :func:`leave_one_out_spread`)."""
+    larger of it and its own (see :func:`leave_one_out_spreads`)."""
     pooled = _spread_of([[e for row in errors for e in row[column]] for column in range(len(SPREAD_LEADS))],
                         np.ones((n_dofs, len(SPREAD_LEADS))))
     return np.stack([pooled] + [np.maximum(pooled, _spread_of(row, pooled, SPREAD_ROW_ERRORS))
@@ -367,14 +371,19 @@ def _spread_of(cells, fallback, least: int = 1) -> np.ndarray:
 
 def with_calibration_spreads(library: ProMPLibrary, demos, timestamps=None, methods=METHODS,
                               method_params=None) -> ProMPLibrary:
-    """``library`` with the :func:`leave_one_out_spread` of each of ``methods`` (``method_params``: each
-    method's parameters), from the ``demos`` (and ``timestamps``) it was trained on."""
+    """``library`` with the :func:`leave_one_out_spreads` of each of ``methods`` (``method_params``: each
+    method's parameters), from the ``demos`` (and ``timestamps``) it was trained on: the true phase's as its
+    ``calibration_spreads``, the live timing's (where learned) as its ``live_calibration_spreads``."""
     method_params = method_params or {}
-    spreads = {method: leave_one_out_spread(method, demos, timestamps, n_basis=library.basis.n_basis,
-                                            dof_names=library.dof_names, **method_params.get(method, {}))
+    spreads = {method: leave_one_out_spreads(method, demos, timestamps, n_basis=library.basis.n_basis,
+                                             dof_names=library.dof_names, **method_params.get(method, {}))
                for method in methods}
-    return ProMPLibrary(library.primitives, library.basis, calibration_spreads={**library.calibration_spreads,
-                                                                                **spreads})
+    true = {method: by_timing[Timing.TRUE] for method, by_timing in spreads.items()}
+    live = {method: by_timing[Timing.LIVE] for method, by_timing in spreads.items() if Timing.LIVE in by_timing}
+    kept_live = {method: spread for method, spread in library.live_calibration_spreads.items() if method not in true}
+    return ProMPLibrary(library.primitives, library.basis,
+                        calibration_spreads={**library.calibration_spreads, **true},
+                        live_calibration_spreads={**kept_live, **live})
 
 
 def spread_at(spread, lead) -> np.ndarray:
@@ -431,7 +440,8 @@ class CalibratedPredictor:
         The rates g to choose among (one rate fixes it); default the method's :data:`SPREAD_GROWTH_RATES` when
         the library has a spread for the method, else :data:`GROWTH_RATES`.
 
-    The spread is the library's for the predictor's method (``library.calibration_spreads``), 1 without it.
+    The spread is the library's for the predictor's method (:meth:`ProMPLibrary.calibration_spread`), 1
+    without it: the true phase's until :meth:`use_spread` says the predictor is fed live.
     Everything else the wrapped predictor has (``library``, ``kernel``,
     ``target_weights``, ...) is reachable on this object too.
     """
@@ -442,18 +452,21 @@ class CalibratedPredictor:
         self.predictor = predictor
         self.enabled = True
         self._kernel = CALIBRATION_KERNELS[predictor.kernel]    # the wrapped predictor's kernel
-        spread = predictor.library.calibration_spreads.get(predictor.method)
+        library = predictor.library
+        spread = library.calibration_spread(predictor.method)
         if growth_rates is None:
             growth_rates = GROWTH_RATES if spread is None else SPREAD_GROWTH_RATES[predictor.method]
         self._rates = np.asarray(growth_rates, dtype=float)
         if self._rates.ndim != 1 or not self._rates.size or np.any(self._rates < 0) or not np.all(
                 np.isfinite(self._rates)):
             raise ValueError(f"growth_rates must be finite rates >= 0, got {growth_rates!r}")
-        # The library's leave-one-demo-out spread for this method, a row per observed-phase range; without one,
-        # 1 (the raw variance). The bands use the last sample's row, the kept predictions the first (pooled) one.
-        self._spread_rows = (np.ones((len(SPREAD_ROW_PHASES), predictor.n_dofs, len(SPREAD_LEADS)))
-                             if spread is None else spread)
-        self._spread = self._spread_rows[0]
+        # The library's leave-one-demo-out spreads for this method per timing, a row per observed-phase range;
+        # without one, 1 (the raw variance). The bands use the last sample's row of the spread of how the
+        # predictor is fed, the kept predictions its first (pooled) row.
+        ones = np.ones((len(SPREAD_ROW_PHASES), predictor.n_dofs, len(SPREAD_LEADS)))
+        self._spreads = {timing: ones if spread is None else library.calibration_spread(
+            predictor.method, live=timing == Timing.LIVE) for timing in Timing}
+        self.use_spread(Timing.TRUE)
         self._apply_parameters()
         self.reset()
 
@@ -504,6 +517,14 @@ class CalibratedPredictor:
         self._snapshot_variance = np.ones((_N_SNAPSHOTS, horizon, n_dofs))
         self._next_slot = 0
         self._last_snapshot = -np.inf
+
+    def use_spread(self, timing) -> None:
+        """Band with the spread learned as the predictor is fed: ``Timing.TRUE``, the phase known (``update``,
+        or fed by time with a fixed duration; the default), or ``Timing.LIVE``, fed by time with the duration
+        estimated online (:class:`~.timing.TimedPredictor` says which). From the next sample on."""
+        self.spread_timing = Timing(timing)
+        self._spread_rows = self._spreads[self.spread_timing]
+        self._spread = self._spread_rows[0]
 
     @property
     def level(self) -> np.ndarray:

@@ -30,10 +30,11 @@ from .parameters import METHODS
 from .promp import DEFAULT_RIDGE, ProMP, demo_weights, regularized_covariance, train_promp
 
 FORMAT_NAME = "promp_predictor_ros/library"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 #: Versions the reader knows: version 1 has no ``duration_stds`` (read as 0); versions 1 and 2 have no
-#: demonstration statistics (``timed_demos``, ``weight_scatters``: reconstructed from the covariance).
-READABLE_VERSIONS = (1, 2, 3)
+#: demonstration statistics (``timed_demos``, ``weight_scatters``: reconstructed from the covariance); versions
+#: 1 to 3 have no live-timing calibration spreads (their one spread serves both feeds).
+READABLE_VERSIONS = (1, 2, 3, 4)
 
 # Bounds of a library file; a file outside them is refused (README, "Library files").
 #: Primitives in one library.
@@ -101,13 +102,18 @@ class ProMPLibrary:
         The basis every primitive's weights refer to.
     calibration_spreads : mapping of method name to array (R, D, len(SPREAD_LEADS)), optional
         Per method, the factor on the raw variance at each lead of :data:`SPREAD_LEADS` learned by
-        leave-one-demo-out prediction (:func:`~.calibration.leave_one_out_spread`), a row per range of the
-        observed phase (:data:`SPREAD_ROW_PHASES`, R rows); the calibration layer starts from it. A spread
-        (D, len(SPREAD_LEADS)), as written before the rows, applies to every observed phase. Stored in the file
-        when present (an optional field of format version 2).
+        leave-one-demo-out prediction with the true phase (:func:`~.calibration.leave_one_out_spreads`), a row
+        per range of the observed phase (:data:`SPREAD_ROW_PHASES`, R rows); the calibration layer starts from
+        it. A spread (D, len(SPREAD_LEADS)), as written before the rows, applies to every observed phase.
+        Stored in the file when present (an optional field of format version 2).
+    live_calibration_spreads : mapping of method name to array, optional
+        The same learned with the duration estimated online (the shapes of ``calibration_spreads``), for bands
+        fed by time with an estimated duration (:meth:`calibration_spread`). Stored in the file when present
+        (an optional field of format version 4).
     """
 
-    def __init__(self, primitives: Sequence[ProMP], basis: RBFBasis, calibration_spreads: Mapping | None = None):
+    def __init__(self, primitives: Sequence[ProMP], basis: RBFBasis, calibration_spreads: Mapping | None = None,
+                 live_calibration_spreads: Mapping | None = None):
         primitives = list(primitives)
         if not primitives:
             raise ValueError("a library needs at least one primitive")
@@ -124,21 +130,19 @@ class ProMPLibrary:
                                  f"primitive {first.name!r} has {list(first.dof_names)}")
         self.primitives = primitives
         self.basis = basis
-        self.calibration_spreads = {}
-        for method, spread in (calibration_spreads or {}).items():
-            spread = np.array(spread, dtype=float)
-            if method not in METHODS:
-                raise ValueError(f"calibration spread for unknown method {method!r} (known: {', '.join(METHODS)})")
-            shapes = _spread_shapes(len(first.dof_names))
-            if spread.shape not in shapes:
-                raise ValueError(f"calibration spread of {method!r} has shape {spread.shape}, expected "
-                                 f"{' or '.join(map(str, shapes))}")
-            if not np.all((spread >= MIN_SPREAD) & (spread <= MAX_SPREAD)):
-                raise ValueError(f"calibration spread of {method!r} must be finite and in "
-                                 f"[{MIN_SPREAD:g}, {MAX_SPREAD:g}]")
-            self.calibration_spreads[str(method)] = np.array(np.broadcast_to(spread, shapes[0]))
+        self.calibration_spreads = _checked_spreads(calibration_spreads, len(first.dof_names), "calibration spread")
+        self.live_calibration_spreads = _checked_spreads(live_calibration_spreads, len(first.dof_names),
+                                                         "live calibration spread")
 
     # ------------------------------------------------------------------ queries
+    def calibration_spread(self, method: str, live: bool = False) -> np.ndarray | None:
+        """The method's calibration spread (R, D, L) for bands fed by the true phase, or (``live``) by time with
+        the duration estimated online: the live one where the library has it, else the one spread (a file
+        before version 4 has one for both); None without a spread for the method."""
+        if live and method in self.live_calibration_spreads:
+            return self.live_calibration_spreads[method]
+        return self.calibration_spreads.get(method)
+
     @property
     def names(self) -> tuple:
         return tuple(p.name for p in self.primitives)
@@ -260,7 +264,8 @@ class ProMPLibrary:
                                     dof_names=self.dof_names, duration=1.0 if duration is None else duration,
                                     n_demos=1, weight_scatter=np.zeros((weights.size, weights.size)),
                                     timed_demos=int(duration is not None)))
-        return ProMPLibrary(primitives, self.basis, calibration_spreads=self.calibration_spreads)
+        return ProMPLibrary(primitives, self.basis, calibration_spreads=self.calibration_spreads,
+                            live_calibration_spreads=self.live_calibration_spreads)
 
     # ---------------------------------------------------------------------- I/O
     def to_dict(self) -> dict:
@@ -280,6 +285,7 @@ class ProMPLibrary:
             "timed_demos": np.array([s.timed_demos for s in statistics]),
             "weight_scatters": np.stack([s.weight_scatter for s in statistics]),
             **{_spread_field(method): spread for method, spread in self.calibration_spreads.items()},
+            **{_live_spread_field(method): spread for method, spread in self.live_calibration_spreads.items()},
         }
 
     def save(self, path) -> Path:
@@ -299,7 +305,7 @@ class ProMPLibrary:
             _assemble(_layout(FORMAT_NAME, FORMAT_VERSION, content["n_basis"], content["names"],
                               content["dof_names"]),
                       {key: np.asarray(value, dtype=np.float64) for key, value in content.items()
-                       if key in _ARRAY_FIELDS or key in _SPREAD_FIELDS})
+                       if key in _ARRAY_FIELDS or key in _SPREAD_FIELDS or key in _LIVE_SPREAD_FIELDS})
         except LibraryFormatError as error:
             raise LibraryFormatError(f"{path}: not written, outside the bounds of a library file: "
                                      f"{error}") from None
@@ -321,9 +327,10 @@ class ProMPLibrary:
                     for p, timed, scatter in zip(self.primitives, content["timed_demos"],
                                                  content["weight_scatters"])],
             }
-            if self.calibration_spreads:
-                document["calibration_spreads"] = {method: spread.tolist()
-                                                   for method, spread in self.calibration_spreads.items()}
+            for key, spreads in (("calibration_spreads", self.calibration_spreads),
+                                 ("live_calibration_spreads", self.live_calibration_spreads)):
+                if spreads:
+                    document[key] = {method: spread.tolist() for method, spread in spreads.items()}
             _write_atomically(path, lambda stream: yaml.safe_dump(document, stream, sort_keys=False, width=120,
                                                                   encoding="utf-8"))
         return path
@@ -377,8 +384,39 @@ def _spread_field(method: str) -> str:
     return f"calibration_spread_{method}"
 
 
+def _live_spread_field(method: str) -> str:
+    return f"live_calibration_spread_{method}"
+
+
+def _checked_spreads(spreads: Mapping | None, n_dofs: int, label: str) -> dict:
+    """The calibration spreads per method as arrays (R, D, L), a spread without rows repeated for every row;
+    ValueError for an unknown method, a wrong shape or a factor outside [MIN_SPREAD, MAX_SPREAD]."""
+    checked = {}
+    for method, spread in (spreads or {}).items():
+        spread = np.array(spread, dtype=float)
+        if method not in METHODS:
+            raise ValueError(f"{label} for unknown method {method!r} (known: {', '.join(METHODS)})")
+        shapes = _spread_shapes(n_dofs)
+        if spread.shape not in shapes:
+            raise ValueError(f"{label} of {method!r} has shape {spread.shape}, expected "
+                             f"{' or '.join(map(str, shapes))}")
+        if not np.all((spread >= MIN_SPREAD) & (spread <= MAX_SPREAD)):
+            raise ValueError(f"{label} of {method!r} must be finite and in [{MIN_SPREAD:g}, {MAX_SPREAD:g}]")
+        checked[str(method)] = np.array(np.broadcast_to(spread, shapes[0]))
+    return checked
+
+
 #: The optional calibration spread of each method, in an .npz file and in :meth:`ProMPLibrary.to_dict`.
 _SPREAD_FIELDS = {_spread_field(method): method for method in METHODS}
+#: The optional live-timing calibration spread of each method (version 4 on).
+_LIVE_SPREAD_FIELDS = {_live_spread_field(method): method for method in METHODS}
+#: The first version with live-timing calibration spreads.
+LIVE_SPREAD_VERSION = 4
+
+
+def _live_spread_fields(layout: _Layout) -> dict:
+    """The live-timing spread fields a file of the layout's version may have (none before version 4)."""
+    return _LIVE_SPREAD_FIELDS if layout.version >= LIVE_SPREAD_VERSION else {}
 #: The key of each array field in a YAML primitive.
 _YAML_KEYS = {"durations": "duration", "duration_stds": "duration_std", "n_demos": "n_demos", "means": "mean",
               "covariances": "covariance", "timed_demos": "timed_demos", "weight_scatters": "weight_scatter"}
@@ -575,8 +613,15 @@ def _assemble(layout: _Layout, arrays: dict) -> ProMPLibrary:
                                 dof_names=layout.dof_names, duration=float(durations[i]),
                                 n_demos=int(n_demos[i]), duration_std=float(stds[i]),
                                 weight_scatter=scatters[i], timed_demos=timed[i]))
+    return ProMPLibrary(primitives, RBFBasis(layout.n_basis),
+                        calibration_spreads=_assembled_spreads(layout, arrays, _SPREAD_FIELDS),
+                        live_calibration_spreads=_assembled_spreads(layout, arrays, _LIVE_SPREAD_FIELDS))
+
+
+def _assembled_spreads(layout: _Layout, arrays: dict, spread_fields: dict) -> dict:
+    """The spreads of ``spread_fields`` (field -> method) among ``arrays``, each checked."""
     spreads = {}
-    for key, method in _SPREAD_FIELDS.items():
+    for key, method in spread_fields.items():
         if key not in arrays:
             continue
         spread, shapes = arrays[key], _spread_shapes(len(layout.dof_names))
@@ -588,7 +633,7 @@ def _assemble(layout: _Layout, arrays: dict) -> ProMPLibrary:
             raise LibraryFormatError(f"field '{key}': every factor must be finite and in "
                                      f"[{MIN_SPREAD:g}, {MAX_SPREAD:g}]")
         spreads[method] = spread
-    return ProMPLibrary(primitives, RBFBasis(layout.n_basis), calibration_spreads=spreads)
+    return spreads
 
 
 def _check_statistics(layout: _Layout, arrays: dict) -> tuple[list, list]:
@@ -633,7 +678,7 @@ _NPY_MAGIC = b"\x93NUMPY"
 _NPZ_KINDS = {"format": "U", "format_version": "iuf", "n_basis": "iuf", "names": "U", "dof_names": "U",
               "durations": "f", "duration_stds": "f", "n_demos": "iuf", "means": "f", "covariances": "f",
               "timed_demos": "iuf", "weight_scatters": "f",
-              **{key: "f" for key in _SPREAD_FIELDS}}
+              **{key: "f" for key in (*_SPREAD_FIELDS, *_LIVE_SPREAD_FIELDS)}}
 _KIND_NAMES = {"U": "text", "f": "a real floating dtype", "iuf": "an integer or real floating dtype"}
 
 #: What a damaged zip member or .npy header raises while it is read (numpy's header parser
@@ -680,7 +725,7 @@ def _read_npz(path: Path) -> tuple[_Layout, dict]:
         layout = _layout(fmt, header["format_version"], header["n_basis"], header["names"], header["dof_names"])
         arrays = {key: _read_member(archive, key, NPY_HEADER_BYTES + 8 * math.prod(shape), shape, layout.describe())
                   .astype(np.float64) for key, shape in layout.shapes().items()}
-        for key in _SPREAD_FIELDS:
+        for key in (*_SPREAD_FIELDS, *_live_spread_fields(layout)):
             if f"{key}.npy" in archive.namelist():
                 arrays[key] = _read_spread(archive, key, len(layout.dof_names))
     return layout, arrays
@@ -895,12 +940,19 @@ def _read_yaml(path: Path) -> tuple[_Layout, dict]:
                                          f"{layout.describe()}")
             values.append(value)
         arrays[field] = np.stack(values)
-    spreads = document.get("calibration_spreads", {})
+    _yaml_spreads(document, "calibration_spreads", _spread_field, arrays)
+    if _live_spread_fields(layout):
+        _yaml_spreads(document, "live_calibration_spreads", _live_spread_field, arrays)
+    return layout, arrays
+
+
+def _yaml_spreads(document: dict, key: str, field, arrays: dict) -> None:
+    """The YAML mapping ``key`` of method to spread, into ``arrays`` under ``field(method)``."""
+    spreads = document.get(key, {})
     if not isinstance(spreads, dict):
-        raise LibraryFormatError("field 'calibration_spreads': expected a mapping of method to spread")
+        raise LibraryFormatError(f"field '{key}': expected a mapping of method to spread")
     for method, value in spreads.items():
         if method not in METHODS:
-            raise LibraryFormatError(f"field 'calibration_spreads': unknown method {_show(method)} "
+            raise LibraryFormatError(f"field '{key}': unknown method {_show(method)} "
                                      f"(known: {', '.join(METHODS)})")
-        arrays[_spread_field(method)] = _numbers(value, f"calibration_spreads.{method}")
-    return layout, arrays
+        arrays[field(method)] = _numbers(value, f"{key}.{method}")

@@ -48,6 +48,7 @@ from .library import ProMPLibrary
 from .parameters import Method, ParameterSpec, merge_validated
 from .predictors import BaselinePredictor, Prediction, make_predictor
 from .speed_bank import SpeedBank, speed_candidates
+from .timed_evaluation import Timing
 
 __all__ = ["TIMING_PARAMETERS", "TIMING_NAMES", "TimedPrediction", "SpeedGrid", "TimedPredictor",
            "make_timed_predictor", "validate_timing_parameters", "split_timing_parameters", "timing_variance"]
@@ -356,6 +357,8 @@ class TimedPredictor:
         self.predictor.configure(**others)
         self.timing = merged
         self._feed = None
+        if self._mode is not None:
+            self._tell_spread()
         if self.predictor.method == Method.LIBRARY:
             self.estimator.configure(merged)
         else:
@@ -381,9 +384,19 @@ class TimedPredictor:
         return self.predictor.update(phase, y)
 
     def _enter(self, mode: str) -> None:
-        if self._mode not in (None, mode):
-            raise ValueError(f"this movement is fed by {self._mode}(); call reset() before {mode}()")
-        self._mode = mode
+        if self._mode != mode:
+            if self._mode is not None:
+                raise ValueError(f"this movement is fed by {self._mode}(); call reset() before {mode}()")
+            self._mode = mode
+            self._tell_spread()
+
+    def _tell_spread(self) -> None:
+        """Tell a calibration layer under this one how it is fed, for its bands' spread: live when observe()
+        estimates the duration, the true phase when update() gives it or the duration is fixed."""
+        use_spread = getattr(self.predictor, "use_spread", None)
+        if use_spread is not None:
+            live = self._mode == "observe" and self.timing["duration"] == 0
+            use_spread(Timing.LIVE if live else Timing.TRUE)
 
     def observe(self, t, y) -> TimedPrediction:
         """Feed ``y`` (D,) observed ``t`` s after the movement's first sample; the prediction in time."""
