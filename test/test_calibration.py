@@ -377,7 +377,8 @@ def stamped_library():
 
 def test_with_time_stamps_the_library_method_learns_a_true_phase_and_a_live_spread(stamped_library):
     """With stamped demos of varied durations the library method's spread is learned twice, with the true phase
-    and with the duration estimated online (wider somewhere: the estimate's error), and the library keeps both;
+    and with the duration estimated online (at least the true phase's, wider somewhere: the estimate's error),
+    and the library keeps both;
     the baseline's is the true phase's alone, and so is every spread of demos without stamps; live timing
     without stamps is refused."""
     library, demos, stamps = stamped_library
@@ -387,7 +388,10 @@ def test_with_time_stamps_the_library_method_learns_a_true_phase_and_a_live_spre
     true, live = both[Timing.TRUE], both[Timing.LIVE]
     np.testing.assert_array_equal(true, leave_one_out_spreads("library", demos, stamps, n_basis=15,
                                                               timings=("true",))[Timing.TRUE])
-    assert np.all(live >= 1.0) and (live > 1.5 * true).any() and (true > live).any()
+    live_alone = leave_one_out_spreads("library", demos, stamps, n_basis=15, timings=("live",))[Timing.LIVE]
+    assert (true > live_alone).any()                                   # the live errors' own factor: smaller here
+    np.testing.assert_array_equal(live, np.maximum(live_alone, true))
+    assert np.all(live >= 1.0) and (live > 1.5 * true).any()
     np.testing.assert_array_equal(library.calibration_spreads["library"], true)
     np.testing.assert_array_equal(library.live_calibration_spreads["library"], live)
     np.testing.assert_array_equal(library.calibration_spread("library", live=True), live)

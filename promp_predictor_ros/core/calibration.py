@@ -11,7 +11,8 @@ library's own demonstrations when each is left out of training in turn
 first row pooled over every observed phase, a later one the larger of that and
 the errors of the predictions observed in its range alone. For the library
 method with time-stamped demos there are two: one learned at the true phase and
-one with the duration estimated online (:data:`SPREAD_TIMINGS`); the bands use
+one with the duration estimated online (:data:`SPREAD_TIMINGS`; at least the true
+phase's); the bands use
 the one of how the predictor is fed (:meth:`CalibratedPredictor.use_spread`: the
 true phase's for ``update(phase, y)`` and for a fixed duration, the live one for
 ``observe(t, y)`` with the duration estimated). The bands use the row of the last
@@ -260,8 +261,11 @@ def leave_one_out_spreads(method: str, demos, timestamps=None, n_basis: int = 25
     standardized errors within half a node's spacing (over all primitives, demos and observed phases), at
     least 1: the first row. A later row r's factor is the larger of the pooled one and the same quantile over
     the predictions observed in its range alone (at least :data:`SPREAD_ROW_ERRORS` errors; the pooled one
-    without). A node with no errors takes the previous lead's. Without a primitive of 3 demos it is all ones
-    (the raw band).
+    without). A node with no errors takes the previous lead's. The live spread is, per row, DoF and lead, the
+    larger of the live errors' factor and the true phase's when both are learned: a live feed has the true
+    phase's errors and the duration estimate's (the live errors' factor alone is smaller in places; LASA's
+    held-out demos under live timing: 0.85 at 50 % with it, 0.89 with the larger). Without a primitive of 3
+    demos it is all ones (the raw band).
     """
     if timings is None:
         timings = (Timing.TRUE,) if timestamps is None else SPREAD_TIMINGS[method]
@@ -301,7 +305,10 @@ def leave_one_out_spreads(method: str, demos, timestamps=None, n_basis: int = 25
                     mean, variance = prediction.evaluate_time(times[k + 1:])
                     _add_errors(errors[Timing.LIVE], values[k + 1:], mean, variance,
                                 (times[k + 1:] - times[k]) * prediction.phase_rate, prediction.source.observed_phase)
-    return {timing: _spread_rows(errors[timing], n_dofs) for timing in timings}
+    spreads = {timing: _spread_rows(errors[timing], n_dofs) for timing in timings}
+    if Timing.TRUE in spreads and Timing.LIVE in spreads:
+        spreads[Timing.LIVE] = np.maximum(spreads[Timing.LIVE], spreads[Timing.TRUE])
+    return spreads
 
 
 def _add_errors(errors, truth, mean, variance, lead, observed_phase) -> None:
