@@ -374,6 +374,10 @@ TIMED_DATA = ("lasa", "lasa2", "arm", "pen")
 #: The library method's two ways to band a feed: one spread for both (the larger of the true-phase and the live
 #: one, as session 6 stored it), and the spread of the feed (session 7).
 SPREAD_VARIANTS = ("one spread for both feeds", "the spread of the feed")
+#: The data sets the baseline is fed by time on in ``feeds``: on the bags (hundreds of samples per movement) it
+#: conditions its whole history again whenever the duration estimate changes, too slow sample by sample; its
+#: bands there are ``make demo``'s, the same with either spread variant (it has the true phase's spread alone).
+BASELINE_FED = ("lasa", "lasa2")
 
 
 @functools.cache
@@ -459,12 +463,12 @@ def feed_row(label, summary, unit):
             f"{unit} | {cells(ratio)} | {crps_cells(raw['mahalanobis'])} → {crps_cells(summary['mahalanobis'])} |")
 
 
-def cmd_feeds():
+def cmd_feeds(data=TIMED_DATA):
     print("\n## Fed by time (observe), true and live timing: ±2 sd coverage raw → calibrated, the worst movement "
           "(calibrated), CRPS raw → calibrated and their ratio, Eq. 16 raw → calibrated, at 25 / 50 / 75 %\n")
     print("| data, group, timing, method: bands | ±2 sd coverage | worst | CRPS | CRPS ratio | Eq. 16 |")
     print("|---|---|---|---|---|---|")
-    for name in TIMED_DATA:
+    for name in data:
         library, unit, groups = timed_data(name)
         for timing in (Timing.TRUE, Timing.LIVE):
             rows = {}
@@ -472,8 +476,9 @@ def cmd_feeds():
                                                       fed_groups(name, timing)[1])):
                 for group, (scores, _) in fed.items():
                     rows[(group, f"library: {variant}")] = summarize_scores(scores)
-            for group, (scores, _) in feed_scores(library, groups, "baseline", timing).items():
-                rows[(group, "baseline")] = summarize_scores(scores)
+            if name in BASELINE_FED:
+                for group, (scores, _) in feed_scores(library, groups, "baseline", timing).items():
+                    rows[(group, "baseline")] = summarize_scores(scores)
             for (group, label), summary in sorted(rows.items(), key=lambda item: list(groups).index(item[0][0])):
                 print(feed_row(f"{name} {group} ({len(groups[group])}), {timing}, {label}", summary, unit))
             sys.stdout.flush()
@@ -542,7 +547,7 @@ def fed_groups(name, timing, spread_scale=1.0):
     return unit, feed_scores(library, groups, "library", timing, spread_scale)
 
 
-def cmd_frontier():
+def cmd_frontier(data=TIMED_DATA):
     print("\n## Frontier: in-library CRPS / raw against novel ±2 sd coverage (library method, the spread of the "
           "feed), at 25 / 50 / 75 %\n")
     print("Oracle: a factor per observed fraction, lead node (0.1) and DoF, shared by in-library and novel "
@@ -552,7 +557,7 @@ def cmd_frontier():
           "achieved: one that does, and its novel coverage; unconstrained: the best ratio ignoring the novel.\n")
     print("| data, timing | variance | lower bound | achieved (novel coverage) | unconstrained |")
     print("|---|---|---|---|---|")
-    for name in TIMED_DATA:
+    for name in data:
         for timing in (Timing.TRUE, Timing.LIVE):
             _, fed = fed_groups(name, timing)
             in_library, novel = (fed[group][1] for group in fed)
@@ -567,7 +572,7 @@ def cmd_frontier():
           "±2 sd coverage; CRPS / raw, at 25 / 50 / 75 %\n")
     print("| data, timing | c | in library: coverage; CRPS ratio | novel: coverage; CRPS ratio |")
     print("|---|---|---|---|")
-    for name in SCALED_DATA:
+    for name in (name for name in SCALED_DATA if name in data):
         for timing in (Timing.TRUE, Timing.LIVE):
             for scale in SPREAD_SCALES:
                 _, fed = fed_groups(name, timing, scale)
@@ -584,7 +589,7 @@ def cmd_frontier():
     print("| data, timing | Eq. 16 (expectation) | c to reach it | in-library coverage; CRPS ratio there | "
           "novel coverage there | Eq. 16 at in-library coverage 0.954 |")
     print("|---|---|---|---|---|---|")
-    for name in TIMED_DATA:
+    for name in data:
         for timing in (Timing.TRUE, Timing.LIVE):
             _, fed = fed_groups(name, timing)
             (scores, in_library), (_, novel) = fed.values()
@@ -619,9 +624,16 @@ COMMANDS = {"tables": cmd_tables, "designs": cmd_designs, "synthetic": cmd_synth
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("parts", nargs="+", choices=COMMANDS)
+    parser.add_argument("--data", default=",".join(TIMED_DATA),
+                        help=f"feeds and frontier: comma-separated data sets among {', '.join(TIMED_DATA)} "
+                             "(default all)")
     args = parser.parse_args(argv)
+    data = tuple(args.data.split(","))
+    unknown = sorted(set(data) - set(TIMED_DATA))
+    if unknown:
+        parser.error(f"--data: unknown {', '.join(unknown)} (known: {', '.join(TIMED_DATA)})")
     for part in args.parts:
-        COMMANDS[part]()
+        COMMANDS[part](*((data,) if part in ("feeds", "frontier") else ()))
         sys.stdout.flush()
     return 0
 
