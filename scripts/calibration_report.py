@@ -521,7 +521,7 @@ def oracle(in_library, novel, fraction_index, calibrated: bool):
     """The hindsight oracle's bounds on the in-library CRPS / raw over factor maps (lead node, DoF) -> f shared by
     both groups with novel ±2 sd coverage >= NOVEL_TARGET: (lower bound by Lagrangian duality, the best
     Lagrangian solution meeting the target (an achievable ratio), its novel coverage, the best ratio with no
-    constraint)."""
+    constraint, and with one factor c for every cell: the best ratio meeting the target and its c)."""
     crps, _ = bin_sums(in_library, fraction_index, calibrated)
     raw_crps, _ = bin_sums(in_library, fraction_index, False)
     raw_total = raw_crps[:, :, list(ORACLE_FACTORS).index(1.0)].sum()
@@ -537,7 +537,11 @@ def oracle(in_library, novel, fraction_index, calibrated: bool):
         if coverage >= NOVEL_TARGET and ratio < achieved:
             achieved, achieved_cover = ratio, coverage
     unconstrained = float(ratio_cells.min(axis=2).sum())
-    return bound, achieved, achieved_cover, unconstrained
+    one_ratio, one_cover = ratio_cells.sum(axis=(0, 1)), cover.sum(axis=(0, 1))
+    meeting = np.flatnonzero(one_cover >= NOVEL_TARGET)
+    best_one = meeting[np.argmin(one_ratio[meeting])] if meeting.size else None
+    one_factor = (np.inf, np.nan) if best_one is None else (float(one_ratio[best_one]), ORACLE_FACTORS[best_one])
+    return bound, achieved, achieved_cover, unconstrained, *one_factor
 
 
 @functools.cache
@@ -554,9 +558,11 @@ def cmd_frontier(data=TIMED_DATA):
           "movements, chosen with hindsight on the test movements among 0.01 ... 10^4, on the raw variance (any "
           "spread without the online level) or on the calibrated one (the layer's bands reshaped). Lower bound: "
           f"no such factor map gives a lower in-library CRPS ratio with novel coverage >= {NOVEL_TARGET}; "
-          "achieved: one that does, and its novel coverage; unconstrained: the best ratio ignoring the novel.\n")
-    print("| data, timing | variance | lower bound | achieved (novel coverage) | unconstrained |")
-    print("|---|---|---|---|---|")
+          "achieved: one that does, and its novel coverage; unconstrained: the best ratio ignoring the novel; one "
+          "factor: the same with one factor c for every lead and DoF (a scaling of the band), the best ratio and "
+          "its c.\n")
+    print("| data, timing | variance | lower bound | achieved (novel coverage) | unconstrained | one factor (c) |")
+    print("|---|---|---|---|---|---|")
     for name in data:
         for timing in (Timing.TRUE, Timing.LIVE):
             _, fed = fed_groups(name, timing)
@@ -566,7 +572,8 @@ def cmd_frontier(data=TIMED_DATA):
                 print(f"| {name}, {timing} | {'calibrated' if calibrated else 'raw'} | "
                       f"{cells([b[0] for b in bounds])} | "
                       + " / ".join(f"{b[1]:.2f} ({b[2]:.2f})" for b in bounds)
-                      + f" | {cells([b[3] for b in bounds])} |")
+                      + f" | {cells([b[3] for b in bounds])} | "
+                      + " / ".join(f"{b[4]:.2f} ({b[5]:.3g})" for b in bounds) + " |")
             sys.stdout.flush()
     print("\n## The layer's spread scaled by c (library method): in-library ±2 sd coverage; CRPS / raw | novel "
           "±2 sd coverage; CRPS / raw, at 25 / 50 / 75 %\n")

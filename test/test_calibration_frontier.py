@@ -24,11 +24,12 @@ def fed_movements(rng, error_sd, n_movements=6, n_samples=40, n_dofs=2):
 
 def test_the_oracles_dual_bound_is_below_the_brute_force_optimum_and_its_achieved_ratio_above():
     """In-library errors as the raw band says, novel ones 10x wider: the novel coverage target needs a factor of
-    about 40, which costs the in-library CRPS; the dual bound is at most the best factor pair found by brute force
-    and the achieved ratio at least it, and both are above 1 (no shared factor keeps CRPS at raw)."""
+    about 40, which costs the in-library CRPS; the dual bound is at most the best factor pair found by brute force,
+    the achieved ratio and the best single factor at least it, and all are above 1 (no shared factor keeps CRPS at
+    raw)."""
     rng = np.random.default_rng(0)
     in_library, novel = fed_movements(rng, 1.0), fed_movements(rng, 10.0)
-    bound, achieved, achieved_cover, unconstrained = oracle(in_library, novel, 0, calibrated=False)
+    bound, achieved, achieved_cover, unconstrained, one_ratio, one_factor = oracle(in_library, novel, 0, False)
     crps, _ = bin_sums(in_library, 0, False)
     _, cover = bin_sums(novel, 0, False)
     one = list(ORACLE_FACTORS).index(1.0)
@@ -37,6 +38,8 @@ def test_the_oracles_dual_bound_is_below_the_brute_force_optimum_and_its_achieve
     best = min(cells[0][0, i] + cells[0][1, j] for i in range(len(ORACLE_FACTORS)) for j in range(len(ORACLE_FACTORS))
                if cells[1][0, i] + cells[1][1, j] >= NOVEL_TARGET)
     assert bound <= best + 1e-9 <= achieved + 1e-9
+    assert best <= one_ratio + 1e-9                                # one factor for both DoFs: a special case
+    assert 30 < one_factor < 60
     assert achieved_cover >= NOVEL_TARGET
     assert achieved - bound < 0.15 and bound > 1.5                 # the grid of factors: a small duality gap
     assert unconstrained <= 1.0 and unconstrained > 0.9          # the raw band is about right in the library
