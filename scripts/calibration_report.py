@@ -414,9 +414,10 @@ def one_spread(library: ProMPLibrary) -> ProMPLibrary:
 
 
 def fed_remainders(predictor, times, values, timing):
-    """Per fraction of FRACTIONS, (remainder, raw remainder, lead): ``values`` fed at ``times`` through
+    """Per fraction of FRACTIONS, (remainder, raw remainder, lead, features): ``values`` fed at ``times`` through
     ``predictor.observe`` as :func:`~promp_predictor_ros.core.timed_evaluation.evaluate_in_time` feeds them,
-    each remainder (truth, mean, variance) in time, the lead its time ahead over the movement's duration."""
+    each remainder (truth, mean, variance) in time, the lead its time ahead over the movement's duration, and
+    what the library method knows then (:func:`prediction_features`)."""
     n = len(values)
     stops = {observed_index(n, f): f for f in FRACTIONS}
     before = predictor.timing["duration"]
@@ -431,11 +432,26 @@ def fed_remainders(predictor, times, values, timing):
                 later = times > prediction.observed_time
                 out[stops[k]] = (remainder_in_time(prediction, times, values),
                                  remainder_in_time(raw_prediction(prediction), times, values),
-                                 (times[later] - times[k]) / times[-1])
+                                 (times[later] - times[k]) / times[-1],
+                                 prediction_features(prediction.source, predictor.library))
     finally:
         predictor.configure(duration=before)
         predictor.reset()
     return [out[f] for f in FRACTIONS]
+
+
+#: What :func:`prediction_features` reports of a calibrated library-method prediction.
+FEATURES = ("largest d_n", "|u_n - 1|", "|v_n| / data scale", "online level a")
+
+
+def prediction_features(prediction, library) -> tuple:
+    """Of a calibrated library-method prediction: the largest contribution d_n (Eq. 12), that primitive's largest
+    |u_n - 1| and |v_n| over the DoFs (Eq. 8; v_n over the library's data scale), the online level a (geometric
+    mean over the DoFs)."""
+    n = int(np.argmax(prediction.contributions))
+    return (float(prediction.contributions[n]), float(np.abs(prediction.scale[n] - 1.0).max()),
+            float(np.abs(prediction.shift[n] / library.data_scale()).max()),
+            float(np.exp(np.mean(np.log(prediction.level)))))
 
 
 def feed_scores(library, groups, method, timing, spread_scale=1.0):
@@ -450,7 +466,7 @@ def feed_scores(library, groups, method, timing, spread_scale=1.0):
     result = {}
     for group, movements in groups.items():
         fed = [fed_remainders(predictor, times, values, timing) for _, times, values in movements]
-        scores = [score_remainders([r for r, _, _ in per], [r for _, r, _ in per]) for per in fed]
+        scores = [score_remainders([r for r, *_ in per], [r for _, r, *_ in per]) for per in fed]
         result[group] = (scores, fed)
     return result
 
@@ -507,7 +523,7 @@ def bin_sums(fed, fraction_index, calibrated: bool):
     cover = np.zeros_like(crps)
     root = np.sqrt(ORACLE_FACTORS)
     for per in fed:
-        (truth, mean, variance), (_, _, raw_variance), lead = per[fraction_index]
+        (truth, mean, variance), (_, _, raw_variance), lead, _ = per[fraction_index]
         sd = np.sqrt(variance if calibrated else raw_variance)[:, :, None] * root
         error = np.abs(truth - mean)[:, :, None]
         weight = 1.0 / (len(fed) * truth.size)
@@ -570,7 +586,7 @@ def cmd_frontier(data=TIMED_DATA):
             for calibrated in (False, True):
                 bounds = [oracle(in_library, novel, i, calibrated) for i in range(len(FRACTIONS))]
                 print(f"| {name}, {timing} | {'calibrated' if calibrated else 'raw'} | "
-                      f"{cells([b[0] for b in bounds])} | "
+                      f"{cells([b[0] for b in bounds], 3)} | "
                       + " / ".join(f"{b[1]:.2f} ({b[2]:.2f})" for b in bounds)
                       + f" | {cells([b[3] for b in bounds])} | "
                       + " / ".join(f"{b[4]:.2f} ({b[5]:.3g})" for b in bounds) + " |")
@@ -590,6 +606,18 @@ def cmd_frontier(data=TIMED_DATA):
                     parts.append(f"{cells(summary['coverage']['2'])}; {cells(ratio)}")
                 print(f"| {name}, {timing} | {scale:g} | {' | '.join(parts)} |")
             sys.stdout.flush()
+    print("\n## What the library method knows, live: min … max over each group's movements of "
+          f"{', '.join(FEATURES)}, at 25 / 50 / 75 %\n")
+    print("| data | fraction | " + " | ".join(f"{feature}: in library; novel" for feature in FEATURES) + " |")
+    print("|---|---|" + "---|" * len(FEATURES))
+    for name in data:
+        _, fed = fed_groups(name, Timing.LIVE)
+        for i, fraction in enumerate(FRACTIONS):
+            ranges = []
+            for j in range(len(FEATURES)):
+                parts = [np.array([per[i][3][j] for per in movements]) for _, movements in fed.values()]
+                ranges.append("; ".join(f"{part.min():.2f} … {part.max():.2f}" for part in parts))
+            print(f"| {name} | {fraction:.0%} | " + " | ".join(ranges) + " |")
     print("\n## Eq. 16 in the library against one factor c on the calibrated variance (library method): the c that "
           "brings it to E sqrt(chi^2_D), and there the in-library ±2 sd coverage and CRPS / raw, and the novel "
           "coverage; and the Eq. 16 error where the in-library coverage is 0.954, at 25 / 50 / 75 %\n")

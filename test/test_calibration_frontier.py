@@ -18,7 +18,7 @@ def fed_movements(rng, error_sd, n_movements=6, n_samples=40, n_dofs=2):
     for _ in range(n_movements):
         truth = rng.normal(0.0, error_sd, (n_samples, n_dofs))
         remainder = (truth, np.zeros_like(truth), np.ones_like(truth))
-        movements.append([(remainder, remainder, np.full(n_samples, 0.01))])
+        movements.append([(remainder, remainder, np.full(n_samples, 0.01), ())])
     return movements
 
 
@@ -43,6 +43,6 @@ def test_the_oracles_dual_bound_is_below_the_brute_force_optimum_and_its_achieve
     assert achieved_cover >= NOVEL_TARGET
     assert achieved - bound < 0.15 and bound > 1.5                 # the grid of factors: a small duality gap
     assert unconstrained <= 1.0 and unconstrained > 0.9          # the raw band is about right in the library
-    raw_crps = [np.mean(gaussian_crps(mean, variance, truth)) for ((truth, mean, variance), _, _), in in_library]
+    raw_crps = [np.mean(gaussian_crps(mean, variance, truth)) for ((truth, mean, variance), *_), in in_library]
     np.testing.assert_allclose(raw, np.mean(raw_crps), rtol=1e-12)  # the cells sum to the group's raw CRPS
 

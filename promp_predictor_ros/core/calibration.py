@@ -102,8 +102,8 @@ SPREAD_COVERAGE = 0.954
 #: Fewest errors at a lead for a row of the spread to have its own factor there (else the pooled one).
 SPREAD_ROW_ERRORS = 20
 #: The timings of the leave-one-demo-out predictions per method when the demos have time stamps: for the
-#: library method also live (the duration estimated online, as the node runs), so that the spread holds the
-#: timing's error too; the baseline the true phase alone.
+#: library method also live (the duration estimated online, as the node runs), a spread of its own for bands fed
+#: live; the baseline the true phase alone.
 SPREAD_TIMINGS = {"library": (Timing.TRUE, Timing.LIVE), "baseline": (Timing.TRUE,)}
 
 _N_SNAPSHOTS = int(round(MAX_LEAD / SNAPSHOT_SPACING)) + 1
