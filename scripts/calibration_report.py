@@ -441,7 +441,7 @@ def fed_remainders(predictor, times, values, timing):
 
 
 #: What :func:`prediction_features` reports of a calibrated library-method prediction.
-FEATURES = ("largest d_n", "|u_n - 1|", "|v_n| / data scale", "online level a")
+FEATURES = ("largest d_n", "max abs(u_n - 1)", "max abs(v_n) / data scale", "online level a")
 
 
 def prediction_features(prediction, library) -> tuple:
