@@ -38,7 +38,7 @@ from .core.evaluation import band_table_text, summarize_scores
 from .core.learning import Learner, LearningMode, Movement
 from .core.parameters import TOOL_DEFAULTS, method_parameters
 from .core.timed_evaluation import Timing, evaluate_in_time
-from .core.timing import make_timed_predictor, split_timing_parameters
+from .core.timing import make_timed_predictor, split_timing_parameters, with_duration_errors
 
 #: Primitives of the library: five shapes that differ in start point, direction and curvature.
 LIBRARY_SHAPES = ("Angle", "CShape", "JShape", "Sine", "Sshape")
@@ -269,7 +269,7 @@ def train_library(groups: Mapping[str, Sequence[Demo]], n_basis: int = 25) -> Pr
     demos = {shape: [d.positions for d in group] for shape, group in groups.items()}
     stamps = {shape: [d.times for d in group] for shape, group in groups.items()}
     library = ProMPLibrary.train(demos, n_basis=n_basis, timestamps=stamps, dof_names=DOF_NAMES)
-    return with_calibration_spreads(library, demos, stamps)
+    return with_calibration_spreads(with_duration_errors(library, demos, stamps), demos, stamps)
 
 
 def run_repeat_benchmark(library_shapes: Sequence[str] = LIBRARY_SHAPES, novel_shapes: Sequence[str] = NOVEL_SHAPES,

@@ -26,7 +26,7 @@ from .core.datasets import STAMPS_SUFFIX, load_demos, load_trajectories
 from .core.evaluation import band_table_text, evaluate_trajectory, summarize_scores
 from .core.parameters import TOOL_DEFAULTS, method_parameters
 from .core.timed_evaluation import Timing, evaluate_in_time
-from .core.timing import TimedPredictor, split_timing_parameters
+from .core.timing import TimedPredictor, split_timing_parameters, with_duration_errors
 from .session import CHOICES, NUMERIC_PARAMETERS
 
 #: What train's DEMOS and evaluate's TRAJECTORIES hold: the two .npz layouts side by side.
@@ -71,7 +71,7 @@ def cmd_train(args) -> int:
         demos, stamps, dof_names = load_demos(args.demos)
     library = ProMPLibrary.train(demos, n_basis=args.n_basis, timestamps=stamps, dof_names=dof_names)
     if not args.no_calibration_spread:
-        library = with_calibration_spreads(library, demos, stamps)
+        library = with_calibration_spreads(with_duration_errors(library, demos, stamps), demos, stamps)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     library.save(out)

@@ -36,7 +36,12 @@ from promp_predictor_ros.core import METHODS, ProMPLibrary
 from promp_predictor_ros.core.calibration import with_calibration_spreads
 from promp_predictor_ros.core.parameters import method_parameters
 from promp_predictor_ros.core.timed_evaluation import evaluate_in_time
-from promp_predictor_ros.core.timing import TIMING_NAMES, make_timed_predictor, split_timing_parameters
+from promp_predictor_ros.core.timing import (
+    TIMING_NAMES,
+    make_timed_predictor,
+    split_timing_parameters,
+    with_duration_errors,
+)
 from promp_predictor_ros.lasa import (
     FRACTIONS,
     LIBRARY_SHAPES,
@@ -84,8 +89,8 @@ def bag_data(stride: int = 1):
     data = []
     for demos_bag, test_bag, topic in BAGS:
         demos, stamps, names = demos_from_bag(ROOT / "bags" / demos_bag, topic, marker_topic="/movement_markers")
-        library = with_calibration_spreads(ProMPLibrary.train(demos, n_basis=25, timestamps=stamps, dof_names=names),
-                                           demos, stamps)
+        library = ProMPLibrary.train(demos, n_basis=25, timestamps=stamps, dof_names=names)
+        library = with_calibration_spreads(with_duration_errors(library, demos, stamps), demos, stamps)
         movements, _ = movements_from_bag(ROOT / "bags" / test_bag, topic, marker_topic="/movement_markers",
                                           dof_names=names)
         tests, draws = {}, {}
@@ -103,14 +108,19 @@ def bag_data(stride: int = 1):
 
 
 def run(params: dict, data: str = "lasa", timings=TIMINGS, methods=METHODS, n_samples: int = N_SAMPLES,
-        stride: int = 1, design: str = "bank", progress: bool = True) -> dict:
-    """Every test movement of ``data``, per method and timing; see the module's description."""
+        stride: int = 1, design: str = "bank", progress: bool = True, duration_errors: bool = True) -> dict:
+    """Every test movement of ``data``, per method and timing; see the module's description.
+
+    ``duration_errors`` False: the libraries without their learned duration error (the estimate's std alone).
+    """
     timing_params, predictor_params = split_timing_parameters(params)
     per_method = method_parameters(predictor_params)
     sets = lasa_data(n_samples) if data == "lasa" else bag_data(stride)
     results = {}
     libraries = {}
     for library, tests in sets:
+        if not duration_errors:
+            library = ProMPLibrary(library.primitives, library.basis, calibration_spreads=library.calibration_spreads)
         libraries.update({name: [float(d), float(s)] for name, d, s in zip(library.names, *library.durations())})
         for method in methods:
             predictor = make_timed_predictor(method, library, **per_method[method], **timing_params)
@@ -226,6 +236,17 @@ def _column(rows, name):
     return np.array([row[name] for row in rows])          # (movements, fractions)
 
 
+def duration_z_rms(rows) -> list | None:
+    """Per fraction, the RMS over the movements of (estimated - true duration) / its std (None: no std)."""
+    if not all("duration_std" in row for row in rows):
+        return None
+    std = _column(rows, "duration_std")
+    if not np.all(std > 0):
+        return None
+    z = (_column(rows, "duration") - np.array([row["true_duration"] for row in rows])[:, None]) / std
+    return np.sqrt(np.mean(z ** 2, axis=0)).tolist()
+
+
 def summary(report: dict) -> dict:
     """Per group and method: mean scores per timing, live/true ratios (geometric mean, worst), duration errors."""
     out = {}
@@ -246,6 +267,7 @@ def summary(report: dict) -> dict:
                 true_duration = np.array([row["true_duration"] for row in rows])[:, None]
                 entry[timing]["duration_error"] = np.mean(np.abs(_column(rows, "duration") / true_duration - 1),
                                                           axis=0).tolist()
+                entry[timing]["duration_z_rms"] = duration_z_rms(rows)
             for timing in ("live", "fixed"):
                 if key(timing) not in results:
                     continue
@@ -280,8 +302,9 @@ def table(report: dict) -> str:
         for timing in TIMINGS:
             if timing in entry:
                 e = entry[timing]
+                z = "" if e["duration_z_rms"] is None else f"  dur z rms {fmt.format(*e['duration_z_rms'])}"
                 lines.append(f"  {timing:<6} dist {fmt.format(*e['mean_distance'])}  cov2 {fmt.format(*e['coverage'])}"
-                             f"  crps {fmt.format(*e['crps'])}  |dur err| {fmt.format(*e['duration_error'])}")
+                             f"  crps {fmt.format(*e['crps'])}  |dur err| {fmt.format(*e['duration_error'])}{z}")
         for timing in ("live", "fixed"):
             if f"{timing}_ratio" in entry:
                 r = entry[f"{timing}_ratio"]
@@ -307,6 +330,8 @@ def main(argv=None) -> int:
                         help="library method's duration estimator: bank (kept) or one of scripts/timing_designs.py")
     parser.add_argument("--timings", default=",".join(TIMINGS), help="comma-separated subset of true,live,fixed")
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of library,baseline")
+    parser.add_argument("--duration-errors", choices=("on", "off"), default="on",
+                        help="off: the libraries without their learned duration error (the estimate's std alone)")
     parser.add_argument("--cost", action="store_true",
                         help="instead: the per-update cost of observe at D=7, N=5, M=25, T=100, 1 kHz")
     parser.add_argument("--cost-designs", help="instead: comma-separated designs whose observe CPU time per sample "
@@ -324,7 +349,7 @@ def main(argv=None) -> int:
     params = load_params_file(args.params, predictor_only=False) if args.params else {}
     report = run(params, data=args.data, timings=tuple(args.timings.split(",")),
                  methods=tuple(args.methods.split(",")), n_samples=args.samples, stride=args.stride,
-                 design=args.design)
+                 design=args.design, duration_errors=args.duration_errors == "on")
     print(table(report))
     if args.json:
         Path(args.json).write_text(json.dumps({**report, "summary": summary(report)}, indent=1))

@@ -44,6 +44,7 @@ from promp_predictor_ros.bagtools import (
 )
 from promp_predictor_ros.core import ProMPLibrary
 from promp_predictor_ros.core.calibration import with_calibration_spreads
+from promp_predictor_ros.core.timing import with_duration_errors
 
 ROOT = Path(__file__).resolve().parent.parent
 MARKER_TOPIC = "/movement_markers"
@@ -256,7 +257,7 @@ def evaluation_movements(primitives, novel) -> list:
 def train(bag: Path, topic: str, out: Path) -> ProMPLibrary:
     demos, stamps, dof_names = demos_from_bag(bag, topic, marker_topic=MARKER_TOPIC)
     library = ProMPLibrary.train(demos, n_basis=N_BASIS, timestamps=stamps, dof_names=dof_names)
-    library = with_calibration_spreads(library, demos, stamps)
+    library = with_calibration_spreads(with_duration_errors(library, demos, stamps), demos, stamps)
     library.save(out)
     return library
 

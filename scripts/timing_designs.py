@@ -170,21 +170,21 @@ class NoTimePriorPredictor(TimedPredictor):
 class EndAtEstimatePredictor(TimedPredictor):
     """The TimedPredictor whose horizon reaches phase 1 at the estimated duration T."""
 
-    def _timed(self, prediction, t, rate, std, speed):
+    def _timed(self, prediction, t, rate, std, speed, error=0.0):
         duration, phase = self._feed.duration, prediction.observed_phase
         if duration > t and phase < 1.0:
             rate = (1.0 - phase) / (duration - t)
-        return super()._timed(prediction, t, rate, std, speed)
+        return super()._timed(prediction, t, rate, std, speed, error)
 
 
 class RegressedRemainderPredictor(TimedPredictor):
     """The TimedPredictor whose horizon runs at a speed regressed towards the primitives' mean durations."""
 
-    def _timed(self, prediction, t, rate, std, speed):
+    def _timed(self, prediction, t, rate, std, speed, error=0.0):
         if self.timing["duration"] == 0:
             prior = float(prediction.contributions @ self.library.durations()[0])
             rate *= (self._feed.duration / prior) ** (1.0 - REMAINDER_CORRELATION)
-        return super()._timed(prediction, t, rate, std, speed)
+        return super()._timed(prediction, t, rate, std, speed, error)
 
 
 class LocalRatePredictor(TimedPredictor):

@@ -11,6 +11,7 @@ import yaml
 
 from promp_predictor_ros.core import LibraryFormatError, ProMPLibrary
 from promp_predictor_ros.core import library as library_module
+from promp_predictor_ros.core.library import FORMAT_VERSION
 
 PHASE = np.linspace(0, 1, 80)
 
@@ -49,7 +50,7 @@ def test_npz_yaml_round_trip_is_exact(library, tmp_path):
 def test_yaml_is_human_readable(library, tmp_path):
     library.save(tmp_path / "lib.yaml")
     document = yaml.safe_load((tmp_path / "lib.yaml").read_text())
-    assert document["format_version"] == 3 and document["basis"]["n_basis"] == 9
+    assert document["format_version"] == FORMAT_VERSION and document["basis"]["n_basis"] == 9
     assert [p["name"] for p in document["primitives"]] == ["reach", "wave"]
     assert len(document["primitives"][0]["mean"]) == 2 and len(document["primitives"][0]["mean"][0]) == 9
 
@@ -251,7 +252,7 @@ def test_a_grown_library_round_trips_exactly_with_its_statistics(library, tmp_pa
 def test_version_3_files_carry_the_statistics(library, tmp_path):
     grown(library).save(tmp_path / "lib.yaml")
     document = yaml.safe_load((tmp_path / "lib.yaml").read_text())
-    assert document["format_version"] == 3
+    assert document["format_version"] >= 3
     entry = document["primitives"][2]
     assert entry["timed_demos"] == 0 and np.array(entry["weight_scatter"]).shape == (18, 18)
     assert not np.any(entry["weight_scatter"])                  # one demonstration: no scatter yet
@@ -278,9 +279,9 @@ def test_older_versions_load_and_their_statistics_are_reconstructed(library, tmp
     np.testing.assert_allclose(updated.covariance, retrained.covariance, rtol=1e-7,
                                atol=1e-10 * np.abs(retrained.covariance).max())
     np.testing.assert_allclose(updated.mean, retrained.mean, rtol=1e-12)
-    old.save(tmp_path / "now.npz")                                  # saved as version 3
+    old.save(tmp_path / "now.npz")                                  # saved as the current version
     with np.load(tmp_path / "now.npz") as arrays:
-        assert int(arrays["format_version"]) == 3
+        assert int(arrays["format_version"]) == FORMAT_VERSION
 
 
 def test_version_3_needs_the_statistics(library, tmp_path):

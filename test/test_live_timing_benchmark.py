@@ -33,6 +33,14 @@ def test_summary_gives_geomean_ratio_of_means_and_the_worst_movements_own_errors
     assert "worst 4 / 1 (y, y)" in text and "duration error -25.0 / +10.0 %" in text
 
 
+def test_duration_z_rms_is_the_rms_of_the_error_over_the_reported_std():
+    from live_timing_benchmark import duration_z_rms
+    rows = [{**row("x", [1.0, 1.0], [2.2, 2.0], 2.0), "duration_std": [0.1, 0.5]},
+            {**row("y", [1.0, 1.0], [3.0, 4.4], 4.0), "duration_std": [0.5, 0.2]}]
+    np.testing.assert_allclose(duration_z_rms(rows), [np.sqrt((2.0 ** 2 + 2.0 ** 2) / 2), np.sqrt(2.0 ** 2 / 2)])
+    assert duration_z_rms([{**rows[0], "duration_std": [0.0, 0.5]}]) is None      # a fixed duration has no z
+
+
 # ------------------------------------------------------------ the non-uniform designs of timing_designs.py
 @pytest.fixture(scope="module")
 def timing_library():

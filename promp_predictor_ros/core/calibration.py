@@ -374,7 +374,8 @@ def with_calibration_spreads(library: ProMPLibrary, demos, timestamps=None, meth
                                             dof_names=library.dof_names, **method_params.get(method, {}))
                for method in methods}
     return ProMPLibrary(library.primitives, library.basis, calibration_spreads={**library.calibration_spreads,
-                                                                                **spreads})
+                                                                                **spreads},
+                        duration_errors=library.duration_errors)
 
 
 def spread_at(spread, lead) -> np.ndarray:

@@ -30,10 +30,11 @@ from .parameters import METHODS
 from .promp import DEFAULT_RIDGE, ProMP, demo_weights, regularized_covariance, train_promp
 
 FORMAT_NAME = "promp_predictor_ros/library"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 #: Versions the reader knows: version 1 has no ``duration_stds`` (read as 0); versions 1 and 2 have no
-#: demonstration statistics (``timed_demos``, ``weight_scatters``: reconstructed from the covariance).
-READABLE_VERSIONS = (1, 2, 3)
+#: demonstration statistics (``timed_demos``, ``weight_scatters``: reconstructed from the covariance);
+#: versions 1 to 3 no ``duration_errors`` (optional in version 4).
+READABLE_VERSIONS = (1, 2, 3, 4)
 
 # Bounds of a library file; a file outside them is refused (README, "Library files").
 #: Primitives in one library.
@@ -84,6 +85,10 @@ SPREAD_LEADS = np.linspace(0.0, 1.0, 11)
 SPREAD_ROW_PHASES = (0.0, 0.5)
 #: Bounds of a calibration spread's factors.
 MIN_SPREAD, MAX_SPREAD = 1e-6, 1e6
+#: The phases (time over the estimated duration) of an optional learned duration error (``duration_errors``).
+DURATION_ERROR_PHASES = np.linspace(0.0, 1.0, 11)
+#: Largest learned relative duration error.
+MAX_DURATION_ERROR = 10.0
 
 class LibraryFormatError(ValueError):
     """A library file that cannot be read; the message names the file and the field."""
@@ -105,9 +110,15 @@ class ProMPLibrary:
         observed phase (:data:`SPREAD_ROW_PHASES`, R rows); the calibration layer starts from it. A spread
         (D, len(SPREAD_LEADS)), as written before the rows, applies to every observed phase. Stored in the file
         when present (an optional field of format version 2).
+    duration_errors : array (len(DURATION_ERROR_PHASES),), optional
+        The library method's relative error of its live duration estimate beyond the estimate's own std, at the
+        phases :data:`DURATION_ERROR_PHASES`, learned by leave-one-demo-out
+        (:func:`~.timing.leave_one_out_duration_errors`); None: none (the estimate's std alone). Stored in the
+        file when present (an optional field of format version 4).
     """
 
-    def __init__(self, primitives: Sequence[ProMP], basis: RBFBasis, calibration_spreads: Mapping | None = None):
+    def __init__(self, primitives: Sequence[ProMP], basis: RBFBasis, calibration_spreads: Mapping | None = None,
+                 duration_errors=None):
         primitives = list(primitives)
         if not primitives:
             raise ValueError("a library needs at least one primitive")
@@ -137,6 +148,7 @@ class ProMPLibrary:
                 raise ValueError(f"calibration spread of {method!r} must be finite and in "
                                  f"[{MIN_SPREAD:g}, {MAX_SPREAD:g}]")
             self.calibration_spreads[str(method)] = np.array(np.broadcast_to(spread, shapes[0]))
+        self.duration_errors = None if duration_errors is None else checked_duration_errors(duration_errors)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -260,7 +272,8 @@ class ProMPLibrary:
                                     dof_names=self.dof_names, duration=1.0 if duration is None else duration,
                                     n_demos=1, weight_scatter=np.zeros((weights.size, weights.size)),
                                     timed_demos=int(duration is not None)))
-        return ProMPLibrary(primitives, self.basis, calibration_spreads=self.calibration_spreads)
+        return ProMPLibrary(primitives, self.basis, calibration_spreads=self.calibration_spreads,
+                            duration_errors=self.duration_errors)
 
     # ---------------------------------------------------------------------- I/O
     def to_dict(self) -> dict:
@@ -280,6 +293,7 @@ class ProMPLibrary:
             "timed_demos": np.array([s.timed_demos for s in statistics]),
             "weight_scatters": np.stack([s.weight_scatter for s in statistics]),
             **{_spread_field(method): spread for method, spread in self.calibration_spreads.items()},
+            **_duration_errors_fields(self.duration_errors),
         }
 
     def save(self, path) -> Path:
@@ -299,7 +313,7 @@ class ProMPLibrary:
             _assemble(_layout(FORMAT_NAME, FORMAT_VERSION, content["n_basis"], content["names"],
                               content["dof_names"]),
                       {key: np.asarray(value, dtype=np.float64) for key, value in content.items()
-                       if key in _ARRAY_FIELDS or key in _SPREAD_FIELDS})
+                       if key in _ARRAY_FIELDS or key in _SPREAD_FIELDS or key == DURATION_ERRORS_FIELD})
         except LibraryFormatError as error:
             raise LibraryFormatError(f"{path}: not written, outside the bounds of a library file: "
                                      f"{error}") from None
@@ -324,6 +338,8 @@ class ProMPLibrary:
             if self.calibration_spreads:
                 document["calibration_spreads"] = {method: spread.tolist()
                                                    for method, spread in self.calibration_spreads.items()}
+            document.update({key: errors.tolist()
+                             for key, errors in _duration_errors_fields(self.duration_errors).items()})
             _write_atomically(path, lambda stream: yaml.safe_dump(document, stream, sort_keys=False, width=120,
                                                                   encoding="utf-8"))
         return path
@@ -371,6 +387,38 @@ def _read_spread(archive: zipfile.ZipFile, key: str, n_dofs: int) -> np.ndarray:
     except LibraryFormatError:
         return _read_member(archive, key, NPY_HEADER_BYTES + 8 * math.prod(single), single,
                             f"{n_dofs} DoFs and {len(SPREAD_LEADS)} leads").astype(np.float64)
+
+
+DURATION_ERRORS_FIELD = "duration_errors"
+
+
+def checked_duration_errors(value) -> np.ndarray:
+    """A learned duration error (len(DURATION_ERROR_PHASES),) as float64; ValueError if its shape or values
+    are wrong."""
+    errors = np.array(value, dtype=float)
+    if errors.shape != DURATION_ERROR_PHASES.shape:
+        raise ValueError(f"duration errors have shape {errors.shape}, expected {DURATION_ERROR_PHASES.shape} "
+                         f"(one per phase of DURATION_ERROR_PHASES)")
+    if not np.all((errors >= 0) & (errors <= MAX_DURATION_ERROR)):
+        raise ValueError(f"duration errors must be finite and in [0, {MAX_DURATION_ERROR:g}]")
+    return errors
+
+
+def _duration_errors_fields(errors) -> dict:
+    """The file fields of a learned duration error (none without one)."""
+    return {} if errors is None else {DURATION_ERRORS_FIELD: errors}
+
+
+def _assembled_duration_errors(layout, arrays: dict):
+    """The checked duration errors of the arrays read (None when the file has none)."""
+    if DURATION_ERRORS_FIELD not in arrays:
+        return None
+    if layout.version < 4:
+        raise LibraryFormatError(f"field '{DURATION_ERRORS_FIELD}': not a field of format version {layout.version}")
+    try:
+        return checked_duration_errors(arrays[DURATION_ERRORS_FIELD])
+    except ValueError as error:
+        raise LibraryFormatError(f"field '{DURATION_ERRORS_FIELD}': {error}") from None
 
 
 def _spread_field(method: str) -> str:
@@ -588,7 +636,8 @@ def _assemble(layout: _Layout, arrays: dict) -> ProMPLibrary:
             raise LibraryFormatError(f"field '{key}': every factor must be finite and in "
                                      f"[{MIN_SPREAD:g}, {MAX_SPREAD:g}]")
         spreads[method] = spread
-    return ProMPLibrary(primitives, RBFBasis(layout.n_basis), calibration_spreads=spreads)
+    return ProMPLibrary(primitives, RBFBasis(layout.n_basis), calibration_spreads=spreads,
+                        duration_errors=_assembled_duration_errors(layout, arrays))
 
 
 def _check_statistics(layout: _Layout, arrays: dict) -> tuple[list, list]:
@@ -633,7 +682,7 @@ _NPY_MAGIC = b"\x93NUMPY"
 _NPZ_KINDS = {"format": "U", "format_version": "iuf", "n_basis": "iuf", "names": "U", "dof_names": "U",
               "durations": "f", "duration_stds": "f", "n_demos": "iuf", "means": "f", "covariances": "f",
               "timed_demos": "iuf", "weight_scatters": "f",
-              **{key: "f" for key in _SPREAD_FIELDS}}
+              **{key: "f" for key in _SPREAD_FIELDS}, DURATION_ERRORS_FIELD: "f"}
 _KIND_NAMES = {"U": "text", "f": "a real floating dtype", "iuf": "an integer or real floating dtype"}
 
 #: What a damaged zip member or .npy header raises while it is read (numpy's header parser
@@ -683,6 +732,10 @@ def _read_npz(path: Path) -> tuple[_Layout, dict]:
         for key in _SPREAD_FIELDS:
             if f"{key}.npy" in archive.namelist():
                 arrays[key] = _read_spread(archive, key, len(layout.dof_names))
+        if f"{DURATION_ERRORS_FIELD}.npy" in archive.namelist():
+            arrays[DURATION_ERRORS_FIELD] = _read_member(
+                archive, DURATION_ERRORS_FIELD, NPY_HEADER_BYTES + 8 * DURATION_ERROR_PHASES.size,
+                DURATION_ERROR_PHASES.shape, f"{DURATION_ERROR_PHASES.size} phases").astype(np.float64)
     return layout, arrays
 
 
@@ -903,4 +956,6 @@ def _read_yaml(path: Path) -> tuple[_Layout, dict]:
             raise LibraryFormatError(f"field 'calibration_spreads': unknown method {_show(method)} "
                                      f"(known: {', '.join(METHODS)})")
         arrays[_spread_field(method)] = _numbers(value, f"calibration_spreads.{method}")
+    if DURATION_ERRORS_FIELD in document:
+        arrays[DURATION_ERRORS_FIELD] = _numbers(document[DURATION_ERRORS_FIELD], DURATION_ERRORS_FIELD)
     return layout, arrays

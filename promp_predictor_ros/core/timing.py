@@ -44,7 +44,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .library import ProMPLibrary
+from .library import DURATION_ERROR_PHASES, ProMPLibrary
 from .parameters import Method, ParameterSpec, merge_validated
 from .predictors import BaselinePredictor, Prediction, make_predictor
 from .speed_bank import SpeedBank, speed_candidates
@@ -54,6 +54,11 @@ __all__ = ["TIMING_PARAMETERS", "TIMING_NAMES", "TimedPrediction", "SpeedGrid", 
 
 #: Phases of the baseline's primitive marginals tabulated for its time-modulation likelihood.
 MARGINAL_TABLE_SIZE = 2001
+#: Fractions of each left-out demo's time at which its duration estimate is taken.
+DURATION_ERROR_STOPS = np.arange(0.02, 0.981, 0.02)
+#: Fewest estimates near a phase of :data:`DURATION_ERROR_PHASES` for it to have its own error (else the
+#: nearest phases' with enough, interpolated).
+DURATION_ERROR_LEAST = 10
 
 TIMING_PARAMETERS = (
     ParameterSpec("duration", 0.0, 0.0, 86400.0,
@@ -99,6 +104,88 @@ def split_timing_parameters(params: Mapping) -> tuple[dict, dict]:
     """``params`` as (timing parameters, predictor parameters)."""
     timing = {k: v for k, v in params.items() if k in _TIMING_SPECS}
     return timing, {k: v for k, v in params.items() if k not in _TIMING_SPECS}
+
+
+# ------------------------------------------------------------ the learned duration error
+def duration_error_at(errors, phase: float) -> float:
+    """The learned relative duration error ``errors`` (at the evenly spaced :data:`DURATION_ERROR_PHASES`, from 0
+    to 1) at ``phase``, linear between them, the end values outside."""
+    position = min(max(phase, 0.0), 1.0) * (len(errors) - 1)
+    below = min(int(position), len(errors) - 2)
+    return errors[below] + (position - below) * (errors[below + 1] - errors[below])
+
+
+def duration_error_of(key, error, std) -> np.ndarray:
+    """The relative error c (len(DURATION_ERROR_PHASES),) that makes the duration's z RMS 1 at each phase.
+
+    ``key`` (P,): the phase t / T at which each estimate T was made; ``error`` (P,): (T - T_true) / T;
+    ``std`` (P,): its reported std / T. At each phase, over the estimates within half a phase spacing, c >= 0
+    solves mean(error^2 / (std^2 + c^2)) = 1 (0 if the std alone gives a z RMS at most 1); a phase with fewer
+    than :data:`DURATION_ERROR_LEAST` estimates takes the interpolation of those with enough (all 0 if none).
+    """
+    key, error, std = (np.asarray(a, dtype=float).reshape(-1) for a in (key, error, std))
+    half = (DURATION_ERROR_PHASES[1] - DURATION_ERROR_PHASES[0]) / 2
+    errors = np.full(len(DURATION_ERROR_PHASES), np.nan)
+    for i, phase in enumerate(DURATION_ERROR_PHASES):
+        near = np.abs(key - phase) <= half
+        if near.sum() >= DURATION_ERROR_LEAST:
+            errors[i] = _z_floor(error[near] ** 2, std[near] ** 2)
+    known = np.isfinite(errors)
+    if not known.any():
+        return np.zeros(len(DURATION_ERROR_PHASES))
+    return np.interp(DURATION_ERROR_PHASES, DURATION_ERROR_PHASES[known], errors[known])
+
+
+def _z_floor(squared_errors, variances) -> float:
+    """c >= 0 with mean(squared_errors / (variances + c^2)) = 1, by bisection (0 if it is at most 1 at c = 0)."""
+    def z2(c):
+        return np.mean(squared_errors / np.maximum(variances + c * c, 1e-300))
+    if z2(0.0) <= 1.0:
+        return 0.0
+    low, high = 0.0, math.sqrt(np.mean(squared_errors))           # z2(high) <= 1
+    for _ in range(60):
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if z2(middle) > 1.0 else (low, middle)
+    return high
+
+
+def leave_one_out_duration_errors(demos, timestamps, n_basis: int = 25, dof_names=None, **params) -> np.ndarray:
+    """The library method's relative duration error (len(DURATION_ERROR_PHASES),) beyond its estimate's std,
+    learned by leave-one-demo-out: for every demo of every primitive with at least 3 demos, the library is trained
+    without it and the demo fed by its stamps through :class:`TimedPredictor` (the library method, ``params``);
+    at each of :data:`DURATION_ERROR_STOPS` of its time, the estimated duration T, its std and the phase t / T of
+    the estimate (:func:`duration_error_of`). All 0 without a primitive of 3 timed demos."""
+    keys, errors, stds = [], [], []
+    for name, group in demos.items():
+        if len(group) < 3 or timestamps is None or name not in timestamps:
+            continue
+        for i in range(len(group)):
+            kept = {**demos, name: [d for j, d in enumerate(group) if j != i]}
+            stamps = {**timestamps, name: [t for j, t in enumerate(timestamps[name]) if j != i]}
+            library = ProMPLibrary.train(kept, n_basis=n_basis, timestamps=stamps, dof_names=dof_names)
+            predictor = make_timed_predictor(Method.LIBRARY, library, **params)
+            values = np.asarray(group[i], dtype=float).reshape(len(group[i]), -1)
+            times = np.asarray(timestamps[name][i], dtype=float)
+            times = times - times[0]
+            stops = {int(k) for k in np.searchsorted(times / times[-1], DURATION_ERROR_STOPS) if k < len(times) - 1}
+            for k in range(max(stops) + 1):
+                prediction = predictor.observe(times[k], values[k])
+                if k in stops:
+                    keys.append(times[k] / predictor.estimator.estimate()[0])
+                    errors.append(1.0 - times[-1] / prediction.duration)
+                    stds.append(prediction.duration_std / prediction.duration)
+    return duration_error_of(keys, errors, stds)
+
+
+def with_duration_errors(library: ProMPLibrary, demos, timestamps, **params) -> ProMPLibrary:
+    """``library`` with the :func:`leave_one_out_duration_errors` of the ``demos`` (and ``timestamps``) it was
+    trained on; ``library`` itself without stamps (nothing to learn)."""
+    if timestamps is None:
+        return library
+    errors = leave_one_out_duration_errors(demos, timestamps, n_basis=library.basis.n_basis,
+                                           dof_names=library.dof_names, **params)
+    return ProMPLibrary(library.primitives, library.basis, calibration_spreads=library.calibration_spreads,
+                        duration_errors=errors)
 
 
 # ------------------------------------------------------------------- prediction
@@ -338,6 +425,9 @@ class TimedPredictor:
             self.estimator = SpeedGrid(library, self.timing, self._observation_variance())
         self._slope_grid = None
         self._library_method = predictor.method == Method.LIBRARY
+        # the library method's duration error learned by leave-one-demo-out (None: the estimate's std alone)
+        errors = library.duration_errors if self._library_method else None
+        self._duration_errors = None if errors is None else tuple(float(e) for e in errors)
         self._value_shape = (library.n_dofs,)
         self.reset()
 
@@ -399,8 +489,10 @@ class TimedPredictor:
         else:
             prediction, duration, std, speed = self._observe_baseline(t, y, fixed)
             rate = 1.0 / duration
+        errors = self._duration_errors
+        error = 0.0 if errors is None or fixed > 0 else duration_error_at(errors, t / duration)
         self.last_time = t
-        return self._timed(prediction, t, rate, std, speed)
+        return self._timed(prediction, t, rate, std, speed, error)
 
     def _observe_library(self, t, y, fixed):
         step = None if fixed > 0 else self.estimator.propose(t, y)
@@ -496,16 +588,19 @@ class TimedPredictor:
             self._slope_rows = basis_and_slope(self.library.basis, np.minimum(phase, 1.0))[1]
         return self._slope_rows
 
-    def _timed(self, prediction: Prediction, t: float, rate: float, std: float, speed: float) -> TimedPrediction:
+    def _timed(self, prediction: Prediction, t: float, rate: float, std: float, speed: float,
+               error: float = 0.0) -> TimedPrediction:
         phase = prediction.observed_phase
         times = _times_of(prediction.phase, t, phase, rate)
         fields = prediction.__dict__
         fields = {name: fields[name] for name in _PREDICTION_FIELDS}
+        total = max(t, t + (1.0 - phase) / rate)
+        if error > 0:                                      # the learned error in quadrature, relative to the total
+            std = math.hypot(std, error * total)
         if std > 0:
             variance = timing_variance(self._horizon_slope(prediction.phase), prediction.weight_mean, t, rate, std,
                                        times)
             fields["variance"] = np.add(variance, prediction.variance, out=variance)
-        total = max(t, t + (1.0 - phase) / rate)
         return TimedPrediction(**fields, time=times, duration=total, duration_std=std, observed_time=t,
                                phase_rate=rate, speed=speed, source=prediction)
 
