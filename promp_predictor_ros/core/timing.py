@@ -110,8 +110,12 @@ def split_timing_parameters(params: Mapping) -> tuple[dict, dict]:
 def duration_error_at(errors, phase: float) -> float:
     """The learned relative duration error ``errors`` (at the evenly spaced :data:`DURATION_ERROR_PHASES`, from 0
     to 1) at ``phase``, linear between them, the end values outside."""
-    position = min(max(phase, 0.0), 1.0) * (len(errors) - 1)
-    below = min(int(position), len(errors) - 2)
+    position = phase * (len(errors) - 1)
+    if position <= 0.0:
+        return errors[0]
+    below = int(position)
+    if below >= len(errors) - 1:
+        return errors[-1]
     return errors[below] + (position - below) * (errors[below + 1] - errors[below])
 
 
