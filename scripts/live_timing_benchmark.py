@@ -76,14 +76,16 @@ def lasa_data(n_samples: int = N_SAMPLES):
     library = train_library({s: shapes[s][:TRAIN_DEMOS] for s in LIBRARY_SHAPES})
     tests = {"held_out": [d for s in LIBRARY_SHAPES for d in shapes[s][TRAIN_DEMOS:]],
              "novel": [d for s in NOVEL_SHAPES for d in shapes[s]]}
+    training = ({s: [d.positions for d in shapes[s][:TRAIN_DEMOS]] for s in LIBRARY_SHAPES},
+                {s: [d.times for d in shapes[s][:TRAIN_DEMOS]] for s in LIBRARY_SHAPES})
     return [(library, {group: [TestMovement(f"{d.shape}#{d.index}", d.times, d.positions) for d in demos]
-                       for group, demos in tests.items()})]
+                       for group, demos in tests.items()}, training)]
 
 
 def bag_data(stride: int = 1):
-    """Per bundled bag pair: the library retrained from its demo bag with stamps, and its test movements at
-    their recorded stamps (every ``stride``-th sample), grouped ``in_library@<speed>`` (the bag's draws of the
-    library movements at each of :data:`BAG_SPEEDS`, in its order) and ``novel``."""
+    """Per bundled bag pair: the library retrained from its demo bag with stamps, its test movements at their
+    recorded stamps (every ``stride``-th sample), grouped ``in_library@<speed>`` (the bag's draws of the library
+    movements at each of :data:`BAG_SPEEDS`, in its order) and ``novel``, and its training (demos, stamps)."""
     from promp_predictor_ros.bagtools import demos_from_bag, movements_from_bag
 
     data = []
@@ -103,13 +105,14 @@ def bag_data(stride: int = 1):
             else:
                 group, name = "novel", movement.primitive
             tests.setdefault(group, []).append(TestMovement(name, times, movement.values[::stride]))
-        data.append((library, tests))
+        data.append((library, tests, (demos, stamps)))
     return data
 
 
 def run(params: dict, data: str = "lasa", timings=TIMINGS, methods=METHODS, n_samples: int = N_SAMPLES,
         stride: int = 1, design: str = "bank", progress: bool = True, duration_errors: bool = True) -> dict:
-    """Every test movement of ``data``, per method and timing; see the module's description.
+    """Every test movement of ``data``, per method and timing; see the module's description (a design with a
+    ``learn(library, demos, stamps)`` learns from the library's training demos first).
 
     ``duration_errors`` False: the libraries without their learned duration error (the estimate's std alone).
     """
@@ -118,7 +121,7 @@ def run(params: dict, data: str = "lasa", timings=TIMINGS, methods=METHODS, n_sa
     sets = lasa_data(n_samples) if data == "lasa" else bag_data(stride)
     results = {}
     libraries = {}
-    for library, tests in sets:
+    for library, tests, training in sets:
         if not duration_errors:
             library = ProMPLibrary(library.primitives, library.basis, calibration_spreads=library.calibration_spreads)
         libraries.update({name: [float(d), float(s)] for name, d, s in zip(library.names, *library.durations())})
@@ -129,6 +132,8 @@ def run(params: dict, data: str = "lasa", timings=TIMINGS, methods=METHODS, n_sa
                 predictor = layer(predictor.predictor, **predictor.timing)
             if estimator is not None:
                 predictor.estimator = estimator(library, predictor.timing)
+            if hasattr(predictor, "learn"):
+                predictor.learn(library, *training)
             for timing in timings:
                 for group, movements in tests.items():
                     rows = results.setdefault((method, timing, group), [])

@@ -56,6 +56,15 @@ Used by ``scripts/live_timing_benchmark.py --design``; the kept design lives in
   ``mu ~ m + d g - eps (g + t u)``, ``u = mu' / T`` (five more sums per
   candidate and DoF); the remainder runs at ``E[1 + eps | n] ** AFFINE_LOCAL_REMAINDER / T_n``.
   Numpy only.
+* ``learned_remainder``: the remainder's time regressed on the speed so far, per primitive, as its demos
+  say: leave-one-demo-out, each left-out demo fed through the kept design, at every
+  ``REMAINDER_STOPS`` of its time the pair x = log(T / D_n) (the estimate T against its primitive's mean
+  duration), y = log((T_true - t) / (T - t)); per primitive y ~ alpha_n + beta_n x by ridge regression
+  (``REMAINDER_RIDGE``, each demo weighing 1). Live, the remainder's phase rate is divided by
+  exp(sum_n d_n (alpha_n + beta_n x)), x = log(T / sum_n d_n D_n), clipped to [1/2, 2] (beta_n to
+  ``REMAINDER_SLOPES``); the feed is the
+  kept design's. beta_n = 0: a movement keeps the speed it started with; beta_n = -1: its remainder
+  returns to the primitive's mean duration.
 """
 
 from __future__ import annotations
@@ -88,6 +97,13 @@ AFFINE_RATE_PRIOR_STD = 0.15
 AFFINE_LOCAL_REMAINDER = 1.0
 #: ``regressed_remainder``: correlation of the log speed of a movement's remainder with its log speed so far.
 REMAINDER_CORRELATION = 0.5
+#: ``learned_remainder``: the fractions of each left-out demo's time at which its pairs are taken, the ridge
+#: weights of alpha and beta (each demo's pairs weigh 1 in all), and the bound of its factor.
+REMAINDER_STOPS = np.arange(0.1, 0.91, 0.05)
+REMAINDER_RIDGE = (0.1, 0.01)
+REMAINDER_FACTOR_BOUND = 2.0
+#: ``learned_remainder``: the range of beta, from returning to the primitive's mean duration to keeping the speed.
+REMAINDER_SLOPES = (-1.0, 0.0)
 
 
 class RawValueBank(SpeedBank):
@@ -185,6 +201,61 @@ class RegressedRemainderPredictor(TimedPredictor):
             prior = float(prediction.contributions @ self.library.durations()[0])
             rate *= (self._feed.duration / prior) ** (1.0 - REMAINDER_CORRELATION)
         return super()._timed(prediction, t, rate, std, speed, error)
+
+
+class LearnedRemainderPredictor(TimedPredictor):
+    """The TimedPredictor whose remainder runs at the speed each primitive's demos predict from the speed so far
+    (``learned_remainder``; :meth:`learn` first, else the kept design's)."""
+
+    coefficients = None                     # (alpha (N,), beta (N,)) in the library's order
+
+    def learn(self, library, demos, stamps):
+        self.coefficients = learn_remainder(library, demos, stamps, self.predictor.params, self.timing)
+
+    def _timed(self, prediction, t, rate, std, speed, error=0.0):
+        if self.timing["duration"] == 0 and self.coefficients is not None:
+            alpha, beta = self.coefficients
+            d = prediction.contributions
+            x = math.log(self._feed.duration / float(d @ self.library.durations()[0]))
+            factor = math.exp(float(d @ (alpha + beta * x)))
+            rate /= min(max(factor, 1.0 / REMAINDER_FACTOR_BOUND), REMAINDER_FACTOR_BOUND)
+        return super()._timed(prediction, t, rate, std, speed, error)
+
+
+def learn_remainder(library, demos, stamps, params, timing):
+    """Per primitive of ``library`` (alpha (N,), beta (N,)) of ``learned_remainder`` from its training demos;
+    0 for a primitive with fewer than 3 timed demos."""
+    from promp_predictor_ros.core.evaluation import observed_index
+    from promp_predictor_ros.core.library import ProMPLibrary
+    from promp_predictor_ros.core.predictors import make_predictor
+
+    alpha, beta = np.zeros(len(library)), np.zeros(len(library))
+    for n, name in enumerate(library.names):
+        group = demos.get(name, [])
+        if len(group) < 3:
+            continue
+        xs, ys = [], []
+        for i in range(len(group)):
+            kept = {**demos, name: [d for j, d in enumerate(group) if j != i]}
+            kept_stamps = {**stamps, name: [s for j, s in enumerate(stamps[name]) if j != i]}
+            loo = ProMPLibrary.train(kept, n_basis=library.basis.n_basis, timestamps=kept_stamps,
+                                     dof_names=library.dof_names)
+            predictor = TimedPredictor(make_predictor("library", loo, **params), **{**timing, "duration": 0.0})
+            times = np.asarray(stamps[name][i], dtype=float)
+            times = times - times[0]
+            values = np.asarray(group[i], dtype=float).reshape(len(times), -1)
+            stops = {observed_index(len(times), f) for f in REMAINDER_STOPS}
+            mean_duration = loo[name].duration
+            for k in range(max(stops) + 1):
+                prediction = predictor.observe(times[k], values[k])
+                if k in stops and prediction.duration > times[k]:
+                    xs.append(math.log(predictor._feed.duration / mean_duration))
+                    ys.append(math.log((times[-1] - times[k]) / (prediction.duration - times[k])))
+        x, y, w = np.array(xs), np.array(ys), 1.0 / len(stops)
+        gram = w * np.array([[len(x), x.sum()], [x.sum(), x @ x]]) + np.diag(REMAINDER_RIDGE)
+        alpha[n], beta[n] = np.linalg.solve(gram, w * np.array([y.sum(), x @ y]))
+    beta = np.clip(beta, *REMAINDER_SLOPES)
+    return alpha, beta
 
 
 class LocalRatePredictor(TimedPredictor):
@@ -545,6 +616,7 @@ DESIGNS = {"bank": (None, None), "one_phase": (None, OnePhasePredictor), "own_du
            "raw": (RawValueBank, OnePhasePredictor), "filter": (PhaseFilter, OnePhasePredictor),
            "end_at_estimate": (None, EndAtEstimatePredictor),
            "regressed_remainder": (None, RegressedRemainderPredictor),
+           "learned_remainder": (None, LearnedRemainderPredictor),
            "local_rate": (None, LocalRatePredictor), "local_rate_prior": (None, PriorRatePredictor),
            "local_slope": (None, LocalSlopePredictor), "phase_rate_filter": (None, PhaseRateFilterPredictor),
            "affine_bank": (AffineTimeBank, AffineRatePredictor)}
