@@ -202,6 +202,11 @@ def layer_cost(n_dofs: int = 7, n_primitives: int = 5, n_basis: int = 25, horizo
             for name, ns in elapsed.items()}
 
 
+#: ``--cost-designs`` names of the kept design on a library without and with a learned duration error (8 % at
+#: most; the second copy without checks the interleaving).
+DURATION_ERROR_VARIANTS = {"no_errors": None, "learned_errors": np.linspace(0.0, 0.08, 11), "no_errors_again": None}
+
+
 def design_cost(designs, n_dofs: int = 7, n_primitives: int = 5, n_basis: int = 25, horizon: int = 100,
                 rate: float = 1000.0, seconds: float = 2.0, repeats: int = 5) -> dict:
     """CPU time of this thread per ``observe`` (us, median, mean and p99) of the compiled library method with each
@@ -217,6 +222,12 @@ def design_cost(designs, n_dofs: int = 7, n_primitives: int = 5, n_basis: int = 
     values = np.ascontiguousarray(movement(times / library.duration))
     predictors = {}
     for design in designs:
+        if design in DURATION_ERROR_VARIANTS:                  # the kept design with or without a learned error
+            errors = DURATION_ERROR_VARIANTS[design]
+            used = library if errors is None else ProMPLibrary(library.primitives, library.basis,
+                                                               duration_errors=errors)
+            predictors[design] = make_timed_predictor("library", used, kernel="compiled", horizon=horizon)
+            continue
         predictor = make_timed_predictor("library", library, kernel="compiled", horizon=horizon)
         estimator, layer = DESIGNS[design]
         if layer is not None:
@@ -340,7 +351,8 @@ def main(argv=None) -> int:
     parser.add_argument("--cost", action="store_true",
                         help="instead: the per-update cost of observe at D=7, N=5, M=25, T=100, 1 kHz")
     parser.add_argument("--cost-designs", help="instead: comma-separated designs whose observe CPU time per sample "
-                        "is measured interleaved (e.g. bank,local_rate)")
+                        "is measured interleaved (e.g. bank,local_rate; no_errors,learned_errors,no_errors_again: "
+                        "the kept design without and with a learned duration error)")
     args = parser.parse_args(argv)
     if args.cost_designs:
         for name, stats in design_cost(args.cost_designs.split(",")).items():

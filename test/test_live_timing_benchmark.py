@@ -112,3 +112,41 @@ def test_affine_bank_follows_a_change_of_speed_in_the_phase_and_the_duration(tim
     affine = fed_by_time(timing_library, "affine_bank", times, values)[late]
     assert abs(affine[0] - true_phase[late]) < abs(uniform[0] - true_phase[late])
     assert abs(affine[2] - times[-1]) < abs(uniform[2] - times[-1])
+
+
+# ------------------------------------------------------------ scripts/timing_bounds.py
+def test_the_hindsight_fit_recovers_a_scaled_replay_and_is_affine_invariant(timing_library):
+    from timing_bounds import affine_residual, hindsight_fit
+
+    primitive = timing_library["wave"]
+    duration = primitive.duration * 1.3
+    times = np.arange(0.0, duration, 0.01)
+    values, _ = primitive.trajectory(timing_library.basis, times / duration)
+    seen = times < 0.6 * duration
+    name, durations, residuals = hindsight_fit(timing_library, times[seen], 2.0 * values[seen] + 0.5)
+    assert name == "wave"
+    assert durations[np.argmin(residuals)] == pytest.approx(duration, rel=0.01)
+    assert affine_residual(values, 3.0 * values - 1.0) == pytest.approx(0.0, abs=1e-9)
+    other = np.random.default_rng(0).normal(size=values.shape)                   # no affine map of the shape
+    assert affine_residual(values, other) > 0.5 * np.sum((other - other.mean(axis=0)) ** 2)
+
+
+def test_learned_remainder_keeps_the_speed_of_uniformly_scaled_demos(timing_library):
+    """Demos that are uniform time scalings of one shape: the remainder keeps the speed so far (beta, alpha ~ 0)."""
+    from test_timing import shape
+    from timing_designs import learn_remainder
+
+    from promp_predictor_ros.core.timing import make_timed_predictor
+
+    rng = np.random.default_rng(3)
+    demos, stamps = {"reach": []}, {"reach": []}
+    for _ in range(4):
+        length = 2.0 * rng.uniform(0.8, 1.25)
+        t = np.linspace(0.0, length, 100)
+        demos["reach"].append(shape("reach", t / length, 2))
+        stamps["reach"].append(t)
+    from promp_predictor_ros.core import ProMPLibrary
+    library = ProMPLibrary.train(demos, n_basis=15, timestamps=stamps)
+    predictor = make_timed_predictor("library", library)
+    alpha, beta = learn_remainder(library, demos, stamps, predictor.predictor.params, predictor.timing)
+    assert abs(alpha[0]) < 0.05 and -0.5 < beta[0] <= 0.0
