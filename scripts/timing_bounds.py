@@ -16,13 +16,15 @@ t / T: a uniform time scaling known from the start), and printed:
   its primitive, its error (% of the true duration) and the ratio of the remainder's error with the
   duration fixed to T* (the causal oracle);
 * the **observed part's support for the truth**: the fit's residual at the true duration over its residual
-  at T* (how much worse the truth explains what was seen), and the range of T whose residual is within
-  ``--slack`` (10 %) of the best, with the lowest ratio of any T in it.
+  at T* (how much worse the truth explains what was seen), and the range of the durations T of any
+  primitive whose residual is within ``--slack`` (10 %) of the best, with the lowest ratio of any T of the
+  ratio grid in that range.
 
 ``--spread NAME``: for each demonstration of primitive NAME in the demo bags, and each of its test
 movements, the hindsight fit of its first 25 / 50 / 75 % (the library trained without that demo for the
-demos), against the true duration: the sd of log(T* / T_true) (what the observed part leaves unknown)
-next to the sd of log T_true across the movements (the demos' own spread).
+demos), against the true duration: the sd and RMS of log(T* / T_true) (what the observed part leaves
+unknown), with the best primitive and with NAME's own, next to the sd of log T_true across the movements
+(the demos' own spread).
 """
 
 from __future__ import annotations
@@ -45,22 +47,21 @@ RATIO_GRID = np.geomspace(1 / 1.33, 1.33, 41)
 FIT_GRID = np.geomspace(0.4, 2.5, 400)
 
 
-def hindsight_fit(library: ProMPLibrary, times, values, grid=FIT_GRID):
-    """(primitive, durations (G,), residuals (G,)) of the uniform time scaling of the best primitive that best
-    explains ``values`` (k, D) at ``times`` (k,): per T the least-squares residual of y_d ~ a_d mu_nd(min(t / T,
-    1)) + b_d summed over the DoFs in units of their range; the primitive with the lowest residual anywhere."""
+def hindsight_fits(library: ProMPLibrary, times, values, grid=FIT_GRID) -> dict:
+    """Per primitive, (durations (G,), residuals (G,)): per duration T of ``grid`` x its mean duration, the
+    least-squares residual of y_d ~ a_d mu_nd(min(t / T, 1)) + b_d of ``values`` (k, D) at ``times`` (k,),
+    summed over the DoFs in units of their range."""
     scale = library.data_scale()
     y = np.asarray(values, dtype=float) / scale
-    best = None
+    fits = {}
     for primitive in library.primitives:
         durations = primitive.duration * grid
         residuals = np.empty(len(durations))
         for i, duration in enumerate(durations):
             mean, _ = primitive.trajectory(library.basis, np.minimum(times / duration, 1.0))
             residuals[i] = affine_residual(mean / scale, y)
-        if best is None or residuals.min() < best[2].min():
-            best = (primitive.name, durations, residuals)
-    return best
+        fits[primitive.name] = (durations, residuals)
+    return fits
 
 
 def affine_residual(m, y) -> float:
@@ -110,13 +111,16 @@ def movement_bound(predictor, library, group, movement, fraction, live_ratio, li
     grid_ratio = np.array([remainder_error(predictor, times, values, fraction, truth * r) / true_error
                            for r in RATIO_GRID])
     inside = RATIO_GRID[grid_ratio <= limit]
-    name, durations, residuals = hindsight_fit(library, times[:k + 1], values[:k + 1])
+    fits = hindsight_fits(library, times[:k + 1], values[:k + 1])
+    name = min(fits, key=lambda n: fits[n][1].min())
+    durations, residuals = fits[name]
     best = int(np.argmin(residuals))
     fitted = float(durations[best])
     own = library[name]
     true_residual = affine_residual(own.trajectory(library.basis, np.minimum(times[:k + 1] / truth, 1.0))[0]
                                     / library.data_scale(), values[:k + 1] / library.data_scale())
-    plausible = durations[residuals <= residuals[best] * (1 + slack)]
+    # every duration of any primitive whose fit is within the slack of the best
+    plausible = np.concatenate([d[r <= residuals[best] * (1 + slack)] for d, r in fits.values()])
     in_plausible = (RATIO_GRID * truth >= plausible.min()) & (RATIO_GRID * truth <= plausible.max())
     return {"group": group, "movement": movement.name, "fraction": fraction, "live_ratio": live_ratio,
             "true_error": true_error,
@@ -132,10 +136,10 @@ def spread(name: str, fractions=(0.25, 0.5, 0.75)) -> dict:
     """The hindsight fit of primitive ``name``'s demos (left out of the library) and test movements."""
     from live_timing_benchmark import BAGS
 
-    from promp_predictor_ros.bagtools import demos_from_bag
+    from promp_predictor_ros.bagtools import demos_from_bag, movements_from_bag
 
     out = {}
-    for demos_bag, _, topic in BAGS:
+    for demos_bag, test_bag, topic in BAGS:
         demos, stamps, names = demos_from_bag(ROOT / "bags" / demos_bag, topic, marker_topic="/movement_markers")
         if name not in demos:
             continue
@@ -145,25 +149,31 @@ def spread(name: str, fractions=(0.25, 0.5, 0.75)) -> dict:
             kept_stamps = {**stamps, name: [t for j, t in enumerate(stamps[name]) if j != i]}
             library = ProMPLibrary.train(kept, n_basis=25, timestamps=kept_stamps, dof_names=names)
             cases.append(("demo", library, stamps[name][i], demos[name][i]))
-        for library, tests, _ in bag_data():
-            if name in library.names:
-                cases += [("test", library, m.times, m.values) for group, movements in tests.items()
-                          for m in movements if m.name.split("@")[0] == name]
+        library = ProMPLibrary.train(demos, n_basis=25, timestamps=stamps, dof_names=names)
+        movements, _ = movements_from_bag(ROOT / "bags" / test_bag, topic, marker_topic="/movement_markers",
+                                          dof_names=names)
+        cases += [("test", library, m.stamps, m.values) for m in movements if m.primitive == name]
         for kind in ("demo", "test"):
             chosen = [c for c in cases if c[0] == kind]
             true = np.array([c[2][-1] - c[2][0] for c in chosen])
             entry = {"n": len(chosen), "sd_log_true": float(np.std(np.log(true), ddof=1))}
             for fraction in fractions:
-                errors, hits = [], 0
+                errors, own_errors, hits = [], [], 0
                 for (_, library, times, values), duration in zip(chosen, true):
                     times = np.asarray(times, dtype=float) - times[0]
                     k = observed_index(len(times), fraction)
-                    primitive, durations, residuals = hindsight_fit(library, times[:k + 1], values[:k + 1])
+                    fits = hindsight_fits(library, times[:k + 1], values[:k + 1])
+                    primitive = min(fits, key=lambda n: fits[n][1].min())
                     hits += primitive == name
-                    errors.append(np.log(durations[np.argmin(residuals)] / duration))
+                    for chosen_fit, out in ((fits[primitive], errors), (fits[name], own_errors)):
+                        out.append(np.log(chosen_fit[0][np.argmin(chosen_fit[1])] / duration))
                 entry[str(fraction)] = {"sd_log_fit_error": float(np.std(errors, ddof=1)),
                                         "rms_log_fit_error": float(np.sqrt(np.mean(np.square(errors)))),
-                                        "right_primitive": hits / len(chosen)}
+                                        "right_primitive": hits / len(chosen),
+                                        "own_primitive_log_fit_errors": [float(e) for e in own_errors],
+                                        "own_primitive_sd_log_fit_error": float(np.std(own_errors, ddof=1)),
+                                        "own_primitive_rms_log_fit_error":
+                                            float(np.sqrt(np.mean(np.square(own_errors))))}
             out[kind] = entry
     return out
 

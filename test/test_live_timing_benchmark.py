@@ -116,15 +116,16 @@ def test_affine_bank_follows_a_change_of_speed_in_the_phase_and_the_duration(tim
 
 # ------------------------------------------------------------ scripts/timing_bounds.py
 def test_the_hindsight_fit_recovers_a_scaled_replay_and_is_affine_invariant(timing_library):
-    from timing_bounds import affine_residual, hindsight_fit
+    from timing_bounds import affine_residual, hindsight_fits
 
     primitive = timing_library["wave"]
     duration = primitive.duration * 1.3
     times = np.arange(0.0, duration, 0.01)
     values, _ = primitive.trajectory(timing_library.basis, times / duration)
     seen = times < 0.6 * duration
-    name, durations, residuals = hindsight_fit(timing_library, times[seen], 2.0 * values[seen] + 0.5)
-    assert name == "wave"
+    fits = hindsight_fits(timing_library, times[seen], 2.0 * values[seen] + 0.5)
+    assert min(fits, key=lambda n: fits[n][1].min()) == "wave"
+    durations, residuals = fits["wave"]
     assert durations[np.argmin(residuals)] == pytest.approx(duration, rel=0.01)
     assert affine_residual(values, 3.0 * values - 1.0) == pytest.approx(0.0, abs=1e-9)
     other = np.random.default_rng(0).normal(size=values.shape)                   # no affine map of the shape
