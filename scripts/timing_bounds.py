@@ -165,8 +165,8 @@ def spread(name: str, fractions=(0.25, 0.5, 0.75)) -> dict:
                     fits = hindsight_fits(library, times[:k + 1], values[:k + 1])
                     primitive = min(fits, key=lambda n: fits[n][1].min())
                     hits += primitive == name
-                    for chosen_fit, out in ((fits[primitive], errors), (fits[name], own_errors)):
-                        out.append(np.log(chosen_fit[0][np.argmin(chosen_fit[1])] / duration))
+                    for (durations, residuals), filed in ((fits[primitive], errors), (fits[name], own_errors)):
+                        filed.append(np.log(durations[np.argmin(residuals)] / duration))
                 entry[str(fraction)] = {"sd_log_fit_error": float(np.std(errors, ddof=1)),
                                         "rms_log_fit_error": float(np.sqrt(np.mean(np.square(errors)))),
                                         "right_primitive": hits / len(chosen),
