@@ -151,3 +151,13 @@ def test_bad_duration_errors_are_refused(library, tmp_path, bad, match):
     (tmp_path / "bad.yaml").write_text(yaml.safe_dump(document))
     with pytest.raises(LibraryFormatError, match=f"bad.yaml: field 'duration_errors': .*{match}"):
         ProMPLibrary.load(tmp_path / "bad.yaml")
+
+
+def test_the_calibration_spread_keeps_the_duration_errors():
+    from promp_predictor_ros.core.calibration import with_calibration_spreads
+
+    demos, _ = warped_demos(n_demos=3)
+    library = with_errors(ProMPLibrary.train(demos, n_basis=10))
+    spread = with_calibration_spreads(library, demos, methods=("library",))
+    assert "library" in spread.calibration_spreads
+    np.testing.assert_array_equal(spread.duration_errors, ERRORS)
