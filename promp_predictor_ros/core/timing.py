@@ -30,6 +30,11 @@ weighed at its own time scaling, and the blend is in time
 (:func:`~.library_method.conditioning.align_in_time`); the prediction's time
 map is the blend's, phase ``sum_n d_n z_n`` at ``sum_n d_n / T_n`` per second.
 
+The library method's duration std has, in quadrature, the relative error its demonstrations leave
+(learned by leave-one-demo-out at training, :func:`leave_one_out_duration_errors`, stored in the library
+as ``duration_errors``): the estimate's posterior narrows with the evidence of a uniform time scaling, the
+demonstrations' non-uniform warping does not.
+
 The baseline conditions on every observation anyway, so when its
 maximum-likelihood duration changes it is conditioned on the whole history
 again, in one call, at the phases ``min(t_i / T, 1)`` of the new duration.
@@ -211,7 +216,8 @@ class TimedPrediction(Prediction):
         Seconds since the movement's first sample of each horizon phase.
     duration, duration_std : float
         Estimated total duration of the movement and its standard deviation, s
-        (``duration_std`` is 0 when the duration is fixed).
+        (``duration_std`` is 0 when the duration is fixed; the library method's has the library's
+        learned duration error (:func:`leave_one_out_duration_errors`) in quadrature).
     observed_time : float
         Time of the last observation, s.
     phase_rate : float
