@@ -55,7 +55,8 @@ from .predictors import BaselinePredictor, Prediction, make_predictor
 from .speed_bank import SpeedBank, speed_candidates
 
 __all__ = ["TIMING_PARAMETERS", "TIMING_NAMES", "TimedPrediction", "SpeedGrid", "TimedPredictor",
-           "make_timed_predictor", "validate_timing_parameters", "split_timing_parameters", "timing_variance"]
+           "make_timed_predictor", "validate_timing_parameters", "split_timing_parameters", "timing_variance",
+           "leave_one_out_duration_errors", "with_duration_errors"]
 
 #: Phases of the baseline's primitive marginals tabulated for its time-modulation likelihood.
 MARGINAL_TABLE_SIZE = 2001
