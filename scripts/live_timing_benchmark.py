@@ -36,7 +36,12 @@ from promp_predictor_ros.core import METHODS, ProMPLibrary
 from promp_predictor_ros.core.calibration import with_calibration_spreads
 from promp_predictor_ros.core.parameters import method_parameters
 from promp_predictor_ros.core.timed_evaluation import evaluate_in_time
-from promp_predictor_ros.core.timing import TIMING_NAMES, make_timed_predictor, split_timing_parameters
+from promp_predictor_ros.core.timing import (
+    TIMING_NAMES,
+    make_timed_predictor,
+    split_timing_parameters,
+    with_duration_errors,
+)
 from promp_predictor_ros.lasa import (
     FRACTIONS,
     LIBRARY_SHAPES,
@@ -71,21 +76,23 @@ def lasa_data(n_samples: int = N_SAMPLES):
     library = train_library({s: shapes[s][:TRAIN_DEMOS] for s in LIBRARY_SHAPES})
     tests = {"held_out": [d for s in LIBRARY_SHAPES for d in shapes[s][TRAIN_DEMOS:]],
              "novel": [d for s in NOVEL_SHAPES for d in shapes[s]]}
+    training = ({s: [d.positions for d in shapes[s][:TRAIN_DEMOS]] for s in LIBRARY_SHAPES},
+                {s: [d.times for d in shapes[s][:TRAIN_DEMOS]] for s in LIBRARY_SHAPES})
     return [(library, {group: [TestMovement(f"{d.shape}#{d.index}", d.times, d.positions) for d in demos]
-                       for group, demos in tests.items()})]
+                       for group, demos in tests.items()}, training)]
 
 
 def bag_data(stride: int = 1):
-    """Per bundled bag pair: the library retrained from its demo bag with stamps, and its test movements at
-    their recorded stamps (every ``stride``-th sample), grouped ``in_library@<speed>`` (the bag's draws of the
-    library movements at each of :data:`BAG_SPEEDS`, in its order) and ``novel``."""
+    """Per bundled bag pair: the library retrained from its demo bag with stamps, its test movements at their
+    recorded stamps (every ``stride``-th sample), grouped ``in_library@<speed>`` (the bag's draws of the library
+    movements at each of :data:`BAG_SPEEDS`, in its order) and ``novel``, and its training (demos, stamps)."""
     from promp_predictor_ros.bagtools import demos_from_bag, movements_from_bag
 
     data = []
     for demos_bag, test_bag, topic in BAGS:
         demos, stamps, names = demos_from_bag(ROOT / "bags" / demos_bag, topic, marker_topic="/movement_markers")
-        library = with_calibration_spreads(ProMPLibrary.train(demos, n_basis=25, timestamps=stamps, dof_names=names),
-                                           demos, stamps)
+        library = ProMPLibrary.train(demos, n_basis=25, timestamps=stamps, dof_names=names)
+        library = with_calibration_spreads(with_duration_errors(library, demos, stamps), demos, stamps)
         movements, _ = movements_from_bag(ROOT / "bags" / test_bag, topic, marker_topic="/movement_markers",
                                           dof_names=names)
         tests, draws = {}, {}
@@ -98,19 +105,25 @@ def bag_data(stride: int = 1):
             else:
                 group, name = "novel", movement.primitive
             tests.setdefault(group, []).append(TestMovement(name, times, movement.values[::stride]))
-        data.append((library, tests))
+        data.append((library, tests, (demos, stamps)))
     return data
 
 
 def run(params: dict, data: str = "lasa", timings=TIMINGS, methods=METHODS, n_samples: int = N_SAMPLES,
-        stride: int = 1, design: str = "bank", progress: bool = True) -> dict:
-    """Every test movement of ``data``, per method and timing; see the module's description."""
+        stride: int = 1, design: str = "bank", progress: bool = True, duration_errors: bool = True) -> dict:
+    """Every test movement of ``data``, per method and timing; see the module's description (a design with a
+    ``learn(library, demos, stamps)`` learns from the library's training demos first).
+
+    ``duration_errors`` False: the libraries without their learned duration error (the estimate's std alone).
+    """
     timing_params, predictor_params = split_timing_parameters(params)
     per_method = method_parameters(predictor_params)
     sets = lasa_data(n_samples) if data == "lasa" else bag_data(stride)
     results = {}
     libraries = {}
-    for library, tests in sets:
+    for library, tests, training in sets:
+        if not duration_errors:
+            library = ProMPLibrary(library.primitives, library.basis, calibration_spreads=library.calibration_spreads)
         libraries.update({name: [float(d), float(s)] for name, d, s in zip(library.names, *library.durations())})
         for method in methods:
             predictor = make_timed_predictor(method, library, **per_method[method], **timing_params)
@@ -119,6 +132,8 @@ def run(params: dict, data: str = "lasa", timings=TIMINGS, methods=METHODS, n_sa
                 predictor = layer(predictor.predictor, **predictor.timing)
             if estimator is not None:
                 predictor.estimator = estimator(library, predictor.timing)
+            if hasattr(predictor, "learn"):
+                predictor.learn(library, *training)
             for timing in timings:
                 for group, movements in tests.items():
                     rows = results.setdefault((method, timing, group), [])
@@ -187,6 +202,11 @@ def layer_cost(n_dofs: int = 7, n_primitives: int = 5, n_basis: int = 25, horizo
             for name, ns in elapsed.items()}
 
 
+#: ``--cost-designs`` names of the kept design on a library without and with a learned duration error (8 % at
+#: most; the second copy without checks the interleaving).
+DURATION_ERROR_VARIANTS = {"no_errors": None, "learned_errors": np.linspace(0.0, 0.08, 11), "no_errors_again": None}
+
+
 def design_cost(designs, n_dofs: int = 7, n_primitives: int = 5, n_basis: int = 25, horizon: int = 100,
                 rate: float = 1000.0, seconds: float = 2.0, repeats: int = 5) -> dict:
     """CPU time of this thread per ``observe`` (us, median, mean and p99) of the compiled library method with each
@@ -202,6 +222,12 @@ def design_cost(designs, n_dofs: int = 7, n_primitives: int = 5, n_basis: int = 
     values = np.ascontiguousarray(movement(times / library.duration))
     predictors = {}
     for design in designs:
+        if design in DURATION_ERROR_VARIANTS:                  # the kept design with or without a learned error
+            errors = DURATION_ERROR_VARIANTS[design]
+            used = library if errors is None else ProMPLibrary(library.primitives, library.basis,
+                                                               duration_errors=errors)
+            predictors[design] = make_timed_predictor("library", used, kernel="compiled", horizon=horizon)
+            continue
         predictor = make_timed_predictor("library", library, kernel="compiled", horizon=horizon)
         estimator, layer = DESIGNS[design]
         if layer is not None:
@@ -226,6 +252,17 @@ def _column(rows, name):
     return np.array([row[name] for row in rows])          # (movements, fractions)
 
 
+def duration_z_rms(rows) -> list | None:
+    """Per fraction, the RMS over the movements of (estimated - true duration) / its std (None: no std)."""
+    if not all("duration_std" in row for row in rows):
+        return None
+    std = _column(rows, "duration_std")
+    if not np.all(std > 0):
+        return None
+    z = (_column(rows, "duration") - np.array([row["true_duration"] for row in rows])[:, None]) / std
+    return np.sqrt(np.mean(z ** 2, axis=0)).tolist()
+
+
 def summary(report: dict) -> dict:
     """Per group and method: mean scores per timing, live/true ratios (geometric mean, worst), duration errors."""
     out = {}
@@ -246,6 +283,7 @@ def summary(report: dict) -> dict:
                 true_duration = np.array([row["true_duration"] for row in rows])[:, None]
                 entry[timing]["duration_error"] = np.mean(np.abs(_column(rows, "duration") / true_duration - 1),
                                                           axis=0).tolist()
+                entry[timing]["duration_z_rms"] = duration_z_rms(rows)
             for timing in ("live", "fixed"):
                 if key(timing) not in results:
                     continue
@@ -280,8 +318,9 @@ def table(report: dict) -> str:
         for timing in TIMINGS:
             if timing in entry:
                 e = entry[timing]
+                z = "" if e["duration_z_rms"] is None else f"  dur z rms {fmt.format(*e['duration_z_rms'])}"
                 lines.append(f"  {timing:<6} dist {fmt.format(*e['mean_distance'])}  cov2 {fmt.format(*e['coverage'])}"
-                             f"  crps {fmt.format(*e['crps'])}  |dur err| {fmt.format(*e['duration_error'])}")
+                             f"  crps {fmt.format(*e['crps'])}  |dur err| {fmt.format(*e['duration_error'])}{z}")
         for timing in ("live", "fixed"):
             if f"{timing}_ratio" in entry:
                 r = entry[f"{timing}_ratio"]
@@ -307,10 +346,13 @@ def main(argv=None) -> int:
                         help="library method's duration estimator: bank (kept) or one of scripts/timing_designs.py")
     parser.add_argument("--timings", default=",".join(TIMINGS), help="comma-separated subset of true,live,fixed")
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of library,baseline")
+    parser.add_argument("--duration-errors", choices=("on", "off"), default="on",
+                        help="off: the libraries without their learned duration error (the estimate's std alone)")
     parser.add_argument("--cost", action="store_true",
                         help="instead: the per-update cost of observe at D=7, N=5, M=25, T=100, 1 kHz")
     parser.add_argument("--cost-designs", help="instead: comma-separated designs whose observe CPU time per sample "
-                        "is measured interleaved (e.g. bank,local_rate)")
+                        "is measured interleaved (e.g. bank,local_rate; no_errors,learned_errors,no_errors_again: "
+                        "the kept design without and with a learned duration error)")
     args = parser.parse_args(argv)
     if args.cost_designs:
         for name, stats in design_cost(args.cost_designs.split(",")).items():
@@ -324,7 +366,7 @@ def main(argv=None) -> int:
     params = load_params_file(args.params, predictor_only=False) if args.params else {}
     report = run(params, data=args.data, timings=tuple(args.timings.split(",")),
                  methods=tuple(args.methods.split(",")), n_samples=args.samples, stride=args.stride,
-                 design=args.design)
+                 design=args.design, duration_errors=args.duration_errors == "on")
     print(table(report))
     if args.json:
         Path(args.json).write_text(json.dumps({**report, "summary": summary(report)}, indent=1))

@@ -390,7 +390,8 @@ def with_calibration_spreads(library: ProMPLibrary, demos, timestamps=None, meth
     kept_live = {method: spread for method, spread in library.live_calibration_spreads.items() if method not in true}
     return ProMPLibrary(library.primitives, library.basis,
                         calibration_spreads={**library.calibration_spreads, **true},
-                        live_calibration_spreads={**kept_live, **live})
+                        live_calibration_spreads={**kept_live, **live},
+                        duration_errors=library.duration_errors)
 
 
 def spread_at(spread, lead) -> np.ndarray:
