@@ -663,7 +663,8 @@ def _assemble(layout: _Layout, arrays: dict) -> ProMPLibrary:
                                 weight_scatter=scatters[i], timed_demos=timed[i]))
     return ProMPLibrary(primitives, RBFBasis(layout.n_basis),
                         calibration_spreads=_assembled_spreads(layout, arrays, _SPREAD_FIELDS),
-                        live_calibration_spreads=_assembled_spreads(layout, arrays, _LIVE_SPREAD_FIELDS))
+                        live_calibration_spreads=_assembled_spreads(layout, arrays, _LIVE_SPREAD_FIELDS),
+                        duration_errors=_assembled_duration_errors(layout, arrays))
 
 
 def _assembled_spreads(layout: _Layout, arrays: dict, spread_fields: dict) -> dict:
@@ -995,6 +996,8 @@ def _read_yaml(path: Path) -> tuple[_Layout, dict]:
     _yaml_spreads(document, "calibration_spreads", _spread_field, arrays)
     if _live_spread_fields(layout):
         _yaml_spreads(document, "live_calibration_spreads", _live_spread_field, arrays)
+    if DURATION_ERRORS_FIELD in document:
+        arrays[DURATION_ERRORS_FIELD] = _numbers(document[DURATION_ERRORS_FIELD], DURATION_ERRORS_FIELD)
     return layout, arrays
 
 
