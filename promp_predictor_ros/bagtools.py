@@ -44,6 +44,7 @@ rosbags messages (:func:`from_rclpy`).
 
 from __future__ import annotations
 
+import math
 import shutil
 import tempfile
 from collections.abc import Iterator, Sequence
@@ -153,7 +154,7 @@ def open_bag(bag) -> Iterator[Reader]:
         reader = Reader(path)
         reader.open()
     except (ReaderError, OSError, KeyError, ValueError) as error:
-        raise BagError(f"{path}: not a readable rosbag2 bag ({error})") from None
+        raise BagError(f"{path}: not a readable rosbag2 bag ({' '.join(str(error).split())})") from None
     try:
         yield reader
     finally:
@@ -403,8 +404,8 @@ def split_at_rests(stamps: np.ndarray, values: np.ndarray, rest_time: float = RE
     -------
     RestSplit
     """
-    if rest_time <= 0 or (rest_speed is not None and rest_speed <= 0):
-        raise BagError(f"rest_time and rest_speed must be > 0, got {rest_time} and {rest_speed}")
+    if not 0 < rest_time < math.inf or (rest_speed is not None and not 0 < rest_speed < math.inf):
+        raise BagError(f"rest_time and rest_speed must be finite and > 0, got {rest_time} and {rest_speed}")
     speeds = step_speeds(stamps, values)
     noise_floor = speed_noise_floor(stamps, speeds, rest_time)
     estimated = rest_speed is None

@@ -57,6 +57,10 @@ def main(argv=None) -> int:
     except OSError as error:
         print(f"promp-predictor: error: {error.filename or ''}: {error.strerror or error}", file=sys.stderr)
         return 2
+    except MemoryError:
+        print("promp-predictor: error: out of memory (the data or the options ask for more than this machine has)",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("promp-predictor: interrupted", file=sys.stderr)
         return 130

@@ -12,6 +12,8 @@ import argparse
 import importlib
 import json
 import os
+import secrets
+import stat
 import sys
 import zipfile
 from pathlib import Path
@@ -75,7 +77,7 @@ def load_params_file(path, predictor_only: bool = False) -> dict:
             document = yaml.safe_load(stream) or {}
     except OSError as error:
         raise UsageError(f"--params: cannot read {path} ({error.strerror})") from None
-    except yaml.YAMLError:
+    except (yaml.YAMLError, UnicodeDecodeError):
         raise UsageError(f"--params: {path} is not valid YAML") from None
     if isinstance(document, dict) and len(document) == 1:
         (only,) = document.values()
@@ -101,21 +103,55 @@ def import_command_module(name: str, needed_by: str = "this command"):
                          f"({INSTALL_HINT})") from None
 
 
-def write_text_atomically(path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file beside it (with the permissions a new file gets, or
-    those of the file it replaces), then a rename over it; on failure ``path`` is untouched."""
-    target = Path(os.path.realpath(path))
-    temporary = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+def write_atomically(path, write) -> None:
+    """Call ``write(stream)`` on a new binary temporary file beside ``path`` (with the permissions a new file gets,
+    or those of the file it replaces), flush it to disk, then rename it over ``path``; on failure ``path`` is
+    untouched, the temporary file removed, and an OSError names ``path``.
+
+    An existing ``path`` that is not a regular file or folder (``/dev/stdout``, a FIFO, a device) is written into
+    directly: renaming over it would replace the device or pipe with a file.
+    """
     try:
-        with open(descriptor, "w", encoding="utf-8") as stream:
-            stream.write(text)
-        if target.exists():
-            os.chmod(temporary, target.stat().st_mode & 0o7777)
-        os.replace(temporary, target)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
+        if _is_stream(path):
+            with open(path, "wb") as stream:
+                write(stream)
+            return
+        target = Path(os.path.realpath(path))
+        temporary = target.with_name(f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+        descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        try:
+            with open(descriptor, "wb") as stream:
+                write(stream)
+                stream.flush()
+                os.fsync(stream.fileno())
+            if target.exists():
+                os.chmod(temporary, stat.S_IMODE(target.stat().st_mode))
+            os.replace(temporary, target)
+        except BaseException:
+            temporary.unlink(missing_ok=True)
+            raise
+    except OSError as error:
+        raise OSError(error.errno, error.strerror or str(error), str(path)) from None
+
+
+def _is_stream(path) -> bool:
+    """Whether ``path`` (its symbolic links followed) exists and is neither a regular file nor a folder."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+
+
+def write_text_atomically(path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically (:func:`write_atomically`)."""
+    write_atomically(path, lambda stream: stream.write(text.encode("utf-8")))
+
+
+def save_figure_atomically(figure, path, **options) -> None:
+    """``figure.savefig(path, **options)`` atomically (:func:`write_atomically`), the format from the suffix."""
+    suffix = Path(path).suffix.lstrip(".").lower() or None
+    write_atomically(path, lambda stream: figure.savefig(stream, format=suffix, **options))
 
 
 def write_json_atomically(path, document) -> None:

@@ -18,7 +18,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .cli_support import UsageError, load_params_file, write_json_atomically
+from .cli_support import (
+    UsageError,
+    load_params_file,
+    save_figure_atomically,
+    write_json_atomically,
+    write_text_atomically,
+)
 from .core import METHODS, ProMPLibrary, fit_weights, make_predictor, novelty
 from .core.evaluation import band_table_text, observed_index, score_predictions, score_variants, summarize_scores
 from .core.metrics import RELIABILITY_LEVELS, mahalanobis_error, mean_distance
@@ -314,7 +320,7 @@ def run_experiments(out_dir, seed: int = 0, params: Mapping | None = None, progr
     write_json_atomically(out / "table1.json", {
         "observation_noise": observation_noise, "trajectories": {k: v[1] for k, v in TRAJECTORY_KINDS.items()},
         "novelty": table})
-    (out / "table1.md").write_text(novelty_markdown(table))
+    write_text_atomically(out / "table1.md", novelty_markdown(table))
 
     report = {"seed": seed, "fractions": list(ERROR_FRACTIONS),
               "parameters": {method: dict(p.params) for method, p in predictors.items()},
@@ -460,7 +466,7 @@ def figure_2(path, library, trajectories, runs):
         *_common_legend_entries(),
     ])
     figure.suptitle(f"Fig. 2 reconstruction: predictions (mean ± {BAND_SIGMAS:g} sd) on Tr1-Tr4")
-    figure.savefig(path, dpi=100)
+    save_figure_atomically(figure, path, dpi=100)
 
 
 def figure_3(path, library, trajectories, runs):
@@ -506,7 +512,7 @@ def figure_3(path, library, trajectories, runs):
         *_common_legend_entries(),
     ])
     figure.suptitle("Fig. 3 reconstruction: Tr5-Tr8, the library method's coefficients over time")
-    figure.savefig(path, dpi=100)
+    save_figure_atomically(figure, path, dpi=100)
 
 
 def figure_4(path, library, trajectories, runs):
@@ -545,7 +551,7 @@ def figure_4(path, library, trajectories, runs):
         *_common_legend_entries(),
     ], n_cols=4)
     figure.suptitle("Fig. 4 reconstruction: target weights at the centers c_m <= t_k, online vs ridge regression")
-    figure.savefig(path, dpi=100)
+    save_figure_atomically(figure, path, dpi=100)
 
 
 #: Line style of each variant in the reliability figure.
@@ -586,7 +592,7 @@ def reliability_figure(path, groups: Mapping, title: str) -> None:
     axes[0, 0].set_ylabel("observed coverage of the remainder")
     axes[0, 0].legend(fontsize=7, loc="upper left")
     figure.suptitle(title, fontsize=10)
-    figure.savefig(path, dpi=100)
+    save_figure_atomically(figure, path, dpi=100)
 
 
 def fit_convergence_figure(path, convergences: Mapping) -> None:
@@ -620,7 +626,7 @@ def fit_convergence_figure(path, convergences: Mapping) -> None:
     axes[0, 0].legend(fontsize=7, loc="best")
     figure.suptitle("Eq. 8 fit of the generating primitive on its mean scaled and shifted (dashed: the truth)",
                     fontsize=10)
-    figure.savefig(path, dpi=100)
+    save_figure_atomically(figure, path, dpi=100)
 
 
 # --------------------------------------------------------------------------- CLI

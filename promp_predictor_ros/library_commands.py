@@ -24,6 +24,7 @@ from .core import METHODS, ProMPLibrary, make_predictor
 from .core.calibration import with_calibration_spreads
 from .core.datasets import STAMPS_SUFFIX, load_demos, load_trajectories
 from .core.evaluation import band_table_text, evaluate_trajectory, summarize_scores
+from .core.library import MAX_N_BASIS, MAX_WEIGHTS
 from .core.parameters import TOOL_DEFAULTS, method_parameters
 from .core.timed_evaluation import Timing, evaluate_in_time
 from .core.timing import TimedPredictor, split_timing_parameters
@@ -60,6 +61,18 @@ def _demos_from_bag(args):
     return demos, stamps, found.dof_names
 
 
+def _check_library_size(n_basis: int, demos) -> None:
+    """A UsageError, before training, when a library of ``n_basis`` per DoF of ``demos`` could not be saved."""
+    if not 2 <= n_basis <= MAX_N_BASIS:
+        raise UsageError(f"--n-basis must be from 2 to {MAX_N_BASIS} (a library file's limit), got {n_basis}")
+    first = np.asarray(next(iter(next(iter(demos.values())))))
+    n_dofs = 1 if first.ndim == 1 else first.shape[1]
+    if n_dofs * n_basis > MAX_WEIGHTS:
+        raise UsageError(f"--n-basis {n_basis} x {n_dofs} DoFs is {n_dofs * n_basis} weights per primitive, a "
+                         f"library file holds at most {MAX_WEIGHTS}: use --n-basis {max(2, MAX_WEIGHTS // n_dofs)} "
+                         "or fewer")
+
+
 def cmd_train(args) -> int:
     """``promp-predictor train``: from a demonstrations file or folder, or from a bag."""
     if (args.demos is None) == (args.bag is None):
@@ -69,6 +82,7 @@ def cmd_train(args) -> int:
     else:
         check_npz_archive(args.demos)
         demos, stamps, dof_names = load_demos(args.demos)
+    _check_library_size(args.n_basis, demos)
     library = ProMPLibrary.train(demos, n_basis=args.n_basis, timestamps=stamps, dof_names=dof_names)
     if not args.no_calibration_spread:
         library = with_calibration_spreads(library, demos, stamps)

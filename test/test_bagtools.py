@@ -467,10 +467,20 @@ def test_cli_replay_takes_the_library_from_the_params_file(tmp_path, test_bag, l
                                                                      "replace the bag with --overwrite"),
     (["train", "--bag", "{tmp}/missing", "--topic", "/joints", "--out", "{tmp}/lib.npz"], "no such bag"),
     (["train", "--bag", "{bag}", "--topic", "/nope", "--out", "{tmp}/lib.npz"], "no topic '/nope'"),
+    # NaN and inf rests said "cannot convert float NaN to integer", or found no movement "at or below inf/s".
+    (["train", "--bag", "{bag}", "--rest-time", "nan", "--out", "{tmp}/lib.npz"],
+     "rest_time and rest_speed must be finite and > 0, got nan and None"),
+    (["train", "--bag", "{bag}", "--rest-speed", "inf", "--out", "{tmp}/lib.npz"],
+     "rest_time and rest_speed must be finite and > 0, got 0.5 and inf"),
+    # The YAML parser's error spans several lines.
+    (["replay", "{tmp}/broken", "--library", "{lib}", "--out", "{tmp}/out"],
+     "broken: not a readable rosbag2 bag (Could not load YAML"),
 ])
 def test_cli_errors_exit_2_with_one_line(tmp_path, test_bag, library, capsys, arguments, message):
     library.save(tmp_path / "lib.npz")
     (tmp_path / "garbage.npz").write_bytes(b"not an archive at all")
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "metadata.yaml").write_text("rosbag2_bagfile_information: [\n")
     values = {"tmp": tmp_path, "bag": test_bag[0], "lib": tmp_path / "lib.npz", "arm": ROOT / "config/arm_library.npz"}
     assert main([a.format(**values) for a in arguments]) == 2
     err = capsys.readouterr().err

@@ -2,14 +2,18 @@
 
 import ast
 import json
+import os
+import stat
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from promp_predictor_ros.cli import main
+from promp_predictor_ros.cli_support import write_atomically, write_text_atomically
 from promp_predictor_ros.core import ProMPLibrary
 
 PHASE = np.linspace(0, 1, 50)
@@ -260,6 +264,16 @@ def test_evaluate_reads_the_nodes_params_file(tmp_path, library_path, capsys):
     ("demos", ["train", "{tmp}/demos.npz", "--out", "{tmp}/l.txt"], "unknown library format '.txt'"),
     (None, ["train", "--out", "{tmp}/l.npz"], "train: give either DEMOS or --bag BAG --topic TOPIC"),
     (None, ["frobnicate"], "invalid choice: 'frobnicate'"),
+    # Refused before training: 10^5 basis functions asked numpy for a 75 GiB Gram matrix (a MemoryError traceback).
+    ("demos", ["train", "{tmp}/demos.npz", "--out", "{tmp}/l.npz", "--n-basis", "100000"],
+     "--n-basis must be from 2 to 1000"),
+    ("wide", ["train", "{tmp}/wide.npz", "--out", "{tmp}/l.npz"],
+     "--n-basis 25 x 200 DoFs is 5000 weights per primitive, a library file holds at most 4096: use --n-basis 20"),
+    # A binary file as --params named neither the flag nor the file ('utf-8' codec can't decode ...).
+    ("demos", ["evaluate", "--library", "{lib}", "{tmp}/t.npz", "--method", "library", "--params", "{tmp}/demos.npz"],
+     "--params: {tmp}/demos.npz is not valid YAML"),
+    (None, ["evaluate", "--library", "{lib}", "{tmp}/t.npz", "--method", "library", "--json", "/dev/full"],
+     "/dev/full: No space left on device"),
 ])
 def test_cli_errors_exit_2_with_one_line(tmp_path, library_path, capsys, setup, args, message):
     np.savez(tmp_path / "t.npz", a=np.stack([PHASE, PHASE], 1))
@@ -281,7 +295,10 @@ def test_cli_errors_exit_2_with_one_line(tmp_path, library_path, capsys, setup, 
         np.savez(tmp_path / "flat.npz", demo1=PHASE)
     elif setup == "demos":
         np.savez(tmp_path / "demos.npz", **{"a/0": PHASE, "a/1": PHASE})
+    elif setup == "wide":
+        np.savez(tmp_path / "wide.npz", **{f"a/{i}": np.ones((10, 200)) for i in range(2)})
     filled = [a.format(tmp=tmp_path, lib=library_path) for a in args]
+    message = message.format(tmp=tmp_path)
     code, out, err = run_cli(filled, capsys)
     assert code == 2
     lines = err.strip().splitlines()
@@ -342,3 +359,32 @@ def test_no_module_of_the_package_imports_the_cli():
     importers = [source.name for source in (root / "promp_predictor_ros").rglob("*.py")
                  if "promp_predictor_ros.cli" in imported_modules(source, root)]
     assert importers == []
+
+
+def test_atomic_writes_replace_files_and_write_into_devices_and_pipes(tmp_path):
+    """A device or pipe given as output is written into, never renamed over (as root, --json /dev/full replaced
+    the device with a file); a failed write leaves the old file and no temporary file."""
+    target = tmp_path / "out.json"
+    target.write_text("old")
+    target.chmod(0o640)
+    write_text_atomically(target, "new")
+    assert target.read_text() == "new" and (target.stat().st_mode & 0o777) == 0o640
+
+    def failing(stream):
+        stream.write(b"half")
+        raise OSError(28, "No space left on device")
+    with pytest.raises(OSError, match="No space left on device") as raised:
+        write_atomically(target, failing)
+    assert raised.value.filename == str(target)
+    assert target.read_text() == "new" and sorted(tmp_path.iterdir()) == [target]
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    with ThreadPoolExecutor(1) as pool:
+        reader = pool.submit(fifo.read_text)
+        write_text_atomically(fifo, "through the pipe")
+        assert reader.result(timeout=10) == "through the pipe"
+    assert stat.S_ISFIFO(fifo.stat().st_mode)
+    with pytest.raises(OSError, match="No space left on device"):
+        write_text_atomically("/dev/full", "x")
+    assert stat.S_ISCHR(os.stat("/dev/full").st_mode)

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cli_support import write_text_atomically
 from ..core import parameter_defaults
 from ..core.predictors import resolve_kernel
 from .core_timing import (
@@ -355,17 +356,8 @@ def cmd_bench(args) -> int:
 
 
 def write_json(path: Path, results: dict) -> None:
-    """Write ``results`` to ``path`` as JSON through a temporary file in its folder, then a rename."""
-    text = json.dumps(results, indent=2, default=_json_default)
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
-                                     delete=False) as stream:
-        try:
-            stream.write(text)
-        except BaseException:
-            stream.close()
-            os.unlink(stream.name)
-            raise
-    os.replace(stream.name, path)
+    """Write ``results`` to ``path`` as JSON atomically (:func:`~..cli_support.write_text_atomically`)."""
+    write_text_atomically(path, json.dumps(results, indent=2, default=_json_default))
 
 
 def _json_default(value):
