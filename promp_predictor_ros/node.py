@@ -213,7 +213,6 @@ class PredictorNode(Node):
         handlers = {"reset": self._on_reset, "reload_library": self._on_reload_library}
         for name, service_type in SERVICES.items():
             self.create_service(message_class(service_type), f"~/{name}", handlers[name])
-        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
 
         self._drop_loggers = {reason: self.get_logger().get_child(reason) for reason in DROP_REASONS}
@@ -228,6 +227,7 @@ class PredictorNode(Node):
         self._lock = threading.Lock()
         self.learning = NodeLearning(self, self.session, self._lock, resolve_library_path(self._library_path),
                                      _descriptor)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         #: Done, with the exception, if taking samples failed (the node then does not predict any more).
         self.input_failure = Future()
         self._input = ThreadOrExecutorSubscription(
@@ -282,10 +282,14 @@ class PredictorNode(Node):
         return f" (joints {', '.join(joints)})" if joints else " (every joint, in message order)"
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
+        """The node's one parameter callback: every value of the set is checked before any applies (a set of
+        several, ``set_parameters_atomically``, applies whole or not at all)."""
         changes = {p.name: p.value for p in parameters if p.name in CHOICES or p.name in NUMERIC_PARAMETERS}
         try:
+            apply_learning = self.learning.prepare_parameters(parameters)
             with self._lock:
                 self.session.configure(**changes)
+                apply_learning()
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
         for parameter in parameters:

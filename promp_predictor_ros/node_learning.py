@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor
 
 from .core import LibraryFormatError, ProMPLibrary
 from .core.learning import LEARNING_DEFAULTS, LEARNING_PARAMETERS, LearningMode, learning_mode, learning_parameters
@@ -86,7 +86,6 @@ class NodeLearning:
         handlers = {"learn_last": self._on_learn_last, "save_library": self._on_save_library}
         for name, service_type in LEARNING_SERVICES.items():
             node.create_service(message_class(service_type), f"~/{name}", handlers[name])
-        node.add_on_set_parameters_callback(self._on_set_parameters)
         self._movements = 0
 
     # ------------------------------------------------------------------ samples
@@ -150,23 +149,30 @@ class NodeLearning:
         return response
 
     # -------------------------------------------------------------- parameters
-    def _on_set_parameters(self, parameters) -> SetParametersResult:
+    def prepare_parameters(self, parameters):
+        """Check the learning parameters among ``parameters``; a function that applies them (under the lock).
+
+        The node calls it in its one parameter callback before it changes anything, so that a set refused by
+        the session changes no learning parameter either, and the other way round.
+
+        Raises
+        ------
+        ValueError
+            Naming the parameter and why; nothing changed.
+        """
         changes = {p.name: p.value for p in parameters if p.name in NODE_LEARNING_PARAMETERS}
-        if not changes:
-            return SetParametersResult(successful=True)
-        try:
-            mode = learning_mode(changes["learning"]) if "learning" in changes else None
-            thresholds = {name: value for name, value in changes.items() if name in LEARNING_DEFAULTS}
-            learning_parameters(thresholds, self.learning.learner.parameters)
-            save_path = changes.get("save_path", self.save_path)
-            if not isinstance(save_path, str):
-                raise ValueError(f"parameter 'save_path' must be a file name, got {save_path!r}")
-        except ValueError as error:
-            return SetParametersResult(successful=False, reason=str(error))
-        with self._lock:
-            self.learning.learner.configure(mode, **thresholds)
-        self.save_path = save_path
-        return SetParametersResult(successful=True)
+        mode = learning_mode(changes["learning"]) if "learning" in changes else None
+        thresholds = {name: value for name, value in changes.items() if name in LEARNING_DEFAULTS}
+        learning_parameters(thresholds, self.learning.learner.parameters)
+        save_path = changes.get("save_path", self.save_path)
+        if not isinstance(save_path, str):
+            raise ValueError(f"parameter 'save_path' must be a file name, got {save_path!r}")
+
+        def apply() -> None:
+            if changes:
+                self.learning.learner.configure(mode, **thresholds)
+                self.save_path = save_path
+        return apply
 
     def diagnostic_values(self) -> dict:
         """The learning's entries of the node's diagnostic status (under the lock)."""

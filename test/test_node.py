@@ -17,7 +17,7 @@ import yaml
 from builtin_interfaces.msg import Time
 from conftest import ros_domain_id
 from rcl_interfaces.msg import Parameter as ParameterMessage
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -218,6 +218,25 @@ def test_bad_parameter_values_are_refused_with_a_reason_and_the_old_value_stays(
     assert reason in result.reason
     assert harness.node.get_parameter(name).value == before
     assert harness.node.session.parameters == session_before
+
+
+@pytest.mark.parametrize("refused", [("speed_max", 1.0), ("learning_merge_distance", 5.0)])
+def test_an_atomic_parameter_set_that_is_refused_changes_no_parameter(harness_factory, refused):
+    """The session refusing one value of an atomic set (speed_min not below speed_max) or learning refusing one
+    (merge distance above the add distance) leaves the other one's value too: learning's own callback had
+    applied 'learning: off' before the session refused the set."""
+    harness = harness_factory({"speed_min": 1.0})
+    learning = ParameterMessage(name="learning", value=Parameter("learning", value="off").get_parameter_value())
+    other = ParameterMessage(name=refused[0], value=Parameter(refused[0], value=refused[1]).get_parameter_value())
+    session_before = dict(harness.node.session.parameters)
+    result = harness.call(SetParametersAtomically, "set_parameters_atomically",
+                          SetParametersAtomically.Request(parameters=[learning, other])).result
+    assert not result.successful
+    assert harness.node.get_parameter("learning").value == "suggest"
+    assert harness.node.learning.learning.learner.mode == "suggest"
+    assert harness.node.session.parameters == session_before
+    assert harness.set_parameter("learning", "off").successful
+    assert harness.node.learning.learning.learner.mode == "off"
 
 
 def test_floating_point_parameters_take_integers_as_ros2_param_set_sends_them(harness_factory):
