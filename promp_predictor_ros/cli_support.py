@@ -11,9 +11,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import os
-import secrets
-import stat
 import sys
 import zipfile
 from pathlib import Path
@@ -21,6 +18,7 @@ from pathlib import Path
 import yaml
 
 from .core import PARAMETERS
+from .core.library import write_atomically
 
 #: What a missing dependency's message tells the user to do.
 INSTALL_HINT = "pip install -r requirements.txt"
@@ -103,53 +101,14 @@ def import_command_module(name: str, needed_by: str = "this command"):
                          f"({INSTALL_HINT})") from None
 
 
-def write_atomically(path, write) -> None:
-    """Call ``write(stream)`` on a new binary temporary file beside ``path`` (with the permissions a new file gets,
-    or those of the file it replaces), flush it to disk, then rename it over ``path``; on failure ``path`` is
-    untouched, the temporary file removed, and an OSError names ``path``.
-
-    An existing ``path`` that is not a regular file or folder (``/dev/stdout``, a FIFO, a device) is written into
-    directly: renaming over it would replace the device or pipe with a file.
-    """
-    try:
-        if _is_stream(path):
-            with open(path, "wb") as stream:
-                write(stream)
-            return
-        target = Path(os.path.realpath(path))
-        temporary = target.with_name(f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-        descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        try:
-            with open(descriptor, "wb") as stream:
-                write(stream)
-                stream.flush()
-                os.fsync(stream.fileno())
-            if target.exists():
-                os.chmod(temporary, stat.S_IMODE(target.stat().st_mode))
-            os.replace(temporary, target)
-        except BaseException:
-            temporary.unlink(missing_ok=True)
-            raise
-    except OSError as error:
-        raise OSError(error.errno, error.strerror or str(error), str(path)) from None
-
-
-def _is_stream(path) -> bool:
-    """Whether ``path`` (its symbolic links followed) exists and is neither a regular file nor a folder."""
-    try:
-        mode = os.stat(path).st_mode
-    except OSError:
-        return False
-    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
-
-
 def write_text_atomically(path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically (:func:`write_atomically`)."""
+    """Write ``text`` (UTF-8) to ``path`` atomically (:func:`~.core.library.write_atomically`)."""
     write_atomically(path, lambda stream: stream.write(text.encode("utf-8")))
 
 
 def save_figure_atomically(figure, path, **options) -> None:
-    """``figure.savefig(path, **options)`` atomically (:func:`write_atomically`), the format from the suffix."""
+    """``figure.savefig(path, **options)`` atomically (:func:`~.core.library.write_atomically`), the format from
+    the suffix."""
     suffix = Path(path).suffix.lstrip(".").lower() or None
     write_atomically(path, lambda stream: figure.savefig(stream, format=suffix, **options))
 

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from promp_predictor_ros.cli import main
-from promp_predictor_ros.cli_support import write_atomically, write_text_atomically
+from promp_predictor_ros.cli_support import write_text_atomically
 from promp_predictor_ros.core import ProMPLibrary
+from promp_predictor_ros.core.library import write_atomically
 
 PHASE = np.linspace(0, 1, 50)
 

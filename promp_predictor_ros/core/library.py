@@ -305,7 +305,7 @@ class ProMPLibrary:
                                      f"{error}") from None
         if suffix == ".npz":
             arrays = {key: np.asarray(value) for key, value in content.items()}
-            _write_atomically(path, lambda stream: np.savez(stream, **arrays))
+            write_atomically(path, lambda stream: np.savez(stream, **arrays))
         else:
             document = {
                 "format": FORMAT_NAME,
@@ -324,7 +324,7 @@ class ProMPLibrary:
             if self.calibration_spreads:
                 document["calibration_spreads"] = {method: spread.tolist()
                                                    for method, spread in self.calibration_spreads.items()}
-            _write_atomically(path, lambda stream: yaml.safe_dump(document, stream, sort_keys=False, width=120,
+            write_atomically(path, lambda stream: yaml.safe_dump(document, stream, sort_keys=False, width=120,
                                                                   encoding="utf-8"))
         return path
 
@@ -385,15 +385,21 @@ _YAML_KEYS = {"durations": "duration", "duration_stds": "duration_std", "n_demos
 
 
 # -------------------------------------------------------------------- writing
-def _write_atomically(path: Path, write) -> None:
-    """Call ``write(stream)`` on a new temporary file beside ``path``, then rename it over ``path``.
+def write_atomically(path, write) -> None:
+    """Call ``write(stream)`` on a new binary temporary file beside ``path``, then rename it over ``path``.
 
-    The temporary file gets the permissions a new file gets (or those of the file it replaces).
-    On any failure it is removed and ``path`` is untouched; an OSError is raised naming ``path``.
+    The temporary file gets the permissions a new file gets (or those of the file it replaces) and is flushed
+    to disk before the rename. On any failure it is removed and ``path`` is untouched; an OSError is raised
+    naming ``path``. An existing ``path`` that is not a regular file or folder (``/dev/stdout``, a FIFO, a
+    device) is written into directly: renaming over it would replace the device or pipe with a file.
     """
-    target = Path(os.path.realpath(path))
-    temporary = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
     try:
+        if _is_stream(path):
+            with open(path, "wb") as stream:
+                write(stream)
+            return
+        target = Path(os.path.realpath(path))
+        temporary = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
         descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         try:
             with open(descriptor, "wb") as stream:
@@ -408,6 +414,15 @@ def _write_atomically(path: Path, write) -> None:
             raise
     except OSError as error:
         raise OSError(error.errno, error.strerror or str(error), str(path)) from None
+
+
+def _is_stream(path) -> bool:
+    """Whether ``path`` (its symbolic links followed) exists and is neither a regular file nor a folder."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
 
 
 # ----------------------------------------------------------------- validation
