@@ -133,7 +133,7 @@ def replay_live(bag, out, topic: str | None = None, marker_topic: str | None = N
         Replace ``out`` if it is a bag.
     discovery_timeout : float
         Seconds to wait for the node's subscription, publishers and reset service
-        (a node's first start after an install compiles its kernel, about 12 s).
+        (a node's first start after an install compiles its kernel, about 40 s).
     settle_time : float
         After the last observation, recording stops once nothing has arrived for this long.
     start_delay : float

@@ -7,6 +7,7 @@ imported only when asked for.
 
 from __future__ import annotations
 
+import math
 import sys
 
 from tqdm import tqdm
@@ -17,6 +18,9 @@ from .core import ProMPLibrary
 from .core.learning import LearningMode, Verdict
 from .package_share import resolve_library_path
 from .session_learning import LEARNING_PARAMETER_NAMES, SessionLearning
+
+#: Default seconds ``replay --live`` waits for the node (``--wait``).
+LIVE_WAIT = 120.0
 
 
 def _summary(result: ReplayResult, node: str) -> str:
@@ -95,6 +99,8 @@ def cmd_replay(args) -> int:
     """``promp-predictor replay``: offline through the node's logic, or live through a running node."""
     if not args.rate > 0:
         raise UsageError(f"--rate must be > 0, got {args.rate}")
+    if not 0 < args.wait < math.inf:
+        raise UsageError(f"--wait must be a finite number of seconds > 0, got {args.wait}")
     if args.live:
         if args.library or args.params or args.learning or args.save_library:
             raise UsageError("--library, --params, --learning and --save-library are for the offline replay; with "
@@ -102,7 +108,7 @@ def cmd_replay(args) -> int:
         live_replay = import_command_module("live_replay", needed_by="replay --live")
         result = live_replay.replay_live(args.bag, args.out, topic=args.topic, marker_topic=args.marker_topic,
                                          node=args.node, rate=args.rate, overwrite=args.overwrite,
-                                         sync_resets=args.sync_resets)
+                                         sync_resets=args.sync_resets, discovery_timeout=args.wait)
         print(_summary(result, args.node))
         return 0
     parameters = load_params_file(args.params) if args.params else {}
@@ -171,6 +177,10 @@ def register(subparsers) -> None:
                         help=f"node name of the prediction topics (default {NODE_NAMESPACE})")
     parser.add_argument("--live", action="store_true", help="replay over ROS into a running node")
     parser.add_argument("--rate", type=float, default=1.0, help="--live: speed-up of the recorded timing (default 1)")
+    parser.add_argument("--wait", type=float, default=LIVE_WAIT,
+                        help=f"--live: seconds to wait for the node to appear, and for each of its answers (default "
+                             f"{LIVE_WAIT:g}: a node's first start after an install compiles its kernel, about 40 s, "
+                             "and is not discovered before)")
     parser.add_argument("--no-sync-resets", dest="sync_resets", action="store_false",
                         help="--live: call ~/reset at the markers' recorded times instead of pausing first until "
                              "the node's /diagnostics show it has every sample sent so far")

@@ -472,6 +472,11 @@ def test_cli_replay_takes_the_library_from_the_params_file(tmp_path, test_bag, l
      "rest_time and rest_speed must be finite and > 0, got nan and None"),
     (["train", "--bag", "{bag}", "--rest-speed", "inf", "--out", "{tmp}/lib.npz"],
      "rest_time and rest_speed must be finite and > 0, got 0.5 and inf"),
+    (["replay", "{bag}", "--live", "--wait", "0", "--out", "{tmp}/out"],
+     "--wait must be a finite number of seconds > 0, got 0.0"),
+    # --wait reaches the live replay (a node's first start compiles for about 40 s; the wait was fixed at 30 s).
+    (["replay", "{bag}", "--live", "--node", "/nobody_waited_for", "--wait", "0.5", "--out", "{tmp}/out"],
+     "no node '/nobody_waited_for' subscribed to '/joints' and publishing predictions within 0.5 s"),
     # The YAML parser's error spans several lines.
     (["replay", "{tmp}/broken", "--library", "{lib}", "--out", "{tmp}/out"],
      "broken: not a readable rosbag2 bag (Could not load YAML"),
