@@ -16,6 +16,7 @@ own imports.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from enum import Enum
@@ -106,9 +107,26 @@ def report(prog: str, interrupted: StartUpInterrupted) -> int:
     return interrupted.status
 
 
+#: The environment variables that set the BLAS/OpenMP libraries' threads, read once when numpy loads them.
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
+
+
+def single_threaded_blas(environment=os.environ) -> dict:
+    """Set each of :data:`BLAS_THREAD_VARIABLES` that is unset to 1, before numpy is imported; returns what it set.
+
+    The node updates one sample at a time on small matrices: BLAS threads only contend with each other and with
+    the rest of the machine (on a loaded 2-core machine a baseline rebuild took 130 s with OpenBLAS's default
+    threads, 1 s with one). A variable the user set is left as it is.
+    """
+    unset = {name: "1" for name in BLAS_THREAD_VARIABLES if not environment.get(name, "").strip()}
+    environment.update(unset)
+    return unset
+
+
 def main(args=None) -> int:
     """Run the node until SIGINT or SIGTERM (``predictor_node --help`` for its interface)."""
     argv = sys.argv if args is None else args
+    single_threaded_blas()
     with SignalGuard() as guard:
         try:
             from .node import run

@@ -275,3 +275,37 @@ def test_hostile_samples_from_another_process_never_end_the_node(ros_context):
     output = finish(process)
     assert process.returncode == 0, output[-2000:]
     assert "Traceback" not in output and "FATAL" not in output, output[-3000:]
+
+
+# ------------------------------------------------------------------------ BLAS
+#: After predictor_node's main has imported the node (numpy), the largest thread count of a BLAS library.
+_BLAS_THREADS_AFTER_MAIN = """
+import contextlib, io
+from threadpoolctl import threadpool_info
+from promp_predictor_ros.node_command import main
+with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):
+    main(["predictor_node", "--help"])
+print(max(info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"))
+"""
+
+
+@pytest.mark.parametrize("given, threads", [(None, 1), ("2", 2)])
+def test_the_node_command_runs_blas_single_threaded_unless_told_otherwise(given, threads):
+    """OpenBLAS's default, a thread per core, made a baseline rebuild 130 times slower on a loaded 2-core machine
+    (130 s, 1 s with one thread); OPENBLAS_NUM_THREADS given is kept."""
+    unset = dict.fromkeys(("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"))
+    result = subprocess.run([sys.executable, "-c", _BLAS_THREADS_AFTER_MAIN], capture_output=True, text=True,
+                            env=node_environment(**{**unset, "OPENBLAS_NUM_THREADS": given}), timeout=TIMEOUT)
+    assert result.returncode == 0, result.stderr
+    assert int(result.stdout.split()[-1]) == threads
+
+
+def test_without_the_limit_blas_would_take_more_than_one_thread():
+    """The check above can fail: on this machine OpenBLAS starts more than one thread by default."""
+    if (os.cpu_count() or 1) < 2:
+        pytest.skip("one core: OpenBLAS starts one thread anyway")
+    unset = dict.fromkeys(("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"))
+    result = subprocess.run([sys.executable, "-c", "from threadpoolctl import threadpool_info; import numpy; "
+                             "print(max(i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas'))"],
+                            capture_output=True, text=True, env=node_environment(**unset), timeout=TIMEOUT)
+    assert int(result.stdout.split()[-1]) > 1
