@@ -19,6 +19,7 @@ import math
 import operator
 from dataclasses import dataclass
 from enum import StrEnum
+from time import monotonic
 
 import numpy as np
 
@@ -133,6 +134,11 @@ NUMERIC_DEFAULTS = {name: TOOL_DEFAULTS.get(name, spec.default) for name, spec i
 
 #: Parameters whose change rebuilds the predictor and feeds it the movement under way again.
 REBUILD_PARAMETERS = ("method", "calibration", *TIMING_NAMES)
+
+#: Most seconds a parameter change may spend feeding the rebuilt predictor the movement under way; the samples
+#: wait meanwhile (the node's input queue holds 1 s at 1 kHz). The baseline's update grows with the samples
+#: conditioned on: 400 samples took 4.8 s.
+REBUILD_SECONDS = 1.0
 
 #: Samples in a row whose stamps follow each other but not the stream before them (each dropped as
 #: stamp_not_increasing or stamp_jump) after which the session takes the stream to run on a new clock: it
@@ -607,12 +613,17 @@ class PredictionSession:
         if not self.in_movement or history.size == 0:
             return None
         times = history.stamps[:history.size] - self.movement_start
-        for k, (time, values) in enumerate(zip(times, history.values[:history.size])):
+        deadline = monotonic() + REBUILD_SECONDS
+        for k, (stamp, values) in enumerate(zip(times, history.values[:history.size])):
             try:
-                prediction = predictor.observe(time, values)
+                prediction = predictor.observe(stamp, values)
             except Exception as error:                 # the new predictor's: the change is refused
                 raise ValueError(f"the rebuilt predictor failed on sample {k + 1} of the movement under way "
                                  f"({type(error).__name__}: {error}); change it after ~/reset") from None
+            if monotonic() > deadline:
+                raise ValueError(f"the rebuilt predictor took more than {REBUILD_SECONDS:g} s to catch up with the "
+                                 f"movement under way ({k + 1} of its {history.size} samples fed); change it after "
+                                 "~/reset")
         return 1.0 / prediction.phase_rate
 
     # ---------------------------------------------------------------- movements

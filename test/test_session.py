@@ -5,6 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from promp_predictor_ros import session as session_module
 from promp_predictor_ros.core import PARAMETERS, LibraryFormatError, Method, ProMPLibrary, make_predictor
 from promp_predictor_ros.core.timing import TIMING_NAMES, TIMING_PARAMETERS, make_timed_predictor
 from promp_predictor_ros.node_interface import InputType
@@ -390,6 +391,25 @@ def test_method_switch_mid_movement_replays_the_movement(library):
     session.configure(approach_decay=3.0)
     assert session.parameters["approach_decay"] == 3.0 and "approach_decay" not in session.predictor.params
     assert set(session.predictor.params) == {*(spec.name for spec in PARAMETERS["baseline"]), *TIMING_NAMES}
+
+
+def test_a_rebuild_that_cannot_catch_up_in_time_is_refused_and_the_movement_goes_on(library, monkeypatch):
+    """The baseline's catch-up grows with the movement (400 samples: 4.8 s, the node's samples waiting): past
+    REBUILD_SECONDS the change is refused, as one whose rebuilt predictor fails."""
+    monkeypatch.setattr(session_module, "REBUILD_SECONDS", 0.0)
+    session = PredictionSession(library)
+    stamps, values = movement()
+    for stamp, sample in zip(stamps[:40], values[:40]):
+        session.step(stamp, sample)
+    before, predictor = dict(session.parameters), session.predictor
+    with pytest.raises(ValueError, match=r"took more than 0 s to catch up with the movement under way \(1 of its "
+                                         r"40 samples fed\); change it after ~/reset"):
+        session.configure(method="baseline")
+    assert session.parameters == before and session.predictor is predictor
+    assert session.step(stamps[40], values[40]).status == Status.PUBLISHED and session.method == "library"
+    session.reset()
+    session.configure(method="baseline")                                  # nothing to catch up with
+    assert session.method == "baseline"
 
 
 def test_duration_change_mid_movement_keeps_phases_increasing(library):
