@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import operator
+from collections import Counter
 from dataclasses import dataclass
 from enum import StrEnum
 from time import monotonic
@@ -209,16 +210,26 @@ def joint_positions(names, positions, joint_names=()) -> np.ndarray:
                                                       f"{len(positions)} positions")
     index = {name: i for i, name in enumerate(names)}
     if len(index) != len(names):
-        repeated = sorted({name for name in names if names.count(name) > 1})
-        raise SampleError(DropReason.DUPLICATE_JOINT, f"JointState names {', '.join(repeated)} more than once")
+        repeated = sorted(name for name, count in Counter(names).items() if count > 1)
+        raise SampleError(DropReason.DUPLICATE_JOINT, f"JointState names more than once: {_listed(repeated)}")
     values = np.asarray(positions, dtype=float)
     if not joint_names:
         return values
     missing = [name for name in joint_names if name not in index]
     if missing:
-        raise SampleError(DropReason.MISSING_JOINT, f"JointState lacks joint(s) {', '.join(missing)} "
-                                                    f"(has {', '.join(names) or 'none'})")
+        raise SampleError(DropReason.MISSING_JOINT, f"JointState lacks joint(s) {_listed(missing)} "
+                                                    f"(has {_listed(names) or 'none'})")
     return values[[index[name] for name in joint_names]]
+
+
+#: The most names a drop's account lists (a JointState may name thousands).
+LISTED_NAMES = 10
+
+
+def _listed(names) -> str:
+    """The first :data:`LISTED_NAMES` of ``names``, comma-separated, and how many more there are."""
+    more = len(names) - LISTED_NAMES
+    return ", ".join(names[:LISTED_NAMES]) + (f" and {more} more" if more > 0 else "")
 
 
 def named_dofs(library: ProMPLibrary) -> tuple:

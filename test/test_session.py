@@ -493,6 +493,22 @@ def test_a_library_with_named_dofs_needs_those_joints_once_each():
     assert session.drops["missing_joint"] == 2 and session.drops["duplicate_joint"] == 2
 
 
+def test_a_joint_state_of_many_repeated_or_wrong_names_is_dropped_quickly_with_a_short_account():
+    """Counting each name's repeats with list.count was quadratic: 20000 names held the node 8 s, and the account
+    listed them all (69 kB per warning)."""
+    names = [f"j{i % 100_000}" for i in range(200_000)]
+    with pytest.raises(SampleError) as raised:
+        joint_positions(names, [0.0] * len(names), ("shoulder",))
+    assert raised.value.reason == DropReason.DUPLICATE_JOINT
+    assert raised.value.detail == ("JointState names more than once: j0, j1, j10, j100, j1000, j10000, j10001, "
+                                   "j10002, j10003, j10004 and 99990 more")
+    with pytest.raises(SampleError) as raised:
+        joint_positions(names[:100_000], [0.0] * 100_000, ("shoulder", "elbow"))
+    assert raised.value.reason == DropReason.MISSING_JOINT
+    assert raised.value.detail == ("JointState lacks joint(s) shoulder, elbow (has j0, j1, j2, j3, j4, j5, j6, j7, "
+                                   "j8, j9 and 99990 more)")
+
+
 def test_a_library_without_dof_names_takes_every_joint_in_message_order():
     phase = np.linspace(0, 1, 30)
     library = ProMPLibrary.train({"m": [np.stack([phase, phase ** 2], 1) for _ in range(3)]}, n_basis=6)
