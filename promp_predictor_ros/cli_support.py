@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import os
 import sys
 import zipfile
 from pathlib import Path
@@ -19,6 +18,7 @@ from pathlib import Path
 import yaml
 
 from .core import PARAMETERS
+from .core.library import write_atomically
 
 #: What a missing dependency's message tells the user to do.
 INSTALL_HINT = "pip install -r requirements.txt"
@@ -75,7 +75,7 @@ def load_params_file(path, predictor_only: bool = False) -> dict:
             document = yaml.safe_load(stream) or {}
     except OSError as error:
         raise UsageError(f"--params: cannot read {path} ({error.strerror})") from None
-    except yaml.YAMLError:
+    except (yaml.YAMLError, UnicodeDecodeError):
         raise UsageError(f"--params: {path} is not valid YAML") from None
     if isinstance(document, dict) and len(document) == 1:
         (only,) = document.values()
@@ -102,20 +102,15 @@ def import_command_module(name: str, needed_by: str = "this command"):
 
 
 def write_text_atomically(path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file beside it (with the permissions a new file gets, or
-    those of the file it replaces), then a rename over it; on failure ``path`` is untouched."""
-    target = Path(os.path.realpath(path))
-    temporary = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with open(descriptor, "w", encoding="utf-8") as stream:
-            stream.write(text)
-        if target.exists():
-            os.chmod(temporary, target.stat().st_mode & 0o7777)
-        os.replace(temporary, target)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
+    """Write ``text`` (UTF-8) to ``path`` atomically (:func:`~.core.library.write_atomically`)."""
+    write_atomically(path, lambda stream: stream.write(text.encode("utf-8")))
+
+
+def save_figure_atomically(figure, path, **options) -> None:
+    """``figure.savefig(path, **options)`` atomically (:func:`~.core.library.write_atomically`), the format from
+    the suffix."""
+    suffix = Path(path).suffix.lstrip(".").lower() or None
+    write_atomically(path, lambda stream: figure.savefig(stream, format=suffix, **options))
 
 
 def write_json_atomically(path, document) -> None:

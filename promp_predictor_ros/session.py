@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import math
 import operator
+from collections import Counter
 from dataclasses import dataclass
 from enum import StrEnum
+from time import monotonic
 
 import numpy as np
 
@@ -134,6 +136,11 @@ NUMERIC_DEFAULTS = {name: TOOL_DEFAULTS.get(name, spec.default) for name, spec i
 #: Parameters whose change rebuilds the predictor and feeds it the movement under way again.
 REBUILD_PARAMETERS = ("method", "calibration", *TIMING_NAMES)
 
+#: Most seconds a parameter change may spend feeding the rebuilt predictor the movement under way; the samples
+#: wait meanwhile (the node's input queue holds 1 s at 1 kHz). The baseline's update grows with the samples
+#: conditioned on: 400 samples took 4.8 s.
+REBUILD_SECONDS = 1.0
+
 #: Samples in a row whose stamps follow each other but not the stream before them (each dropped as
 #: stamp_not_increasing or stamp_jump) after which the session takes the stream to run on a new clock: it
 #: resets, as ~/reset does, and takes the last of them as the first sample after the reset.
@@ -203,16 +210,26 @@ def joint_positions(names, positions, joint_names=()) -> np.ndarray:
                                                       f"{len(positions)} positions")
     index = {name: i for i, name in enumerate(names)}
     if len(index) != len(names):
-        repeated = sorted({name for name in names if names.count(name) > 1})
-        raise SampleError(DropReason.DUPLICATE_JOINT, f"JointState names {', '.join(repeated)} more than once")
+        repeated = sorted(name for name, count in Counter(names).items() if count > 1)
+        raise SampleError(DropReason.DUPLICATE_JOINT, f"JointState names more than once: {_listed(repeated)}")
     values = np.asarray(positions, dtype=float)
     if not joint_names:
         return values
     missing = [name for name in joint_names if name not in index]
     if missing:
-        raise SampleError(DropReason.MISSING_JOINT, f"JointState lacks joint(s) {', '.join(missing)} "
-                                                    f"(has {', '.join(names) or 'none'})")
+        raise SampleError(DropReason.MISSING_JOINT, f"JointState lacks joint(s) {_listed(missing)} "
+                                                    f"(has {_listed(names) or 'none'})")
     return values[[index[name] for name in joint_names]]
+
+
+#: The most names a drop's account lists (a JointState may name thousands).
+LISTED_NAMES = 10
+
+
+def _listed(names) -> str:
+    """The first :data:`LISTED_NAMES` of ``names``, comma-separated, and how many more there are."""
+    more = len(names) - LISTED_NAMES
+    return ", ".join(names[:LISTED_NAMES]) + (f" and {more} more" if more > 0 else "")
 
 
 def named_dofs(library: ProMPLibrary) -> tuple:
@@ -607,12 +624,17 @@ class PredictionSession:
         if not self.in_movement or history.size == 0:
             return None
         times = history.stamps[:history.size] - self.movement_start
-        for k, (time, values) in enumerate(zip(times, history.values[:history.size])):
+        deadline = monotonic() + REBUILD_SECONDS
+        for k, (stamp, values) in enumerate(zip(times, history.values[:history.size])):
             try:
-                prediction = predictor.observe(time, values)
+                prediction = predictor.observe(stamp, values)
             except Exception as error:                 # the new predictor's: the change is refused
                 raise ValueError(f"the rebuilt predictor failed on sample {k + 1} of the movement under way "
                                  f"({type(error).__name__}: {error}); change it after ~/reset") from None
+            if monotonic() > deadline:
+                raise ValueError(f"the rebuilt predictor took more than {REBUILD_SECONDS:g} s to catch up with the "
+                                 f"movement under way ({k + 1} of its {history.size} samples fed); change it after "
+                                 "~/reset")
         return 1.0 / prediction.phase_rate
 
     # ---------------------------------------------------------------- movements

@@ -5,6 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from promp_predictor_ros import session as session_module
 from promp_predictor_ros.core import PARAMETERS, LibraryFormatError, Method, ProMPLibrary, make_predictor
 from promp_predictor_ros.core.timing import TIMING_NAMES, TIMING_PARAMETERS, make_timed_predictor
 from promp_predictor_ros.node_interface import InputType
@@ -392,6 +393,25 @@ def test_method_switch_mid_movement_replays_the_movement(library):
     assert set(session.predictor.params) == {*(spec.name for spec in PARAMETERS["baseline"]), *TIMING_NAMES}
 
 
+def test_a_rebuild_that_cannot_catch_up_in_time_is_refused_and_the_movement_goes_on(library, monkeypatch):
+    """The baseline's catch-up grows with the movement (400 samples: 4.8 s, the node's samples waiting): past
+    REBUILD_SECONDS the change is refused, as one whose rebuilt predictor fails."""
+    monkeypatch.setattr(session_module, "REBUILD_SECONDS", 0.0)
+    session = PredictionSession(library)
+    stamps, values = movement()
+    for stamp, sample in zip(stamps[:40], values[:40]):
+        session.step(stamp, sample)
+    before, predictor = dict(session.parameters), session.predictor
+    with pytest.raises(ValueError, match=r"took more than 0 s to catch up with the movement under way \(1 of its "
+                                         r"40 samples fed\); change it after ~/reset"):
+        session.configure(method="baseline")
+    assert session.parameters == before and session.predictor is predictor
+    assert session.step(stamps[40], values[40]).status == Status.PUBLISHED and session.method == "library"
+    session.reset()
+    session.configure(method="baseline")                                  # nothing to catch up with
+    assert session.method == "baseline"
+
+
 def test_duration_change_mid_movement_keeps_phases_increasing(library):
     session = PredictionSession(library)
     stamps, values = movement()
@@ -471,6 +491,22 @@ def test_a_library_with_named_dofs_needs_those_joints_once_each():
     assert "shoulder" in outcomes[1].detail and "elbow" in outcomes[2].detail
     assert outcomes[-1].publish and session.counts["processed"] == 1
     assert session.drops["missing_joint"] == 2 and session.drops["duplicate_joint"] == 2
+
+
+def test_a_joint_state_of_many_repeated_or_wrong_names_is_dropped_quickly_with_a_short_account():
+    """Counting each name's repeats with list.count was quadratic: 20000 names held the node 8 s, and the account
+    listed them all (69 kB per warning)."""
+    names = [f"j{i % 100_000}" for i in range(200_000)]
+    with pytest.raises(SampleError) as raised:
+        joint_positions(names, [0.0] * len(names), ("shoulder",))
+    assert raised.value.reason == DropReason.DUPLICATE_JOINT
+    assert raised.value.detail == ("JointState names more than once: j0, j1, j10, j100, j1000, j10000, j10001, "
+                                   "j10002, j10003, j10004 and 99990 more")
+    with pytest.raises(SampleError) as raised:
+        joint_positions(names[:100_000], [0.0] * 100_000, ("shoulder", "elbow"))
+    assert raised.value.reason == DropReason.MISSING_JOINT
+    assert raised.value.detail == ("JointState lacks joint(s) shoulder, elbow (has j0, j1, j2, j3, j4, j5, j6, j7, "
+                                   "j8, j9 and 99990 more)")
 
 
 def test_a_library_without_dof_names_takes_every_joint_in_message_order():
