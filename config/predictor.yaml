@@ -73,7 +73,7 @@
     fit_shift_prior_std: 0.56
     # degrees of freedom nu of the Student-t prior of the fit on log u_n and v_n (Eq. 8): small, a movement far outside the prior's width overrules it; the upper end is the Gaussian prior; range [0.1, 1e+06]
     fit_prior_dof: 1000000.0
-    # on a DoF whose range is below this fraction of the largest DoF's range, the standard deviation of log u_n in the prior of the fit (Eq. 8) is narrowed by range / (fraction x largest range), so that a joint that hardly moves next to the others keeps its scale near 1 (0: off); range [0, 1]
+    # a DoF whose range is below this fraction of the largest DoF's range counts in units of fraction x largest range (its effective range): the standard deviation of log u_n in the prior of the fit (Eq. 8) is narrowed by range / effective range, so that a joint that hardly moves next to the others keeps its scale near 1, and Eq. 10 counts its residuals, shift and scale (by the value it moves) in its effective range, so that it cannot decide alone which primitive explains the movement (0: off, as printed); range [0, 1]
     fit_scale_prior_range_floor: 0.0
     # standard deviations c beyond which the cost of the prior of the fit (Eq. 8) grows linearly, not quadratically (pseudo-Huber, convex: with the Gaussian fit_prior_dof one minimum); small, the evidence overrules a narrow prior smoothly; the upper end is the quadratic cost; range [0.01, 1e+06]
     fit_prior_linear_beyond: 1000000.0

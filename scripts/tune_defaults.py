@@ -37,6 +37,7 @@ Run (about 30 s per draw on one core)::
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 
@@ -242,6 +243,61 @@ def cmd_check(args) -> int:
     return 0
 
 
+#: The oracle's grid (``oracle``): Eq. 5's forgetting factor and Eq. 15's via-point noise sqrt(r1) and growth r2.
+ORACLE_GRID = {"forgetting_factor": (0.6, 0.75, 0.9, 0.95, 0.99, 1.0),
+               "noise_base": (0.001, 0.0025, 0.005, 0.01, 0.02, 0.04, 0.08),
+               "noise_growth": (0.0, 1.0, 3.0, 10.0, 30.0)}
+#: The oracle's scale and shift: pinned at the truth (1, 0) by a prior of no width, or fitted by Eq. 8 (defaults).
+ORACLE_FITS = {"pinned": dict(fit_prior_weight=1e6, fit_scale_prior_std=1e-3, fit_shift_prior_std=1e-3),
+               "fitted": {}}
+
+
+def oracle_ratios(split: str) -> dict:
+    """The library method told the primitive of every in-library case of ``benchmark synthetic --split``.
+
+    Each case is predicted from a library of its own primitive alone (Eqs. 9-12 have nothing to choose), with u, v
+    pinned at the truth or fitted, at every point of ORACLE_GRID; the baseline as the benchmark runs it (the whole
+    library). Returns (fit, grid point) -> the geometric-mean ratio library / baseline at FRACTIONS, and the baseline's
+    own ratio with the primitive told (its conditioning on the true primitive) under ``("baseline", "told")``.
+    """
+    cases = []
+    for name, library in synthetic.split_libraries(split).items():
+        for case in synthetic.build_cases(split, name, library):
+            if case.transform.family in synthetic.IN_LIBRARY_FAMILIES:
+                single = ProMPLibrary([library.primitives[case.primitive]], library.basis)
+                cases.append((library, single, case.values))
+    baseline = np.array([evaluate_trajectory(make_predictor("baseline", library), values, FRACTIONS)["mean_distance"]
+                         for library, _, values in cases])
+    told = np.array([evaluate_trajectory(make_predictor("baseline", single), values, FRACTIONS)["mean_distance"]
+                     for _, single, values in cases])
+    ratios = {("baseline", "told"): np.exp(np.log(told / baseline).mean(axis=0))}
+    names = list(ORACLE_GRID)
+    for fit, fit_params in ORACLE_FITS.items():
+        for point in itertools.product(*ORACLE_GRID.values()):
+            params = {**fit_params, **dict(zip(names, point))}
+            errors = np.array([evaluate_trajectory(make_predictor("library", single, **params), values,
+                                                   FRACTIONS)["mean_distance"] for _, single, values in cases])
+            ratios[fit, point] = np.exp(np.log(errors / baseline).mean(axis=0))
+    return ratios
+
+
+def cmd_oracle(args) -> int:
+    ratios = oracle_ratios(args.split)
+    told = ratios.pop(("baseline", "told"))
+    print(f"in-library cases of benchmark synthetic --split {args.split}: geometric-mean ratio to the baseline at "
+          f"{', '.join(f'{f:.0%}' for f in FRACTIONS)} observed")
+    print(f"  the baseline told the primitive: {np.round(told, 3)}")
+    for fit in ORACLE_FITS:
+        own = {point: ratio for (kind, point), ratio in ratios.items() if kind == fit}
+        best = np.min(list(own.values()), axis=0)
+        print(f"  library method told the primitive, u, v {fit}: the lowest over the grid at each fraction "
+              f"{np.round(best, 3)}")
+        for i, fraction in enumerate(FRACTIONS):
+            point = min(own, key=lambda p: own[p][i])
+            print(f"    best at {fraction:.0%}: {dict(zip(ORACLE_GRID, point))} -> {np.round(own[point], 3)}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -259,6 +315,10 @@ def main(argv=None) -> int:
     check.add_argument("--params", help="YAML mapping of library-method parameters (default: the package's)")
     check.add_argument("--per-case", action="store_true", help="also every trajectory's ratio at each fraction")
     check.set_defaults(func=cmd_check)
+    oracle = commands.add_parser("oracle", help="a bound on the in-library synthetic cases: the library method "
+                                 "told the primitive, over a grid of Eq. 5's and Eq. 15's settings")
+    oracle.add_argument("--split", choices=tuple(synthetic.Split), default=synthetic.Split.HELD_OUT)
+    oracle.set_defaults(func=cmd_oracle)
     args = parser.parse_args(argv)
     return args.func(args)
 

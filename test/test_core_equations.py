@@ -384,3 +384,30 @@ def test_the_range_floor_holds_the_scale_of_a_dof_that_hardly_moves_next_to_the_
         scales[floor] = prediction.scale[0]
     assert scales[0.0][1] == pytest.approx(3.0, rel=0.1) and scales[0.2][1] == pytest.approx(1.0, abs=0.02)
     np.testing.assert_allclose([scales[0.0][0], scales[0.2][0]], 1.0, atol=0.02)     # the large DoF untouched
+
+
+@pytest.mark.parametrize("params", [{}, CONVEX], ids=["defaults", "convex_prior"])
+def test_eq10_a_dof_that_hardly_moves_does_not_decide_alone_which_primitive_explains_the_movement(params):
+    """Two primitives, bumps at different times on DoF 0 and a second DoF that spans 2 % of the first's (as the
+    arm's joint3): the movement is primitive a on DoF 0 and 3x primitive b on DoF 1. Counted in its own range
+    (fit_scale_prior_range_floor 0), DoF 1 is three ranges off a and b is chosen at 75 % observed; counted in
+    units of 0.2 x the largest range (Eq. 10's effective range), a is kept throughout."""
+    rng = np.random.default_rng(3)
+
+    def demonstration(center, small_center):
+        return np.stack([bump(center + rng.normal(0, 0.02), 0.15, 1 + rng.normal(0, 0.05)),
+                         0.02 * bump(small_center + rng.normal(0, 0.02), 0.1, 1 + rng.normal(0, 0.05))], axis=1)
+
+    library = ProMPLibrary.train({"a": [demonstration(0.6, 0.3) for _ in range(12)],
+                                  "b": [demonstration(0.35, 0.7) for _ in range(12)]}, n_basis=20)
+    truth = np.stack([library.primitives[0].trajectory(library.basis, PHASE)[0][:, 0],
+                      3 * library.primitives[1].trajectory(library.basis, PHASE)[0][:, 1]], axis=1)
+    chosen = {}
+    for floor in (0.0, 0.2):
+        predictor = make_predictor("library", library, **{**params, "fit_scale_prior_range_floor": floor})
+        chosen[floor] = []
+        for k in range(100):
+            prediction = predictor.update(PHASE[k], truth[k])
+            if k in (75, 99):
+                chosen[floor].append(prediction.contributions[0])
+    assert max(chosen[0.0]) < 0.01 and min(chosen[0.2]) > 0.99

@@ -95,7 +95,8 @@ def test_every_step_has_one_signature_in_both_kernels():
        n_basis=st.integers(2, 16), horizon=st.integers(2, 40), seed=st.integers(0, 2**16),
        forgetting_factor=st.floats(0.5, 1.0), fit_forgetting_factor=st.floats(0.5, 1.0),
        approach_decay=st.floats(0.0, 200.0), noise_growth=st.floats(0.0, 100.0),
-       scale_prior_std=st.floats(0.01, 10.0), shift_prior_std=st.floats(0.01, 10.0))
+       scale_prior_std=st.floats(0.01, 10.0), shift_prior_std=st.floats(0.01, 10.0),
+       fit_scale_prior_range_floor=st.sampled_from([0.0, 0.3, 1.0]))
 def test_each_step_agrees_with_its_compiled_twin(step_name, n_dofs, n_primitives, n_basis, horizon, seed,
                                                  **params):
     rng = np.random.default_rng(seed)

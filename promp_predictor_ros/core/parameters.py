@@ -106,9 +106,12 @@ _LIBRARY = (
                   "degrees of freedom nu of the Student-t prior of the fit on log u_n and v_n (Eq. 8): small, a "
                   "movement far outside the prior's width overrules it; the upper end is the Gaussian prior"),
     ParameterSpec("fit_scale_prior_range_floor", 0.0, 0.0, 1.0,
-                  "on a DoF whose range is below this fraction of the largest DoF's range, the standard deviation "
-                  "of log u_n in the prior of the fit (Eq. 8) is narrowed by range / (fraction x largest range), "
-                  "so that a joint that hardly moves next to the others keeps its scale near 1 (0: off)"),
+                  "a DoF whose range is below this fraction of the largest DoF's range counts in units of "
+                  "fraction x largest range (its effective range): the standard deviation of log u_n in the prior "
+                  "of the fit (Eq. 8) is narrowed by range / effective range, so that a joint that hardly moves "
+                  "next to the others keeps its scale near 1, and Eq. 10 counts its residuals, shift and scale "
+                  "(by the value it moves) in its effective range, so that it cannot decide alone which primitive "
+                  "explains the movement (0: off, as printed)"),
     ParameterSpec("fit_prior_linear_beyond", FIT_PRIOR_QUADRATIC, 1e-2, FIT_PRIOR_QUADRATIC,
                   "standard deviations c beyond which the cost of the prior of the fit (Eq. 8) grows linearly, not "
                   "quadratically (pseudo-Huber, convex: with the Gaussian fit_prior_dof one minimum); small, the "

@@ -8,6 +8,15 @@ primitives at each center, and Eq. 12 sums it over the centers already reached
 an observation), weighted by the approach coefficients. For D > 1 the
 log-likelihoods of the DoFs add.
 
+Each DoF of Eq. 10 is counted in units of its effective range
+e_d = max(r_d, F max_j r_j), r_d the DoF's range in the library and
+F = ``fit_scale_prior_range_floor`` (e_d = r_d at F = 0, as printed): the
+target noise sigma_w-hat = ``target_noise`` e_d, the shift's prior width
+``shift_prior_std`` e_d, and the scale's prior on the value it moves,
+(u_n - 1) r_d / e_d. A joint that hardly moves next to the others then
+counts its residuals and its scale no more than a joint of F times the
+largest range, and cannot decide alone which primitive is rejected.
+
 The normalization of Eq. 12 cancels any factor common to the approach
 coefficients b_m = a_m e^{-r |t_k - c_m|}, so they are taken relative to the
 nearest center c_j summed over: e^{-r (|t_k - c_m| - |t_k - c_j|)} = e^{-r |c_m - c_j|}
@@ -33,24 +42,32 @@ import math
 
 import numpy as np
 
+from .fit import effective_range_ratio
 from .twins import compiled_twin
 
 
 def primitive_contributions(model, settings, state, phases, time_prior, scale, shift, target_values, contributions):
     """Write Psi(c_m) w-hat_n (N, D, M) into ``target_values`` and d_n (N,) into ``contributions``."""
     target_values[:] = state.target_weights @ model.center_basis.T
-    # Eq. 9 at the centers: u_n Psi(c_m) mu_n + v_n; Eq. 11: u_n^2 Psi(c_m) Sigma_n Psi(c_m)^T + sigma_w-hat^2
+    # e_d / r_d, e_d = max(r_d, F max_j r_j) the effective range of each DoF (1 at F = 0)
+    widening = 1.0
+    if settings.fit_scale_prior_range_floor > 0.0:
+        widening = effective_range_ratio(model.data_scale, settings.fit_scale_prior_range_floor)
+    # Eq. 9 at the centers: u_n Psi(c_m) mu_n + v_n; Eq. 11: u_n^2 Psi(c_m) Sigma_n Psi(c_m)^T + sigma_w-hat^2,
+    # sigma_w-hat = target_noise e_d
     fitted_mean = scale[..., None] * model.center_means + shift[..., None]
-    fitted_variance = scale[..., None] ** 2 * model.center_variances + model.target_variance[:, None]
+    fitted_variance = scale[..., None] ** 2 * model.center_variances + (model.target_variance
+                                                                        * widening ** 2)[:, None]
     # log N(Psi(c_m) w-hat | fitted mean, fitted variance) summed over the DoFs, up to its constant
     misfit = target_values - fitted_mean
     misfit *= misfit
     misfit /= fitted_variance
     misfit += np.log(fitted_variance)
     log_likelihood = -0.5 * misfit.sum(axis=1)
-    # Eq. 10: log p(X'_n) = -((u_n - 1) / scale_prior_std)^2 / 2 - (v_n / (shift_prior_std range))^2 / 2
-    log_prior = -0.5 * (((scale - 1.0) / settings.scale_prior_std) ** 2
-                        + (shift / (settings.shift_prior_std * model.data_scale)) ** 2).sum(axis=1) + time_prior
+    # Eq. 10: log p(X'_n) = -((u_n - 1) r_d / (scale_prior_std e_d))^2 / 2 - (v_n / (shift_prior_std e_d))^2 / 2
+    log_prior = -0.5 * (((scale - 1.0) / (settings.scale_prior_std * widening)) ** 2
+                        + (shift / (settings.shift_prior_std * model.data_scale * widening)) ** 2).sum(axis=1)
+    log_prior += time_prior
     # Column j of each primitive: its j-th most recently reached center (every center, in order, before the
     # first; the centers are sorted)
     n_basis = len(model.centers)
@@ -81,17 +98,24 @@ def primitive_contributions_compiled(model, settings, state, phases, time_prior,
     n_basis = model.centers.size
     for n in range(n_prims):
         target_values[n, :, :] = state.target_weights[n] @ model.center_basis.T
+    range_floor = settings.fit_scale_prior_range_floor * model.data_scale.max()
     log_posterior = np.zeros((n_prims, n_basis))
     for n in range(n_prims):
         log_prior = 0.0
         for d in range(n_dofs):
-            # Eq. 10: ((u_n - 1) / scale_prior_std)^2 + (v_n / (shift_prior_std range))^2
-            scale_error = (scale[n, d] - 1.0) / settings.scale_prior_std
-            shift_error = shift[n, d] / (settings.shift_prior_std * model.data_scale[d])
+            # e_d / r_d, e_d = max(r_d, F max_j r_j) the effective range of the DoF (1 at F = 0)
+            widening = 1.0
+            if range_floor > model.data_scale[d]:
+                widening = range_floor / model.data_scale[d]
+            # Eq. 10: ((u_n - 1) r_d / (scale_prior_std e_d))^2 + (v_n / (shift_prior_std e_d))^2
+            scale_error = (scale[n, d] - 1.0) / (settings.scale_prior_std * widening)
+            shift_error = shift[n, d] / (settings.shift_prior_std * model.data_scale[d] * widening)
             log_prior += scale_error * scale_error + shift_error * shift_error
+            # sigma_w-hat = target_noise e_d
+            target_variance = model.target_variance[d] * widening * widening
             for m in range(n_basis):
                 # Eq. 11: u_n^2 Psi(c_m) Sigma_n Psi(c_m)^T + sigma_w-hat^2; Eq. 9: u_n Psi(c_m) mu_n + v_n
-                variance = scale[n, d] ** 2 * model.center_variances[n, d, m] + model.target_variance[d]
+                variance = scale[n, d] ** 2 * model.center_variances[n, d, m] + target_variance
                 misfit = target_values[n, d, m] - (scale[n, d] * model.center_means[n, d, m] + shift[n, d])
                 log_posterior[n, m] += misfit * misfit / variance + np.log(variance)
         log_posterior[n] = -0.5 * log_posterior[n] - 0.5 * log_prior + time_prior[n]

@@ -22,7 +22,8 @@ off). The information ``model.fit_prior`` (N, D, 2) is P_u = K / sigma_u^2 on
 log u and P_v = K / (sigma_v range)^2 on v (:mod:`.model`); on a DoF whose range
 is below ``fit_scale_prior_range_floor`` F times the largest DoF's, P_u is
 multiplied by (F largest / range)^2 (sigma_u narrowed by range / (F largest)),
-so that a joint that hardly moves next to the others keeps u near 1. A heavy tail
+so that a joint that hardly moves next to the others keeps u near 1 (Eq. 10 counts
+such a DoF in units of the same effective range max(range, F largest), :mod:`.contributions`). A heavy tail
 holds (u, v) near (1, 0) while the movement stays within the library's own
 spread and lets the data take over when they say it is far out.
 
@@ -124,7 +125,7 @@ def solve_with_prior(model, settings, a, b, d, scale_vector, shift_vector, prior
     """
     scale_prior, shift_prior = model.fit_prior[..., 0], model.fit_prior[..., 1]
     if settings.fit_scale_prior_range_floor > 0.0:
-        scale_prior = scale_prior * small_range_narrowing(model.data_scale, settings.fit_scale_prior_range_floor)
+        scale_prior = scale_prior * effective_range_ratio(model.data_scale, settings.fit_scale_prior_range_floor) ** 2
     # sigma_u^2 = K / P_u on log u, (sigma_v range)^2 = K / P_v on v: one standard deviation costs K
     scale_variance = prior_cost / np.maximum(scale_prior, NO_PRIOR)
     shift_variance = prior_cost / np.maximum(shift_prior, NO_PRIOR)
@@ -151,10 +152,11 @@ def solve_with_prior(model, settings, a, b, d, scale_vector, shift_vector, prior
     return scale, shift, objective
 
 
-def small_range_narrowing(data_scale, range_floor):
-    """(max(range, range_floor x the largest range) / range)^2 per DoF, (D,): the factor on P_u that narrows
-    sigma_u of a DoF whose range is below range_floor x the largest one by range / (range_floor x largest)."""
-    return (np.maximum(data_scale, range_floor * data_scale.max()) / data_scale) ** 2
+def effective_range_ratio(data_scale, range_floor):
+    """e_d / r_d per DoF, (D,), e_d = max(r_d, range_floor x the largest r_j) the effective range: 1 on a DoF
+    within range_floor of the largest range, and everywhere at range_floor 0. P_u of Eq. 8 is multiplied by its
+    square (sigma_u narrowed by r_d / e_d); Eq. 10 counts each DoF in units of e_d (:mod:`.contributions`)."""
+    return np.maximum(data_scale, range_floor * data_scale.max()) / data_scale
 
 
 def huber_distance(squared, linear_beyond):
