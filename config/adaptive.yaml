@@ -21,3 +21,5 @@ scale_prior_std: 0.21
 shift_prior_std: 0.066
 target_noise: 0.0045
 fit_prior_dof: 1000000.0
+fit_prior_linear_beyond: 1000000.0
+fit_scale_prior_range_floor: 0.0

@@ -19,3 +19,5 @@ noise_growth: 1.4
 scale_prior_std: 0.15
 shift_prior_std: 0.05
 target_noise: 0.01
+fit_prior_linear_beyond: 1000000.0
+fit_scale_prior_range_floor: 0.0

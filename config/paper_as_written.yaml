@@ -18,3 +18,5 @@ noise_growth: 3.0
 target_noise: 0.018
 scale_prior_std: 1000.0
 shift_prior_std: 1000.0
+fit_prior_linear_beyond: 1000000.0
+fit_scale_prior_range_floor: 0.0

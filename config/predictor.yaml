@@ -54,39 +54,39 @@
     # least time between samples the library method's duration estimate scores, as a fraction of the library's mean duration (0: every sample); range [0, 0.1]
     timing_interval: 0.005
     # RLS forgetting factor lambda of the target weights (Eq. 5), per 1 % of phase; range [0.5, 1]
-    forgetting_factor: 0.95
+    forgetting_factor: 0.9264
     # RLS forgetting factor of the scale/shift fit (Eqs. 4, 8), per 1 % of phase; range [0.5, 1]
-    fit_forgetting_factor: 0.99
+    fit_forgetting_factor: 0.9896
     # decay rate r of the approach coefficients away from the current phase (Eq. 7); range [0, 1000]
-    approach_decay: 80.0
+    approach_decay: 100.6666
     # weight h1 of the continuity row of the fit (Eq. 8); range [0, 1e+06]
-    continuity_weight: 0.5
+    continuity_weight: 0.8923
     # weight h2 of the soft constraint on the scale u_n (Eq. 8); range (0, 1e+06]
-    scale_penalty: 1.0
+    scale_penalty: 0.0061
     # value the soft constraint h2 pulls the scale u_n toward (Eq. 8 as printed: 0); range [0, 10]
     scale_penalty_target: 1.0
     # weight of the prior of the scale/shift fit (Eq. 8), pseudo-observations that are not forgotten, in units of 1 % of phase of data (0: no prior, as printed); range [0, 1e+06]
-    fit_prior_weight: 0.5
+    fit_prior_weight: 0.1347
     # standard deviation of log u_n in the prior of the fit (Eq. 8; log-normal: 0.5x and 2x equally plausible); range [0.001, 1000]
-    fit_scale_prior_std: 0.7
+    fit_scale_prior_std: 0.0235
     # standard deviation of v_n in the prior of the fit (Eq. 8), as a fraction of each DoF's range; range [0.001, 1000]
-    fit_shift_prior_std: 0.56
+    fit_shift_prior_std: 0.0594
     # degrees of freedom nu of the Student-t prior of the fit on log u_n and v_n (Eq. 8): small, a movement far outside the prior's width overrules it; the upper end is the Gaussian prior; range [0.1, 1e+06]
     fit_prior_dof: 1000000.0
     # a DoF whose range is below this fraction of the largest DoF's range counts in units of fraction x largest range (its effective range): the standard deviation of log u_n in the prior of the fit (Eq. 8) is narrowed by range / effective range, so that a joint that hardly moves next to the others keeps its scale near 1, and Eq. 10 counts its residuals, shift and scale (by the value it moves) in its effective range, so that it cannot decide alone which primitive explains the movement (0: off, as printed); range [0, 1]
-    fit_scale_prior_range_floor: 0.0
+    fit_scale_prior_range_floor: 0.2
     # standard deviations c beyond which the cost of the prior of the fit (Eq. 8) grows linearly, not quadratically (pseudo-Huber, convex: with the Gaussian fit_prior_dof one minimum); small, the evidence overrules a narrow prior smoothly; the upper end is the quadratic cost; range [0.01, 1e+06]
-    fit_prior_linear_beyond: 1000000.0
+    fit_prior_linear_beyond: 0.8047
     # standard deviation of the most recent via-point, as a fraction of each DoF's range (sqrt of r1 in Eq. 15); range [0.0001, 10]
-    noise_base: 0.08
+    noise_base: 0.052
     # growth rate r2 of the via-point variance with age in phase (Eq. 15); range [0, 1000]
-    noise_growth: 1.4
+    noise_growth: 1.3658
     # standard deviation of the prior p(X'_n) on the scale u_n around 1 (Eq. 10; the paper's uniform prior is the upper end); range [0.001, 1000]
-    scale_prior_std: 0.15
+    scale_prior_std: 0.5
     # standard deviation of the prior p(X'_n) on the shift v_n around 0, as a fraction of each DoF's range (Eq. 10; the paper's uniform prior is the upper end); range [0.001, 1000]
-    shift_prior_std: 0.05
+    shift_prior_std: 0.052
     # standard deviation of the target-weight estimate, as a fraction of each DoF's range (sigma_w-hat of Eq. 11); range [0.0001, 10]
-    target_noise: 0.01
+    target_noise: 0.007
     # standard deviation of the sensor noise, as a fraction of each DoF's range in the library (Sigma_y of Eq. 2, Sigma_o of Eq. 16); range [0.0001, 10]
     observation_noise: 0.01
     # number of phases in [0, 1] at which the prediction is returned; range [2, 100000]

@@ -295,6 +295,9 @@ def cmd_oracle(args) -> int:
         for i, fraction in enumerate(FRACTIONS):
             point = min(own, key=lambda p: own[p][i])
             print(f"    best at {fraction:.0%}: {dict(zip(ORACLE_GRID, point))} -> {np.round(own[point], 3)}")
+        point = min(own, key=lambda p: own[p].max())
+        print(f"    one setting for every fraction, the lowest worst fraction: {dict(zip(ORACLE_GRID, point))} -> "
+              f"{np.round(own[point], 3)}")
     return 0
 
 

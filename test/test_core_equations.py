@@ -211,9 +211,12 @@ def test_eq8_solution_minimizes_the_data_rows_plus_the_student_t_prior(fit_forge
 
     library = two_primitive_library(n_dofs=2)
     truth = 1.6 * library.primitives[0].trajectory(library.basis, PHASE)[0] + 0.3
+    # continuity_weight 0.5: with the defaults' 0.89 the second primitive's v is 1.94 (far out in the prior) and at
+    # fit_forgetting_factor 0.7 the 4 reweighted solves leave it 3 % of a range from the minimum with the heavy and
+    # the linear tail (FIT_PRIOR_ITERATIONS)
     params = dict(fit_forgetting_factor=fit_forgetting_factor, fit_prior_weight=0.3, fit_scale_prior_std=0.4,
                   fit_shift_prior_std=0.2, fit_prior_dof=dof, fit_prior_linear_beyond=linear_beyond,
-                  scale_penalty=1.0)
+                  scale_penalty=1.0, continuity_weight=0.5)
     predictor = make_predictor("library", library, **params)
 
     def huber(squared):

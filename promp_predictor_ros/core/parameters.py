@@ -82,52 +82,52 @@ _COMMON = (
 )
 
 _LIBRARY = (
-    ParameterSpec("forgetting_factor", 0.95, 0.5, 1.0,
+    ParameterSpec("forgetting_factor", 0.9264, 0.5, 1.0,
                   "RLS forgetting factor lambda of the target weights (Eq. 5), per 1 % of phase"),
-    ParameterSpec("fit_forgetting_factor", 0.99, 0.5, 1.0,
+    ParameterSpec("fit_forgetting_factor", 0.9896, 0.5, 1.0,
                   "RLS forgetting factor of the scale/shift fit (Eqs. 4, 8), per 1 % of phase"),
-    ParameterSpec("approach_decay", 80.0, 0.0, 1000.0,
+    ParameterSpec("approach_decay", 100.6666, 0.0, 1000.0,
                   "decay rate r of the approach coefficients away from the current phase (Eq. 7)"),
-    ParameterSpec("continuity_weight", 0.5, 0.0, 1e6,
+    ParameterSpec("continuity_weight", 0.8923, 0.0, 1e6,
                   "weight h1 of the continuity row of the fit (Eq. 8)"),
-    ParameterSpec("scale_penalty", 1.0, 0.0, 1e6,
+    ParameterSpec("scale_penalty", 0.0061, 0.0, 1e6,
                   "weight h2 of the soft constraint on the scale u_n (Eq. 8)", low_open=True),
     ParameterSpec("scale_penalty_target", 1.0, 0.0, 10.0,
                   "value the soft constraint h2 pulls the scale u_n toward (Eq. 8 as printed: 0)"),
-    ParameterSpec("fit_prior_weight", 0.5, 0.0, 1e6,
+    ParameterSpec("fit_prior_weight", 0.1347, 0.0, 1e6,
                   "weight of the prior of the scale/shift fit (Eq. 8), pseudo-observations that are not forgotten, "
                   "in units of 1 % of phase of data (0: no prior, as printed)"),
-    ParameterSpec("fit_scale_prior_std", 0.7, 1e-3, 1e3,
+    ParameterSpec("fit_scale_prior_std", 0.0235, 1e-3, 1e3,
                   "standard deviation of log u_n in the prior of the fit (Eq. 8; log-normal: 0.5x and 2x "
                   "equally plausible)"),
-    ParameterSpec("fit_shift_prior_std", 0.56, 1e-3, 1e3,
+    ParameterSpec("fit_shift_prior_std", 0.0594, 1e-3, 1e3,
                   "standard deviation of v_n in the prior of the fit (Eq. 8), as a fraction of each DoF's range"),
     ParameterSpec("fit_prior_dof", 1e6, 0.1, 1e6,
                   "degrees of freedom nu of the Student-t prior of the fit on log u_n and v_n (Eq. 8): small, a "
                   "movement far outside the prior's width overrules it; the upper end is the Gaussian prior"),
-    ParameterSpec("fit_scale_prior_range_floor", 0.0, 0.0, 1.0,
+    ParameterSpec("fit_scale_prior_range_floor", 0.2, 0.0, 1.0,
                   "a DoF whose range is below this fraction of the largest DoF's range counts in units of "
                   "fraction x largest range (its effective range): the standard deviation of log u_n in the prior "
                   "of the fit (Eq. 8) is narrowed by range / effective range, so that a joint that hardly moves "
                   "next to the others keeps its scale near 1, and Eq. 10 counts its residuals, shift and scale "
                   "(by the value it moves) in its effective range, so that it cannot decide alone which primitive "
                   "explains the movement (0: off, as printed)"),
-    ParameterSpec("fit_prior_linear_beyond", FIT_PRIOR_QUADRATIC, 1e-2, FIT_PRIOR_QUADRATIC,
+    ParameterSpec("fit_prior_linear_beyond", 0.8047, 1e-2, FIT_PRIOR_QUADRATIC,
                   "standard deviations c beyond which the cost of the prior of the fit (Eq. 8) grows linearly, not "
                   "quadratically (pseudo-Huber, convex: with the Gaussian fit_prior_dof one minimum); small, the "
                   "evidence overrules a narrow prior smoothly; the upper end is the quadratic cost"),
-    ParameterSpec("noise_base", 0.08, 1e-4, 10.0,
+    ParameterSpec("noise_base", 0.052, 1e-4, 10.0,
                   "standard deviation of the most recent via-point, as a fraction of each DoF's range "
                   "(sqrt of r1 in Eq. 15)"),
-    ParameterSpec("noise_growth", 1.4, 0.0, 1000.0,
+    ParameterSpec("noise_growth", 1.3658, 0.0, 1000.0,
                   "growth rate r2 of the via-point variance with age in phase (Eq. 15)"),
-    ParameterSpec("scale_prior_std", 0.15, 1e-3, 1e3,
+    ParameterSpec("scale_prior_std", 0.5, 1e-3, 1e3,
                   "standard deviation of the prior p(X'_n) on the scale u_n around 1 (Eq. 10; the paper's "
                   "uniform prior is the upper end)"),
-    ParameterSpec("shift_prior_std", 0.05, 1e-3, 1e3,
+    ParameterSpec("shift_prior_std", 0.052, 1e-3, 1e3,
                   "standard deviation of the prior p(X'_n) on the shift v_n around 0, as a fraction of each "
                   "DoF's range (Eq. 10; the paper's uniform prior is the upper end)"),
-    ParameterSpec("target_noise", 0.01, 1e-4, 10.0,
+    ParameterSpec("target_noise", 0.007, 1e-4, 10.0,
                   "standard deviation of the target-weight estimate, as a fraction of each DoF's range "
                   "(sigma_w-hat of Eq. 11)"),
 )
