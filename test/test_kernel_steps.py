@@ -195,7 +195,8 @@ def test_eq15_with_a_blend_far_wider_than_the_noise_both_twins_bound_the_jitter(
 
     The posterior is the prior corrected by what the via-points explain, and the bound leaves the innovation
     a condition number of up to K / MIN_NOISE_RATIO: the twins' rounding differs by up to that times eps of
-    the prior's size (not of the posterior's); the test allows 1e-6 of it.
+    the prior's size (not of the posterior's): K eps / MIN_NOISE_RATIO of it for K via-points (at most M + 1),
+    3e-5 at M = 13, which the test allows (it saw 1.5e-6 over 430 draws of D = 1, N = 2, M = 13 at 1e6).
     """
     rng = np.random.default_rng(seed)
     params = validate_parameters(Method.LIBRARY, dict(observation_noise=1e-4, noise_base=1e-4))
@@ -207,9 +208,10 @@ def test_eq15_with_a_blend_far_wider_than_the_noise_both_twins_bound_the_jitter(
                                          arguments["aligned_means"], model.blocks)
     prior_variance = np.einsum("m,dmk,k->d", arguments["blend_psi"], blend_covariance, arguments["blend_psi"])
     assert (MIN_NOISE_RATIO * prior_variance > model.observation_variance).all()     # the bound acts at y
+    jitter = (n_basis + 1) * np.finfo(float).eps / MIN_NOISE_RATIO
     written = assert_twins_agree("blend_and_condition", arguments,
-                                 atol={"weight_mean": 1e-6 * np.abs(blend_mean).max(),
-                                       "weight_covariance": 1e-6 * np.abs(blend_covariance).max()})
+                                 atol={"weight_mean": jitter * np.abs(blend_mean).max(),
+                                       "weight_covariance": jitter * np.abs(blend_covariance).max()})
     blocks = written["weight_covariance"]
     assert (np.linalg.eigvalsh(blocks).min(axis=1) >= -1e-9 * np.abs(blocks).max(axis=(1, 2))).all()
 
