@@ -120,6 +120,8 @@ def test_timing_parameters_are_the_cores_with_its_ranges_and_defaults():
     ({"timing_interval": 0.5}, "parameter 'timing_interval' must be in [0, 0.1], got 0.5"),
     ({"duration": -1.0}, "parameter 'duration' must be in [0, 86400], got -1.0"),
     ({"speed_min": 1.0, "speed_max": 1.0}, "parameter 'speed_min' (1) must be below 'speed_max' (1)"),
+    ({"duration": 1e-300}, "parameter 'duration' (1e-300) must be 0 (estimate it) or at least 0.001 s, the "
+                           "shortest duration a library holds"),
 ])
 def test_bad_timing_parameters_are_refused_naming_the_range_and_nothing_changes(library, changes, message):
     session = PredictionSession(library)

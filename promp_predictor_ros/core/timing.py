@@ -49,7 +49,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .library import DURATION_ERROR_PHASES, ProMPLibrary
+from .library import DURATION_ERROR_PHASES, MIN_DURATION, ProMPLibrary
 from .parameters import Method, ParameterSpec, merge_validated
 from .predictors import BaselinePredictor, Prediction, make_predictor
 from .speed_bank import SpeedBank, speed_candidates
@@ -104,6 +104,9 @@ def validate_timing_parameters(values: Mapping, current: Mapping | None = None) 
     if merged["speed_min"] >= merged["speed_max"]:
         raise ValueError(f"parameter 'speed_min' ({merged['speed_min']:g}) must be below 'speed_max' "
                          f"({merged['speed_max']:g})")
+    if 0.0 < merged["duration"] < MIN_DURATION:
+        raise ValueError(f"parameter 'duration' ({merged['duration']:g}) must be 0 (estimate it) or at least "
+                         f"{MIN_DURATION:g} s, the shortest duration a library holds")
     return merged
 
 
