@@ -458,7 +458,7 @@ def feed_scores(library, groups, method, timing, spread_scale=1.0):
     """{group: (per-movement scores, per-movement [(remainder, raw remainder, lead)] per fraction)} of ``method``
     on ``library`` (its spreads times ``spread_scale``) fed with ``timing``."""
     if spread_scale != 1.0:
-        library = ProMPLibrary(library.primitives, library.basis, calibration_spreads={
+        library = library.replaced(calibration_spreads={
             m: np.clip(spread_scale * s, MIN_SPREAD, MAX_SPREAD) for m, s in library.calibration_spreads.items()},
             live_calibration_spreads={m: np.clip(spread_scale * s, MIN_SPREAD, MAX_SPREAD)
                                       for m, s in library.live_calibration_spreads.items()})

@@ -123,7 +123,7 @@ def run(params: dict, data: str = "lasa", timings=TIMINGS, methods=METHODS, n_sa
     libraries = {}
     for library, tests, training in sets:
         if not duration_errors:
-            library = ProMPLibrary(library.primitives, library.basis, calibration_spreads=library.calibration_spreads)
+            library = library.replaced(duration_errors=None)
         libraries.update({name: [float(d), float(s)] for name, d, s in zip(library.names, *library.durations())})
         for method in methods:
             predictor = make_timed_predictor(method, library, **per_method[method], **timing_params)

@@ -27,8 +27,7 @@ def library():
 
 
 def with_errors(library, errors=ERRORS):
-    return ProMPLibrary(library.primitives, library.basis, calibration_spreads=library.calibration_spreads,
-                        duration_errors=errors)
+    return library.replaced(duration_errors=errors)
 
 
 def warped_demos(n_demos=5, seed=1):
@@ -161,3 +160,27 @@ def test_the_calibration_spread_keeps_the_duration_errors():
     spread = with_calibration_spreads(library, demos, methods=("library",))
     assert "library" in spread.calibration_spreads
     np.testing.assert_array_equal(spread.duration_errors, ERRORS)
+
+
+def test_learning_the_duration_errors_keeps_both_calibration_spreads():
+    from promp_predictor_ros.core.calibration import with_calibration_spreads
+
+    demos, stamps = warped_demos(n_demos=3)
+    spread = with_calibration_spreads(ProMPLibrary.train(demos, n_basis=10, timestamps=stamps), demos, stamps,
+                                      methods=("library",))
+    assert "library" in spread.live_calibration_spreads
+    learned = with_duration_errors(spread, demos, stamps)
+    for name in ("calibration_spreads", "live_calibration_spreads"):
+        kept = getattr(learned, name)
+        assert kept.keys() == getattr(spread, name).keys()
+        for method, value in kept.items():
+            np.testing.assert_array_equal(value, getattr(spread, name)[method])
+
+
+def test_a_replaced_library_keeps_what_is_not_replaced_and_refuses_unknown_fields(library):
+    learned = with_errors(library)
+    assert learned.primitives == library.primitives and learned.basis is library.basis
+    np.testing.assert_array_equal(learned.replaced(primitives=library.primitives[:1]).duration_errors, ERRORS)
+    assert learned.replaced(duration_errors=None).duration_errors is None
+    with pytest.raises(TypeError, match="unknown library field"):
+        library.replaced(spreads={})

@@ -388,10 +388,8 @@ def with_calibration_spreads(library: ProMPLibrary, demos, timestamps=None, meth
     true = {method: by_timing[Timing.TRUE] for method, by_timing in spreads.items()}
     live = {method: by_timing[Timing.LIVE] for method, by_timing in spreads.items() if Timing.LIVE in by_timing}
     kept_live = {method: spread for method, spread in library.live_calibration_spreads.items() if method not in true}
-    return ProMPLibrary(library.primitives, library.basis,
-                        calibration_spreads={**library.calibration_spreads, **true},
-                        live_calibration_spreads={**kept_live, **live},
-                        duration_errors=library.duration_errors)
+    return library.replaced(calibration_spreads={**library.calibration_spreads, **true},
+                            live_calibration_spreads={**kept_live, **live})
 
 
 def spread_at(spread, lead) -> np.ndarray:

@@ -145,6 +145,16 @@ class ProMPLibrary:
                                                          "live calibration spread")
         self.duration_errors = None if duration_errors is None else checked_duration_errors(duration_errors)
 
+    def replaced(self, **changes) -> ProMPLibrary:
+        """This library with the constructor arguments in ``changes`` (``primitives``, ``basis``,
+        ``calibration_spreads``, ``live_calibration_spreads``, ``duration_errors``) replaced, the others kept."""
+        fields = dict(primitives=self.primitives, basis=self.basis, calibration_spreads=self.calibration_spreads,
+                      live_calibration_spreads=self.live_calibration_spreads, duration_errors=self.duration_errors)
+        unknown = set(changes) - set(fields)
+        if unknown:
+            raise TypeError(f"unknown library field(s) {', '.join(sorted(unknown))}")
+        return ProMPLibrary(**{**fields, **changes})
+
     # ------------------------------------------------------------------ queries
     def calibration_spread(self, method: str, live: bool = False) -> np.ndarray | None:
         """The method's calibration spread (R, D, L) for bands fed by the true phase, or (``live``) by time with
@@ -275,9 +285,7 @@ class ProMPLibrary:
                                     dof_names=self.dof_names, duration=1.0 if duration is None else duration,
                                     n_demos=1, weight_scatter=np.zeros((weights.size, weights.size)),
                                     timed_demos=int(duration is not None)))
-        return ProMPLibrary(primitives, self.basis, calibration_spreads=self.calibration_spreads,
-                            live_calibration_spreads=self.live_calibration_spreads,
-                            duration_errors=self.duration_errors)
+        return self.replaced(primitives=primitives)
 
     # ---------------------------------------------------------------------- I/O
     def to_dict(self) -> dict:

@@ -198,8 +198,7 @@ def with_duration_errors(library: ProMPLibrary, demos, timestamps, **params) -> 
         return library
     errors = leave_one_out_duration_errors(demos, timestamps, n_basis=library.basis.n_basis,
                                            dof_names=library.dof_names, **params)
-    return ProMPLibrary(library.primitives, library.basis, calibration_spreads=library.calibration_spreads,
-                        duration_errors=errors)
+    return library.replaced(duration_errors=errors)
 
 
 # ------------------------------------------------------------------- prediction
