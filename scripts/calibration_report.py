@@ -112,13 +112,20 @@ def paper_cases(seed):
             "Tr2-Tr8 (novel)": [(k, library, v, None) for k, v in trajectories.items() if k != "Tr1"]}
 
 
-def bag_cases(name):
+def bag_library_and_movements(name):
+    """The shipped library of bag set ``name`` with its spreads learned again from its demos, and the test bag's
+    movements."""
     bag, topic, library_path, demos_bag = BAGS[name]
     library = ProMPLibrary.load(library_path)
     demos, stamps, _ = demos_from_bag(demos_bag, topic, marker_topic="/movement_markers")
     library = with_calibration_spreads(library, {n: demos[n] for n in library.names},
                                        {n: stamps[n] for n in library.names})
     movements, _ = movements_from_bag(bag, topic, marker_topic="/movement_markers", dof_names=library.dof_names)
+    return library, movements
+
+
+def bag_cases(name):
+    library, movements = bag_library_and_movements(name)
     groups = {"in library": [], "novel": []}
     for m in movements:
         phase = (m.stamps - m.stamps[0]) / (m.stamps[-1] - m.stamps[0])
@@ -393,12 +400,7 @@ def timed_data(name):
                   "novel": [d for s in novel_shapes for d in shapes[s]]}
         return library, "mm", {group: [(f"{d.shape}#{d.index}", d.times - d.times[0], d.positions) for d in demos]
                                for group, demos in groups.items()}
-    bag, topic, library_path, demos_bag = BAGS[name]
-    library = ProMPLibrary.load(library_path)
-    demos, stamps, _ = demos_from_bag(demos_bag, topic, marker_topic="/movement_markers")
-    library = with_calibration_spreads(library, {n: demos[n] for n in library.names},
-                                       {n: stamps[n] for n in library.names})
-    movements, _ = movements_from_bag(bag, topic, marker_topic="/movement_markers", dof_names=library.dof_names)
+    library, movements = bag_library_and_movements(name)
     groups = {"in library": [], "novel": []}
     for m in movements:
         groups["in library" if m.primitive in library.names else "novel"].append(
