@@ -410,9 +410,9 @@ def timed_data(name):
 
 def one_spread(library: ProMPLibrary) -> ProMPLibrary:
     """``library`` with session 6's one spread per method for both feeds: the larger of its true-phase and live."""
-    return ProMPLibrary(library.primitives, library.basis, calibration_spreads={
+    return library.replaced(calibration_spreads={
         method: np.maximum(spread, library.calibration_spread(method, live=True))
-        for method, spread in library.calibration_spreads.items()})
+        for method, spread in library.calibration_spreads.items()}, live_calibration_spreads={})
 
 
 def fed_remainders(predictor, times, values, timing):
